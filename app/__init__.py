@@ -1,0 +1,1 @@
+"""pamlab service and command line: everything around pamcore that talks to the world."""

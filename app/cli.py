@@ -1,0 +1,256 @@
+"""`pamlab` command line: statics, simulate, reproduce, bench.
+
+Bad arguments print a message naming the argument and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from pydantic import ValidationError
+
+from app.schemas.motion import (
+    JOINT_MAX_DEG,
+    JOINT_MIN_DEG,
+    PAYLOAD_MAX_KG,
+    LiftHoldReturnSpec,
+    PayloadChangeSpec,
+    StepPoint,
+    StepsSpec,
+    WaypointsSpec,
+    payload_schedule,
+)
+from app.simulation import json_safe, run_simulation, write_csv
+from pamcore.controllers.registry import CONTROLLERS
+from pamcore.params import ParameterError
+
+
+class UsageError(Exception):
+    """Bad command-line input: reported with exit code 2."""
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not finite")
+    return value
+
+
+def _gain(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME=VALUE")
+    return name.strip(), _finite(value)
+
+
+def _pairs(text: str) -> list[tuple[float, float]]:
+    out = []
+    for item in text.split(","):
+        t, sep, a = item.partition(":")
+        if not sep:
+            raise argparse.ArgumentTypeError(f"{item!r} is not TIME_S:ANGLE_DEG")
+        out.append((_finite(t), _finite(a)))
+    return out
+
+
+def _payload_change(text: str) -> PayloadChangeSpec:
+    parts = text.split(":")
+    if len(parts) not in (2, 3):
+        raise argparse.ArgumentTypeError(f"{text!r} is not TIME_S:PAYLOAD_KG[:RAMP_S]")
+    values = [_finite(p) for p in parts]
+    try:
+        return PayloadChangeSpec(time_s=values[0], payload_kg=values[1], ramp_s=values[2] if len(values) == 3 else 2.0)
+    except ValidationError as exc:
+        raise argparse.ArgumentTypeError(_validation_text(exc)) from None
+
+
+def _validation_text(exc: ValidationError) -> str:
+    return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'value'}: {e['msg']}" for e in exc.errors())
+
+
+def _print(payload: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(json_safe(payload), indent=2, allow_nan=False))
+        return
+    for key, value in payload.items():
+        if isinstance(value, dict):
+            print(f"{key}:")
+            for k2, v2 in value.items():
+                print(f"  {k2}: {_fmt(v2)}")
+        else:
+            print(f"{key}: {_fmt(value)}")
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, dict):
+        return ", ".join(f"{k}={_fmt(v)}" for k, v in value.items())
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def cmd_statics(args: argparse.Namespace) -> None:
+    from pamcore.plant import default_plant, nominal_model
+    from pamcore.statics import holding_point
+
+    if not JOINT_MIN_DEG <= args.angle_deg <= JOINT_MAX_DEG:
+        raise UsageError(f"--angle-deg: {args.angle_deg} is outside the joint range {JOINT_MIN_DEG}-{JOINT_MAX_DEG}")
+    if not 0 <= args.payload_kg <= PAYLOAD_MAX_KG:
+        raise UsageError(f"--payload-kg: {args.payload_kg} is outside 0-{PAYLOAD_MAX_KG} kg")
+    params = nominal_model() if args.params == "model" else default_plant()
+    point = holding_point(params, math.radians(args.angle_deg), args.payload_kg)
+    supply_kpa = params.valve.supply_gauge_pa / 1e3
+    _print(
+        {
+            "params": args.params,
+            "angle_deg": args.angle_deg,
+            "payload_kg": args.payload_kg,
+            "hold_pressure_kpa": point.hold_pressure_gauge_pa / 1e3,
+            "holdable_at_supply": point.hold_pressure_gauge_pa / 1e3 <= supply_kpa,
+            "torque_nm": point.torque_nm,
+            "moment_arm_mm": point.moment_arm_m * 1e3,
+            "tendon_angle_deg": math.degrees(point.tendon_angle_rad),
+            "contraction_pct": point.contraction_ratio * 100,
+            "contraction_mm": point.contraction_m * 1e3,
+            "muscle_radius_mm": point.muscle_radius_m * 1e3,
+            "max_payload_kg": point.max_payload_kg,
+        },
+        args.json,
+    )
+
+
+def _trajectory_spec(args: argparse.Namespace) -> LiftHoldReturnSpec | StepsSpec | WaypointsSpec:
+    if args.trajectory == "lift-hold-return":
+        return LiftHoldReturnSpec(
+            rest_angle_deg=args.rest_angle_deg,
+            hold_angle_deg=args.hold_angle_deg,
+            rest_s=args.rest_s,
+            lift_s=args.lift_s,
+            hold_s=args.hold_s,
+            return_s=args.return_s,
+            final_rest_s=args.final_rest_s,
+            shape=args.shape,
+        )
+    if args.trajectory == "steps":
+        if not args.steps:
+            raise UsageError("--steps: the steps trajectory needs --steps T:A,T:A,...")
+        return StepsSpec(
+            initial_angle_deg=args.rest_angle_deg,
+            duration_s=args.duration_s,
+            steps=[StepPoint(time_s=t, angle_deg=a) for t, a in args.steps],
+        )
+    if not args.waypoints:
+        raise UsageError("--waypoints: the waypoints trajectory needs --waypoints T:A,T:A,...")
+    return WaypointsSpec(points=[StepPoint(time_s=t, angle_deg=a) for t, a in args.waypoints], shape=args.shape)
+
+
+def cmd_simulate(args: argparse.Namespace) -> None:
+    if not 0 <= args.payload_kg <= PAYLOAD_MAX_KG:
+        raise UsageError(f"--payload-kg: {args.payload_kg} is outside 0-{PAYLOAD_MAX_KG} kg")
+    try:
+        spec = _trajectory_spec(args)
+    except ValidationError as exc:
+        raise UsageError(f"trajectory: {_validation_text(exc)}") from None
+    try:
+        schedule = payload_schedule(args.payload_kg, args.payload_change or [])
+        outcome = run_simulation(args.controller, dict(args.gain or []), spec.to_pamcore(), schedule, args.seed)
+    except ParameterError as exc:
+        raise UsageError(f"{exc.field}: {exc.reason}") from None
+    if args.out:
+        write_csv(outcome.result, Path(args.out))
+    report: dict[str, Any] = {
+        "controller": args.controller,
+        "payload_kg": args.payload_kg,
+        "gains": outcome.gains,
+        **outcome.metrics.as_dict(),
+    }
+    if args.out:
+        report["csv"] = str(args.out)
+    _print(report, args.json)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> None:
+    from app.report.reproduce import write_report
+
+    path = write_report(Path(args.out), quick=args.quick)
+    print(f"report written to {path}")
+
+
+def cmd_bench(args: argparse.Namespace) -> None:
+    from app.bench import run_benchmarks
+
+    _print(run_benchmarks(batch_runs=args.batch_runs), args.json)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pamlab", description="PAM heavy-lift arm: control, simulation, tuning")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    st = sub.add_parser("statics", help="pressure and torque to hold a payload at an angle")
+    st.add_argument("--payload-kg", type=_finite, required=True)
+    st.add_argument("--angle-deg", type=_finite, required=True)
+    st.add_argument(
+        "--params",
+        choices=("model", "plant"),
+        default="model",
+        help="the tabulated parameter set (model) or the mismatched simulated plant",
+    )
+    st.add_argument("--json", action="store_true")
+    st.set_defaults(handler=cmd_statics)
+
+    si = sub.add_parser("simulate", help="one closed-loop run at 1 kHz; prints its metrics")
+    si.add_argument("--controller", choices=sorted(CONTROLLERS), required=True)
+    si.add_argument("--payload-kg", type=_finite, required=True)
+    si.add_argument("--gain", type=_gain, action="append", metavar="NAME=VALUE")
+    si.add_argument("--trajectory", choices=("lift-hold-return", "steps", "waypoints"), default="lift-hold-return")
+    si.add_argument("--rest-angle-deg", type=_finite, default=10.0, help="rest angle, or the initial angle of steps")
+    si.add_argument("--hold-angle-deg", type=_finite, default=80.0)
+    for name in ("rest", "lift", "hold", "return", "final-rest"):
+        si.add_argument(f"--{name}-s", type=_finite, default=5.0, help=f"{name} segment duration")
+    si.add_argument("--shape", choices=("linear", "smooth"), default="linear")
+    si.add_argument("--steps", type=_pairs, help="T:A,T:A,... step times [s] and angles [deg]")
+    si.add_argument("--waypoints", type=_pairs, help="T:A,T:A,... waypoint times [s] and angles [deg]")
+    si.add_argument("--duration-s", type=_finite, default=20.0, help="length of a steps run")
+    si.add_argument("--payload-change", type=_payload_change, action="append", metavar="T:M:RAMP_S")
+    si.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    si.add_argument("--out", help="write every signal at 1 kHz to this CSV file")
+    si.add_argument("--json", action="store_true")
+    si.set_defaults(handler=cmd_simulate)
+
+    rp = sub.add_parser("reproduce", help="rerun the paper's study and write a report")
+    rp.add_argument("--out", required=True, help="folder for report.md, figures and figures.json")
+    rp.add_argument("--quick", action="store_true", help="coarser sweeps (for tests)")
+    rp.set_defaults(handler=cmd_reproduce)
+
+    bn = sub.add_parser("bench", help="simulation speed, side by side with solve_ivp")
+    bn.add_argument("--batch-runs", type=int, default=400)
+    bn.add_argument("--json", action="store_true")
+    bn.set_defaults(handler=cmd_bench)
+    return parser
+
+
+def _fail(message: str) -> NoReturn:
+    print(f"pamlab: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.handler(args)
+    except UsageError as exc:
+        _fail(str(exc))
+
+
+if __name__ == "__main__":
+    main()

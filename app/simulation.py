@@ -1,0 +1,75 @@
+"""Runs one simulation from boundary specs, and writes its signals as CSV."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pamcore.controllers import make_controller
+from pamcore.metrics import RunMetrics, score
+from pamcore.sim import SimulationResult, simulate
+from pamcore.trajectory import PayloadSchedule, Trajectory
+
+CSV_COLUMNS = (
+    ("t_s", lambda r: r.t),
+    ("theta_desired_deg", lambda r: np.degrees(r.theta_desired)),
+    ("theta_deg", lambda r: np.degrees(r.theta)),
+    ("theta_measured_deg", lambda r: np.degrees(r.theta_measured)),
+    ("omega_deg_s", lambda r: np.degrees(r.omega)),
+    ("pressure_kpa", lambda r: r.pressure_gauge / 1e3),
+    ("pressure_measured_kpa", lambda r: r.pressure_measured / 1e3),
+    ("pressure_desired_kpa", lambda r: r.pressure_desired / 1e3),
+    ("u_v", lambda r: r.u),
+    ("u_feedforward_v", lambda r: r.u_feedforward),
+    ("u_feedback_v", lambda r: r.u_feedback),
+    ("payload_kg", lambda r: r.payload_kg),
+)
+
+
+@dataclass(frozen=True)
+class SimulationOutcome:
+    result: SimulationResult
+    metrics: RunMetrics
+    gains: dict[str, float]
+
+
+def run_simulation(
+    controller_name: str,
+    gains: dict[str, float],
+    trajectory: Trajectory,
+    payload: PayloadSchedule,
+    seed: int = 0,
+) -> SimulationOutcome:
+    controller = make_controller(controller_name, gains)
+    result = simulate(controller, trajectory, payload, seed=seed)
+    metrics = score(result.t, result.theta_desired, result.theta, trajectory.phases)
+    return SimulationOutcome(result, metrics, controller.describe_gains())
+
+
+def json_safe(value: Any) -> Any:
+    """Non-finite floats become None, so the output is strict JSON."""
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def write_csv(result: SimulationResult, path: Path) -> None:
+    columns = [(name, get(result)) for name, get in CSV_COLUMNS]
+    with path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow([name for name, _ in columns])
+        for row in zip(*(values for _, values in columns), strict=True):
+            writer.writerow([f"{v:.6g}" for v in row])

@@ -1,0 +1,118 @@
+"""Elbow: tendon-crank joint geometry (physics.md §4.2), gravity and friction, eq 8.
+
+theta = 0 is the forearm hanging straight down; theta grows on flexion.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from pamcore import layout as ix
+from pamcore.params import bounded, check_bounds
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArmParams:
+    arm_mass_kg: float = bounded(7.0, "kg", 0.1, 100.0, "moving link mass")
+    link_length_m: float = bounded(0.50, "m", 0.05, 3.0, "joint to payload")
+    com_distance_m: float = bounded(0.25, "m", 0.0, 3.0, "joint to link centre of mass")
+    link_inertia_kgm2: float = bounded(7.0 * 0.5**2 / 3.0, "kg m^2", 1e-3, 100.0, "I_z about the joint axis")
+    crank_radius_m: float = bounded(0.050, "m", 0.005, 0.5, "tendon anchor to pivot")
+    crank_offset_deg: float = bounded(10.0, "deg", -90.0, 90.0, "crank angle ahead of the forearm axis")
+    guide_forward_m: float = bounded(0.040, "m", -0.5, 0.5, "tendon guide, in front of the pivot")
+    guide_up_m: float = bounded(0.080, "m", 0.0, 1.0, "tendon guide, above the pivot")
+    viscous_nms: float = bounded(20.0, "N m s/rad", 0.0, 500.0, "viscous damping b")
+    coulomb_nm: float = bounded(2.0, "N m", 0.0, 100.0, "Coulomb friction tau_c")
+    coulomb_rate_rad_s: float = bounded(0.01, "rad/s", 1e-4, 1.0, "tanh smoothing of Coulomb friction")
+    stop_low_deg: float = bounded(0.0, "deg", -10.0, 20.0, "lower hard stop")
+    stop_high_deg: float = bounded(110.0, "deg", 90.0, 130.0, "upper hard stop")
+    stop_stiffness_nm_rad: float = bounded(2.0e4, "N m/rad", 1e2, 1e6, "stop contact stiffness")
+    stop_damping_nms: float = bounded(200.0, "N m s/rad", 0.0, 1e4, "stop contact damping")
+    gravity: float = bounded(9.81, "m/s^2", 0.0, 20.0, "gravitational acceleration")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+
+    def pack_into(self, p: np.ndarray) -> None:
+        p[ix.M_ARM] = self.arm_mass_kg
+        p[ix.L_ARM] = self.link_length_m
+        p[ix.L_COM] = self.com_distance_m
+        p[ix.I_Z] = self.link_inertia_kgm2
+        p[ix.CRANK_A] = self.crank_radius_m
+        p[ix.CRANK_BETA] = math.radians(self.crank_offset_deg)
+        p[ix.GUIDE_E] = self.guide_forward_m
+        p[ix.GUIDE_H] = self.guide_up_m
+        p[ix.VISCOUS_B] = self.viscous_nms
+        p[ix.COULOMB_TAU] = self.coulomb_nm
+        p[ix.COULOMB_RATE] = self.coulomb_rate_rad_s
+        p[ix.STOP_LOW] = math.radians(self.stop_low_deg)
+        p[ix.STOP_HIGH] = math.radians(self.stop_high_deg)
+        p[ix.STOP_K] = self.stop_stiffness_nm_rad
+        p[ix.STOP_C] = self.stop_damping_nms
+        p[ix.GRAVITY] = self.gravity
+        p[ix.TENDON_L0] = tendon_length(0.0, p)
+
+
+@njit(cache=True)
+def tendon_length(theta: float, p: np.ndarray) -> float:
+    """Distance from the crank anchor A(theta) to the guide G [m]."""
+    a, beta = p[ix.CRANK_A], p[ix.CRANK_BETA]
+    dx = p[ix.GUIDE_E] - a * math.sin(theta + beta)
+    dy = p[ix.GUIDE_H] + a * math.cos(theta + beta)
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True)
+def joint_geometry(theta: float, p: np.ndarray) -> tuple[float, float]:
+    """(muscle contraction dL [m], tendon moment arm r_perp = -dl/dtheta [m]) at joint angle theta."""
+    a, beta = p[ix.CRANK_A], p[ix.CRANK_BETA]
+    s, c = math.sin(theta + beta), math.cos(theta + beta)
+    dx = p[ix.GUIDE_E] - a * s
+    dy = p[ix.GUIDE_H] + a * c
+    length = math.sqrt(dx * dx + dy * dy)
+    return p[ix.TENDON_L0] - length, (dx * a * c + dy * a * s) / length
+
+
+@njit(cache=True)
+def tendon_angle(theta: float, p: np.ndarray) -> float:
+    """theta_f [rad]: the tendon's angle to the upper link (the paper's tau = F r_eff cos(theta_f) n)."""
+    a, beta = p[ix.CRANK_A], p[ix.CRANK_BETA]
+    dx = p[ix.GUIDE_E] - a * math.sin(theta + beta)
+    dy = p[ix.GUIDE_H] + a * math.cos(theta + beta)
+    return math.atan2(abs(dx), dy)
+
+
+@njit(cache=True)
+def total_inertia(payload_kg: float, p: np.ndarray) -> float:
+    """I_z + m_pld l_arm^2 [kg m^2] (eq 8)."""
+    return p[ix.I_Z] + payload_kg * p[ix.L_ARM] ** 2
+
+
+@njit(cache=True)
+def gravity_torque(theta: float, payload_kg: float, p: np.ndarray) -> float:
+    return (p[ix.M_ARM] * p[ix.L_COM] + payload_kg * p[ix.L_ARM]) * p[ix.GRAVITY] * math.sin(theta)
+
+
+@njit(cache=True)
+def friction_torque(omega: float, p: np.ndarray) -> float:
+    return p[ix.VISCOUS_B] * omega + p[ix.COULOMB_TAU] * math.tanh(omega / p[ix.COULOMB_RATE])
+
+
+@njit(cache=True)
+def stop_torque(theta: float, omega: float, p: np.ndarray) -> float:
+    """Contact torque of the hard stops: a stiff one-sided spring-damper that can only push back."""
+    if theta < p[ix.STOP_LOW]:
+        return max(p[ix.STOP_K] * (p[ix.STOP_LOW] - theta) - p[ix.STOP_C] * omega, 0.0)
+    if theta > p[ix.STOP_HIGH]:
+        return min(p[ix.STOP_K] * (p[ix.STOP_HIGH] - theta) - p[ix.STOP_C] * omega, 0.0)
+    return 0.0
+
+
+@njit(cache=True)
+def required_torque(theta: float, omega: float, alpha: float, payload_kg: float, p: np.ndarray) -> float:
+    """Inverse dynamics, eq 8 plus the model's friction: muscle torque that produces this motion [N m]."""
+    return total_inertia(payload_kg, p) * alpha + gravity_torque(theta, payload_kg, p) + friction_torque(omega, p)

@@ -1,0 +1,271 @@
+"""Compiled update of every controller kind: one source for the simulator and the control loop.
+
+A controller is (kind, gain vector, state vector). The gain and state slots are named below; the
+typed gain dataclasses in pamcore.controllers.gains write the gain vector.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from pamcore import layout as ix
+from pamcore.arm import joint_geometry, required_torque
+from pamcore.muscle import muscle_state
+from pamcore.valve import COMMAND_LIMIT_V, command_for_mass_flow
+
+# kinds
+PID = 0
+FUZZY = 1
+FEEDFORWARD = 2
+FEEDFORWARD_PID = 3
+FEEDFORWARD_FUZZY = 4
+
+# gain vector slots
+G_KP = 0
+G_KI = 1
+G_KD = 2
+G_INTEGRAL_LIMIT = 3  # volts; inf leaves the integral unbounded (the paper's PID)
+G_DERIVATIVE_ON_MEASUREMENT = 4
+G_G1 = 5
+G_G2 = 6
+G_H = 7
+G_KM = 8
+G_OUTPUT_CUTOFF = 9  # Hz, feedback output low-pass
+G_RATE_CUTOFF = 10  # Hz, error-rate low-pass
+G_DEFUZZIFICATION = 11  # 0: sum of clipped areas (Passino & Yurkovich), 1: max-union centroid
+G_SIZE = 12
+
+# state vector slots
+S_INTEGRAL = 0  # volts
+S_OUTPUT = 1  # filtered feedback output, volts
+S_ERROR_RATE = 2
+S_MEASUREMENT_RATE = 3
+S_PREVIOUS_ERROR = 4
+S_PREVIOUS_ANGLE = 5
+S_PRIMED = 6
+S_SIZE = 8
+
+# terms written for telemetry
+T_U = 0
+T_FEEDFORWARD = 1
+T_FEEDBACK = 2
+T_P = 3
+T_I = 4
+T_D = 5
+T_PRESSURE_DESIRED = 6  # gauge Pa
+T_ERROR_RATE = 7
+T_SIZE = 8
+
+DEFUZZ_SUM_OF_AREAS = 0
+DEFUZZ_MAX_UNION = 1
+
+# Table 1, verbatim: RULES[rate][error], linguistic index 0..6 = NB..PB
+RULES = np.array(
+    [
+        [6, 6, 5, 4, 3, 3, 2],
+        [6, 5, 5, 4, 3, 2, 1],
+        [6, 5, 4, 3, 2, 1, 0],
+        [6, 5, 4, 3, 2, 1, 0],
+        [6, 5, 4, 3, 2, 1, 0],
+        [5, 4, 3, 2, 1, 1, 0],
+        [4, 3, 3, 2, 1, 0, 0],
+    ],
+    dtype=np.int64,
+)
+MF_HALF_WIDTH = 1.0 / 3.0
+UNION_GRID_POINTS = 2401
+
+
+@njit(cache=True)
+def uses_feedforward(kind: int) -> bool:
+    return kind == FEEDFORWARD or kind == FEEDFORWARD_PID or kind == FEEDFORWARD_FUZZY
+
+
+@njit(cache=True)
+def uses_pid(kind: int) -> bool:
+    return kind == PID or kind == FEEDFORWARD_PID
+
+
+@njit(cache=True)
+def uses_fuzzy(kind: int) -> bool:
+    return kind == FUZZY or kind == FEEDFORWARD_FUZZY
+
+
+@njit(cache=True)
+def low_pass_coefficient(cutoff_hz: float, dt: float) -> float:
+    if cutoff_hz <= 0.0:
+        return 1.0
+    tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+    return dt / (tau + dt)
+
+
+@njit(cache=True)
+def active_sets(x: float) -> tuple[int, float, float]:
+    """The two neighbouring membership functions a normalised input activates: (left index, mu_l, mu_r).
+
+    Seven triangles centred at -1, -2/3, ..., 1; the outer ones saturate beyond +-1.
+    """
+    x = min(max(x, -1.0), 1.0)
+    pos = (x + 1.0) / MF_HALF_WIDTH
+    left = min(int(math.floor(pos)), 5)
+    frac = pos - left
+    return left, 1.0 - frac, frac
+
+
+@njit(cache=True)
+def output_centre(index: int) -> float:
+    return -1.0 + index * MF_HALF_WIDTH
+
+
+@njit(cache=True)
+def fuzzy_inference(e_norm: float, rate_norm: float, method: int) -> float:
+    """Centre of gravity of Table 1 fired with min premises (eq 10), on the normalised universe."""
+    if method == DEFUZZ_MAX_UNION:
+        return max_union_centroid(output_strengths(e_norm, rate_norm))
+    ie, me_l, me_r = active_sets(e_norm)
+    ir, mr_l, mr_r = active_sets(rate_norm)
+    numerator = 0.0
+    denominator = 0.0
+    for a in range(2):
+        mu_e = me_l if a == 0 else me_r
+        for b in range(2):
+            w = min(mu_e, mr_l if b == 0 else mr_r)
+            if w > 0.0:
+                area = w * (2.0 - w)  # a triangle of half-width 1/3 clipped at w, up to a common factor
+                numerator += area * output_centre(RULES[ir + b, ie + a])
+                denominator += area
+    return numerator / denominator if denominator > 0.0 else 0.0
+
+
+@njit(cache=True)
+def output_strengths(e_norm: float, rate_norm: float) -> np.ndarray:
+    """Firing strength of each output set: the max over the rules that conclude it (max union)."""
+    ie, me_l, me_r = active_sets(e_norm)
+    ir, mr_l, mr_r = active_sets(rate_norm)
+    weights = np.zeros(7)
+    for a in range(2):
+        mu_e = me_l if a == 0 else me_r
+        for b in range(2):
+            w = min(mu_e, mr_l if b == 0 else mr_r)
+            out = RULES[ir + b, ie + a]
+            weights[out] = max(weights[out], w)
+    return weights
+
+
+@njit(cache=True)
+def max_union_centroid(weights: np.ndarray) -> float:
+    """Centroid of max_k min(w_k, mu_k(y)) over y in [-4/3, 4/3], by the trapezoid rule."""
+    lo = -1.0 - MF_HALF_WIDTH
+    step = 2.0 * (1.0 + MF_HALF_WIDTH) / (UNION_GRID_POINTS - 1)
+    num = 0.0
+    den = 0.0
+    for k in range(UNION_GRID_POINTS):
+        y = lo + k * step
+        mu = 0.0
+        for j in range(7):
+            if weights[j] > 0.0:
+                tri = 1.0 - abs(y - output_centre(j)) / MF_HALF_WIDTH
+                mu = max(mu, min(weights[j], tri))
+        end = 0.5 if k == 0 or k == UNION_GRID_POINTS - 1 else 1.0
+        num += end * mu * y
+        den += end * mu
+    return num / den if den > 0.0 else 0.0
+
+
+@njit(cache=True)
+def feedforward(
+    k_m: float,
+    model: np.ndarray,
+    theta_d: float,
+    omega_d: float,
+    alpha_d: float,
+    pressure_gauge: float,
+    payload_kg: float,
+) -> tuple[float, float]:
+    """Fig 4a: desired motion -> torque -> force -> desired pressure -> mass flow -> valve voltage.
+
+    Returns (u [V], desired gauge pressure [Pa]).
+    """
+    torque = required_torque(theta_d, omega_d, alpha_d, payload_kg, model)
+    dl, moment_arm = joint_geometry(theta_d, model)
+    force = torque / (model[ix.N_PAM] * moment_arm)  # eq 11 per muscle: F_d = tau_d / (r_eff cos theta_f)
+    extending = 1.0 if omega_d < 0.0 else 0.0
+    ideal, bracket, elastic, volume, dv_dl = muscle_state(dl, model)
+    bracket_scale = 1.0 + extending * (model[ix.EXT_BRACKET] - 1.0)
+    elastic_scale = 1.0 + extending * (model[ix.EXT_ELASTIC] - 1.0)
+    p_desired = (force - elastic_scale * elastic) / (ideal + bracket_scale * bracket)  # eq 12, corrected
+    supply_gauge = model[ix.P_SUPPLY_ABS] - model[ix.P_ATM]
+    p_desired = min(max(p_desired, 0.0), supply_gauge)
+    p_dot = -k_m * (pressure_gauge - p_desired)
+    volume_rate = -dv_dl * moment_arm * omega_d
+    p_abs = pressure_gauge + model[ix.P_ATM]
+    numerator = p_dot * volume + model[ix.ALPHA_VOLUME] * p_abs * volume_rate
+    rt = model[ix.GAS_R] * model[ix.TEMPERATURE]
+    # eq 13: the heat ratio of the path the air takes
+    mdot = numerator / (rt * (model[ix.ALPHA_IN] if numerator > 0.0 else model[ix.ALPHA_OUT]))
+    return command_for_mass_flow(mdot, p_abs, model), p_desired
+
+
+@njit(cache=True)
+def update(
+    kind: int,
+    g: np.ndarray,
+    s: np.ndarray,
+    model: np.ndarray,
+    dt: float,
+    theta_d: float,
+    omega_d: float,
+    alpha_d: float,
+    theta: float,
+    pressure_gauge: float,
+    payload_kg: float,
+    terms: np.ndarray,
+) -> float:
+    """Advance the controller by one tick and return the valve command u [V]; terms are written."""
+    error = theta_d - theta
+    if s[S_PRIMED] == 0.0:
+        s[S_PREVIOUS_ERROR] = error
+        s[S_PREVIOUS_ANGLE] = theta
+        s[S_PRIMED] = 1.0
+    rate_gain = low_pass_coefficient(g[G_RATE_CUTOFF], dt)
+    s[S_ERROR_RATE] += rate_gain * ((error - s[S_PREVIOUS_ERROR]) / dt - s[S_ERROR_RATE])
+    s[S_MEASUREMENT_RATE] += rate_gain * ((theta - s[S_PREVIOUS_ANGLE]) / dt - s[S_MEASUREMENT_RATE])
+    s[S_PREVIOUS_ERROR] = error
+    s[S_PREVIOUS_ANGLE] = theta
+
+    u_ff = 0.0
+    p_desired = math.nan
+    if uses_feedforward(kind):
+        u_ff, p_desired = feedforward(g[G_KM], model, theta_d, omega_d, alpha_d, pressure_gauge, payload_kg)
+
+    raw = 0.0
+    p_term = 0.0
+    d_term = 0.0
+    if uses_pid(kind):
+        s[S_INTEGRAL] += g[G_KI] * error * dt
+        limit = g[G_INTEGRAL_LIMIT]
+        s[S_INTEGRAL] = min(max(s[S_INTEGRAL], -limit), limit)
+        p_term = g[G_KP] * error
+        d_term = -g[G_KD] * s[S_MEASUREMENT_RATE] if g[G_DERIVATIVE_ON_MEASUREMENT] > 0.5 else g[G_KD] * s[S_ERROR_RATE]
+        raw = p_term + s[S_INTEGRAL] + d_term
+    elif uses_fuzzy(kind):
+        # Table 1 maps a positive error to a negative output; u > 0 fills, so the sign flips here only
+        cog = fuzzy_inference(error / g[G_G1], s[S_ERROR_RATE] / g[G_G2], int(g[G_DEFUZZIFICATION]))
+        raw = -g[G_H] * cog
+
+    if kind != FEEDFORWARD:
+        s[S_OUTPUT] += low_pass_coefficient(g[G_OUTPUT_CUTOFF], dt) * (raw - s[S_OUTPUT])
+    u_fb = s[S_OUTPUT] if kind != FEEDFORWARD else 0.0
+    u = min(max(u_ff + u_fb, -COMMAND_LIMIT_V), COMMAND_LIMIT_V)
+    terms[T_U] = u
+    terms[T_FEEDFORWARD] = u_ff
+    terms[T_FEEDBACK] = u_fb
+    terms[T_P] = p_term
+    terms[T_I] = s[S_INTEGRAL]
+    terms[T_D] = d_term
+    terms[T_PRESSURE_DESIRED] = p_desired
+    terms[T_ERROR_RATE] = s[S_ERROR_RATE]
+    return u

@@ -1,0 +1,148 @@
+"""McKibben muscle: braid kinematics, force in contraction (eq 4-6) and extension (eq 7), inverse (eq 12).
+
+Pressures are gauge. Contraction `dl` [m] is the shortening from the resting length L0.
+The thickness term uses the dimensionally consistent form of DESIGN.md §4.3.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from pamcore import layout as ix
+from pamcore.params import bounded, check_bounds
+
+
+@dataclass(frozen=True, kw_only=True)
+class MuscleParams:
+    count: int = 4
+    rest_length_m: float = bounded(0.40, "m", 0.05, 2.0, "resting active length L0")
+    rest_radius_m: float = bounded(0.0127, "m", 0.002, 0.1, "resting braid radius R0")
+    rest_thickness_m: float = bounded(0.0016, "m", 1e-4, 0.02, "resting bladder thickness t0")
+    rest_braid_angle_deg: float = bounded(25.0, "deg", 5.0, 50.0, "resting braid angle from the axis")
+    rubber_modulus_pa: float = bounded(1.5e6, "Pa", 0.0, 1e8, "bladder modulus E_R")
+    dead_volume_m3: float = bounded(1.0e-4, "m^3", 0.0, 0.01, "lines, manifold and fittings")
+    extension_bracket_scale: float = bounded(0.3, "-", 0.0, 2.0, "eq 7 scale on the bladder bracket")
+    extension_elastic_scale: float = bounded(0.8, "-", 0.0, 2.0, "eq 7 scale on F_L + F_T")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+        if isinstance(self.count, bool) or not isinstance(self.count, int) or not 1 <= self.count <= 32:
+            from pamcore.params import ParameterError
+
+            raise ParameterError("count", "must be a whole number of muscles from 1 to 32")
+
+    @property
+    def braid_length_m(self) -> float:
+        return self.rest_length_m / math.cos(math.radians(self.rest_braid_angle_deg))
+
+    @property
+    def turns(self) -> float:
+        return (
+            self.braid_length_m
+            * math.sin(math.radians(self.rest_braid_angle_deg))
+            / (2.0 * math.pi * self.rest_radius_m)
+        )
+
+    @property
+    def bladder_volume_m3(self) -> float:
+        r0, t0 = self.rest_radius_m, self.rest_thickness_m
+        return math.pi * (r0**2 - (r0 - t0) ** 2) * self.rest_length_m
+
+    def pack_into(self, p: np.ndarray) -> None:
+        p[ix.N_PAM] = self.count
+        p[ix.L0] = self.rest_length_m
+        p[ix.R0] = self.rest_radius_m
+        p[ix.T0] = self.rest_thickness_m
+        p[ix.BRAID_B] = self.braid_length_m
+        p[ix.TURNS_N] = self.turns
+        p[ix.V_BLADDER] = self.bladder_volume_m3
+        p[ix.E_RUBBER] = self.rubber_modulus_pa
+        p[ix.V_DEAD] = self.dead_volume_m3
+        p[ix.EXT_BRACKET] = self.extension_bracket_scale
+        p[ix.EXT_ELASTIC] = self.extension_elastic_scale
+
+
+@njit(cache=True)
+def shape(dl: float, p: np.ndarray) -> tuple[float, float, float]:
+    """Length L, braid radius R and bladder thickness t [m] at contraction dl (braid and bladder conserved)."""
+    length = p[ix.L0] - dl
+    b, n = p[ix.BRAID_B], p[ix.TURNS_N]
+    radius = math.sqrt(max(b * b - length * length, 0.0)) / (2.0 * math.pi * n)
+    inner_sq = radius * radius - p[ix.V_BLADDER] / (math.pi * length)
+    thickness = radius - math.sqrt(max(inner_sq, 0.0))
+    return length, radius, thickness
+
+
+@njit(cache=True)
+def force_terms(dl: float, p: np.ndarray) -> tuple[float, float, float]:
+    """(ideal braid area, bladder bracket, elastic force F_L + F_T): F = P*ideal + P*bracket + elastic."""
+    ideal, bracket, elastic, _, _ = muscle_state(dl, p)
+    return ideal, bracket, elastic
+
+
+@njit(cache=True)
+def muscle_state(dl: float, p: np.ndarray) -> tuple[float, float, float, float, float]:
+    """Everything the plant needs of the group at contraction dl, from one evaluation of the shape:
+    (ideal area, bladder bracket, elastic force [N], air volume [m^3], dV_air/dL [m^2])."""
+    length, radius, thickness = shape(dl, p)
+    b, n, v_b = p[ix.BRAID_B], p[ix.TURNS_N], p[ix.V_BLADDER]
+    n_sq = n * n
+    ideal = (3.0 * length * length - b * b) / (4.0 * math.pi * n_sq)
+    hoop = 2.0 * math.pi * radius * n_sq
+    bracket = v_b / length - thickness * length * length / hoop
+    e_r = p[ix.E_RUBBER]
+    f_l = e_r * v_b * (1.0 / p[ix.L0] - 1.0 / length)
+    f_t = e_r * length * (thickness * length - p[ix.T0] * p[ix.L0]) / hoop
+    count = p[ix.N_PAM]
+    volume = count * (math.pi * radius * radius * length - v_b) + p[ix.V_DEAD]
+    # d(pi R^2 L)/dL with R^2 = (B^2 - L^2)/(2 pi N)^2
+    dv_dl = count * math.pi * (radius * radius - 2.0 * length * length / (4.0 * math.pi * math.pi * n_sq))
+    return ideal, bracket, f_l + f_t, volume, dv_dl
+
+
+@njit(cache=True)
+def blended_force(
+    p_gauge: float, ideal: float, bracket: float, elastic: float, extending: float, p: np.ndarray
+) -> float:
+    """Eq 4 blended into eq 7 by `extending` (0..1), before the slack clamp [N]."""
+    bracket_scale = 1.0 + extending * (p[ix.EXT_BRACKET] - 1.0)
+    elastic_scale = 1.0 + extending * (p[ix.EXT_ELASTIC] - 1.0)
+    return p_gauge * (ideal + bracket_scale * bracket) + elastic_scale * elastic
+
+
+@njit(cache=True)
+def branch_force(p_gauge: float, dl: float, extending: float, p: np.ndarray) -> float:
+    """Force of one muscle [N] before the slack clamp; `extending` blends eq 4 (0) into eq 7 (1)."""
+    ideal, bracket, elastic = force_terms(dl, p)
+    return blended_force(p_gauge, ideal, bracket, elastic, extending, p)
+
+
+@njit(cache=True)
+def muscle_force(p_gauge: float, dl: float, extending: float, p: np.ndarray) -> float:
+    """Force of one muscle [N]; a tendon cannot push, so never below zero."""
+    return max(branch_force(p_gauge, dl, extending, p), 0.0)
+
+
+@njit(cache=True)
+def pressure_for_force(force: float, dl: float, extending: float, p: np.ndarray) -> float:
+    """Eq 12 (corrected): gauge pressure [Pa] at which one muscle pulls `force` [N]."""
+    ideal, bracket, elastic = force_terms(dl, p)
+    bracket_scale = 1.0 + extending * (p[ix.EXT_BRACKET] - 1.0)
+    elastic_scale = 1.0 + extending * (p[ix.EXT_ELASTIC] - 1.0)
+    return (force - elastic_scale * elastic) / (ideal + bracket_scale * bracket)
+
+
+@njit(cache=True)
+def air_volume(dl: float, p: np.ndarray) -> float:
+    """Air volume of the muscle group plus dead volume [m^3]."""
+    return muscle_state(dl, p)[3]
+
+
+@njit(cache=True)
+def air_volume_per_length(dl: float, p: np.ndarray) -> float:
+    """dV_air/dL [m^2] of the group (L the muscle length); negative: a shorter muscle holds more air."""
+    return muscle_state(dl, p)[4]

@@ -1,0 +1,181 @@
+"""The coupled plant: arm dynamics (eq 8) driven by the muscle group, pressure dynamics (eq 3).
+
+State x = (theta [rad], omega [rad/s], muscle pressure [Pa absolute]). The valve command reaching
+the orifice is held constant over a step (zero-order hold); its transport delay and the sensors
+live in the simulator, which owns time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numba import njit
+
+from pamcore import layout as ix
+from pamcore.arm import ArmParams, friction_torque, gravity_torque, joint_geometry, stop_torque, total_inertia
+from pamcore.muscle import MuscleParams, air_volume, blended_force, muscle_force, muscle_state
+from pamcore.params import bounded, check_bounds
+from pamcore.valve import ValveParams, valve_flows
+
+LOW_PRESSURE_THRESHOLD_PA = 0.275e6  # the paper's "model is poor below 40 psi"
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantParams:
+    """One complete parameter set: the simulated plant, or the controller's internal model of it."""
+
+    valve: ValveParams = field(default_factory=ValveParams)
+    muscle: MuscleParams = field(default_factory=MuscleParams)
+    arm: ArmParams = field(default_factory=ArmParams)
+    alpha_in: float = bounded(1.4, "-", 1.0, 1.67, "eq 3 heat ratio of inflow")
+    alpha_out: float = bounded(1.0, "-", 1.0, 1.67, "eq 3 heat ratio of outflow")
+    alpha_volume: float = bounded(1.2, "-", 1.0, 1.67, "eq 3 heat ratio of volume change")
+    muscle_force_scale: float = bounded(1.0, "-", 0.5, 1.5, "plant/model ratio of muscle force")
+    friction_scale: float = bounded(1.0, "-", 0.5, 2.0, "plant/model ratio of b and tau_c")
+    inertia_scale: float = bounded(1.0, "-", 0.5, 2.0, "plant/model ratio of I_z")
+    low_pressure_deficit_pa: float = bounded(0.0, "Pa", 0.0, 2e5, "p_lo of the low-pressure force deficit")
+    low_pressure_threshold_pa: float = bounded(LOW_PRESSURE_THRESHOLD_PA, "Pa", 1e4, 1e6, "deficit ends here")
+    hysteresis_rate_rad_s: float = bounded(0.02, "rad/s", 1e-4, 1.0, "blend of eq 4 into eq 7 by velocity")
+    valve_delay_s: float = bounded(0.006, "s", 0.0, 0.1, "transport delay valve to muscle")
+    angle_quantum_deg: float = bounded(0.15, "deg", 0.0, 5.0, "angle sensor resolution")
+    angle_noise_deg: float = bounded(0.1, "deg", 0.0, 5.0, "angle sensor noise, 1 sigma")
+    pressure_noise_pa: float = bounded(2000.0, "Pa", 0.0, 1e5, "pressure sensor noise, 1 sigma")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+
+    def pack(self) -> np.ndarray:
+        """The flat vector the compiled kernels read (see pamcore.layout)."""
+        p = np.zeros(ix.SIZE)
+        self.valve.pack_into(p)
+        self.muscle.pack_into(p)
+        self.arm.pack_into(p)
+        p[ix.ALPHA_IN] = self.alpha_in
+        p[ix.ALPHA_OUT] = self.alpha_out
+        p[ix.ALPHA_VOLUME] = self.alpha_volume
+        p[ix.FORCE_SCALE] = self.muscle_force_scale
+        p[ix.P_LOW_DEFICIT] = self.low_pressure_deficit_pa
+        p[ix.P_LOW_THRESHOLD] = self.low_pressure_threshold_pa
+        p[ix.HYSTERESIS_RATE] = self.hysteresis_rate_rad_s
+        p[ix.I_Z] *= self.inertia_scale
+        p[ix.VISCOUS_B] *= self.friction_scale
+        p[ix.COULOMB_TAU] *= self.friction_scale
+        return p
+
+    @property
+    def delay_steps_at_1ms(self) -> int:
+        return round(self.valve_delay_s / 1e-3)
+
+
+def nominal_model() -> PlantParams:
+    """The controller's internal model: physics.md §2 as tabulated."""
+    return PlantParams()
+
+
+def default_plant() -> PlantParams:
+    """The default simulated plant: the model with the deliberate mismatch of physics.md §2.1."""
+    return replace(
+        nominal_model(),
+        muscle_force_scale=0.95,
+        friction_scale=1.10,
+        inertia_scale=1.05,
+        low_pressure_deficit_pa=90e3,
+    )
+
+
+@njit(cache=True)
+def effective_pressure(p_gauge: float, p: np.ndarray) -> float:
+    """Gauge pressure the braid acts with, after the plant's low-pressure deficit (physics.md §2.1)."""
+    deficit = p[ix.P_LOW_DEFICIT]
+    threshold = p[ix.P_LOW_THRESHOLD]
+    if deficit > 0.0 and p_gauge < threshold:
+        shortfall = 1.0 - p_gauge / threshold
+        return p_gauge - deficit * shortfall * shortfall
+    return p_gauge
+
+
+@njit(cache=True)
+def extension_weight(omega: float, p: np.ndarray) -> float:
+    """0 while the muscle shortens (theta rising, eq 4), 1 while it lengthens (eq 7), smooth between."""
+    return 0.5 * (1.0 - math.tanh(omega / p[ix.HYSTERESIS_RATE]))
+
+
+@njit(cache=True)
+def joint_torque(theta: float, omega: float, p_gauge: float, p: np.ndarray) -> float:
+    """Torque of the muscle group about the joint [N m]."""
+    dl, moment_arm = joint_geometry(theta, p)
+    force = muscle_force(effective_pressure(p_gauge, p), dl, extension_weight(omega, p), p)
+    return p[ix.N_PAM] * p[ix.FORCE_SCALE] * force * moment_arm
+
+
+@njit(cache=True)
+def derivative(
+    theta: float, omega: float, pressure: float, u: float, payload_kg: float, p: np.ndarray
+) -> tuple[float, float, float]:
+    """Right-hand side of the plant ODE for a held valve command u [V]."""
+    dl, moment_arm = joint_geometry(theta, p)
+    ideal, bracket, elastic, volume, dv_dl = muscle_state(dl, p)
+    p_eff = effective_pressure(pressure - p[ix.P_ATM], p)
+    force = max(blended_force(p_eff, ideal, bracket, elastic, extension_weight(omega, p), p), 0.0)
+    torque = p[ix.N_PAM] * p[ix.FORCE_SCALE] * force * moment_arm
+    net = torque - gravity_torque(theta, payload_kg, p) - friction_torque(omega, p) + stop_torque(theta, omega, p)
+    alpha = net / total_inertia(payload_kg, p)
+    # dL/dtheta = -r_perp: the muscle shortens as the joint flexes
+    volume_rate = -dv_dl * moment_arm * omega
+    inflow, outflow = valve_flows(u, pressure, p)
+    rt = p[ix.GAS_R] * p[ix.TEMPERATURE]
+    dp = (
+        rt / volume * (p[ix.ALPHA_IN] * inflow - p[ix.ALPHA_OUT] * outflow)
+        - p[ix.ALPHA_VOLUME] * pressure * volume_rate / volume
+    )
+    return omega, alpha, dp
+
+
+@njit(cache=True)
+def rk4_step(
+    theta: float, omega: float, pressure: float, u: float, payload_kg: float, dt: float, p: np.ndarray
+) -> tuple[float, float, float]:
+    """One classical Runge-Kutta step of length dt [s]."""
+    k1 = derivative(theta, omega, pressure, u, payload_kg, p)
+    h = 0.5 * dt
+    k2 = derivative(theta + h * k1[0], omega + h * k1[1], pressure + h * k1[2], u, payload_kg, p)
+    k3 = derivative(theta + h * k2[0], omega + h * k2[1], pressure + h * k2[2], u, payload_kg, p)
+    k4 = derivative(theta + dt * k3[0], omega + dt * k3[1], pressure + dt * k3[2], u, payload_kg, p)
+    w = dt / 6.0
+    return (
+        theta + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        omega + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        pressure + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+    )
+
+
+@dataclass(frozen=True)
+class PlantState:
+    theta: float
+    omega: float
+    pressure_abs: float
+
+
+class Plant:
+    """Python face of the plant equations, for statics, tests and the simulator driver."""
+
+    def __init__(self, params: PlantParams) -> None:
+        self.params = params
+        self.packed = params.pack()
+
+    def derivative(self, state: PlantState, u: float, payload_kg: float) -> tuple[float, float, float]:
+        return derivative(state.theta, state.omega, state.pressure_abs, u, payload_kg, self.packed)
+
+    def step(self, state: PlantState, u: float, payload_kg: float, dt: float) -> PlantState:
+        return PlantState(*rk4_step(state.theta, state.omega, state.pressure_abs, u, payload_kg, dt, self.packed))
+
+    def air_mass(self, state: PlantState) -> float:
+        """Air mass in the muscles and lines [kg] (ideal gas)."""
+        dl, _ = joint_geometry(state.theta, self.packed)
+        return (
+            state.pressure_abs
+            * air_volume(dl, self.packed)
+            / (self.params.valve.gas_constant * self.params.valve.temperature_k)
+        )

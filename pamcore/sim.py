@@ -1,0 +1,319 @@
+"""Closed-loop simulation at a fixed step: single runs with every signal, batches for tuning.
+
+The loop per tick k: sample the sensors at t_k (quantised, noisy), run the controller, queue its
+command through the valve's transport delay, integrate the plant over [t_k, t_k + dt] with RK4.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from pamcore import layout as ix
+from pamcore.controllers import kernel as k
+from pamcore.controllers.base import Controller
+from pamcore.controllers.gains import Gains, pack
+from pamcore.plant import PlantParams, default_plant, extension_weight, rk4_step
+from pamcore.statics import hold_pressure
+from pamcore.trajectory import PayloadSchedule, Trajectory
+
+# rows of the single-run output matrix
+CHANNELS = (
+    "theta_desired",
+    "theta",
+    "theta_measured",
+    "omega",
+    "pressure_gauge",
+    "pressure_measured",
+    "pressure_desired",
+    "u",
+    "u_feedforward",
+    "u_feedback",
+    "payload_kg",
+)
+(
+    C_THETA_D,
+    C_THETA,
+    C_THETA_M,
+    C_OMEGA,
+    C_PRESSURE,
+    C_PRESSURE_M,
+    C_PRESSURE_D,
+    C_U,
+    C_U_FF,
+    C_U_FB,
+    C_PAYLOAD,
+) = range(len(CHANNELS))
+
+
+@njit(cache=True)
+def _sense_angle(theta: float, noise: float, sigma: float, quantum: float) -> float:
+    value = theta + sigma * noise
+    if quantum > 0.0:
+        value = np.round(value / quantum) * quantum
+    return value
+
+
+@njit(cache=True)
+def _run(
+    plant: np.ndarray,
+    model: np.ndarray,
+    kind: int,
+    gains: np.ndarray,
+    theta_d: np.ndarray,
+    omega_d: np.ndarray,
+    alpha_d: np.ndarray,
+    payload: np.ndarray,
+    payload_model: np.ndarray,
+    noise: np.ndarray,
+    sensors: np.ndarray,
+    delay_steps: int,
+    dt: float,
+    x0: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Simulate len(theta_d) ticks into out[CHANNELS, ticks]. sensors = (sigma_theta, quantum, sigma_p)."""
+    n = theta_d.shape[0]
+    state = np.zeros(k.S_SIZE)
+    terms = np.zeros(k.T_SIZE)
+    queue = np.zeros(delay_steps + 1)
+    theta, omega, pressure = x0[0], x0[1], x0[2]
+    p_atm = plant[ix.P_ATM]
+    for i in range(n):
+        theta_m = _sense_angle(theta, noise[i, 0], sensors[0], sensors[1])
+        p_m = pressure - p_atm + sensors[2] * noise[i, 1]
+        u = k.update(
+            kind,
+            gains,
+            state,
+            model,
+            dt,
+            theta_d[i],
+            omega_d[i],
+            alpha_d[i],
+            theta_m,
+            p_m,
+            payload_model[i],
+            terms,
+        )
+        queue[i % (delay_steps + 1)] = u
+        u_valve = queue[(i + 1) % (delay_steps + 1)] if i >= delay_steps else 0.0
+        out[C_THETA_D, i] = theta_d[i]
+        out[C_THETA, i] = theta
+        out[C_THETA_M, i] = theta_m
+        out[C_OMEGA, i] = omega
+        out[C_PRESSURE, i] = pressure - p_atm
+        out[C_PRESSURE_M, i] = p_m
+        out[C_PRESSURE_D, i] = terms[k.T_PRESSURE_DESIRED]
+        out[C_U, i] = u
+        out[C_U_FF, i] = terms[k.T_FEEDFORWARD]
+        out[C_U_FB, i] = terms[k.T_FEEDBACK]
+        out[C_PAYLOAD, i] = payload[i]
+        theta, omega, pressure = rk4_step(theta, omega, pressure, u_valve, payload[i], dt, plant)
+
+
+@njit(cache=True, parallel=True)
+def _run_batch(
+    plant: np.ndarray,
+    model: np.ndarray,
+    kind: int,
+    gain_rows: np.ndarray,
+    theta_d: np.ndarray,
+    omega_d: np.ndarray,
+    alpha_d: np.ndarray,
+    payload_rows: np.ndarray,
+    payload_model_rows: np.ndarray,
+    payload_index: np.ndarray,
+    noise: np.ndarray,
+    sensors: np.ndarray,
+    delay_steps: int,
+    dt: float,
+    x0_rows: np.ndarray,
+    theta_out: np.ndarray,
+    u_out: np.ndarray,
+) -> None:
+    runs = gain_rows.shape[0]
+    n = theta_d.shape[0]
+    for r in prange(runs):
+        out = np.empty((len(CHANNELS), n))
+        j = payload_index[r]
+        _run(
+            plant,
+            model,
+            kind,
+            gain_rows[r],
+            theta_d,
+            omega_d,
+            alpha_d,
+            payload_rows[j],
+            payload_model_rows[j],
+            noise,
+            sensors,
+            delay_steps,
+            dt,
+            x0_rows[j],
+            out,
+        )
+        theta_out[r, :] = out[C_THETA]
+        u_out[r, :] = out[C_U]
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Every signal of one run, sampled at the control ticks (SI; pressures gauge)."""
+
+    t: np.ndarray
+    theta_desired: np.ndarray
+    theta: np.ndarray
+    theta_measured: np.ndarray
+    omega: np.ndarray
+    pressure_gauge: np.ndarray
+    pressure_measured: np.ndarray
+    pressure_desired: np.ndarray
+    u: np.ndarray
+    u_feedforward: np.ndarray
+    u_feedback: np.ndarray
+    payload_kg: np.ndarray
+    trajectory: Trajectory
+    controller: str
+    dt: float
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    t: np.ndarray
+    theta_desired: np.ndarray
+    theta: np.ndarray  # (runs, ticks), true angle
+    u: np.ndarray  # (runs, ticks)
+    payload_kg: np.ndarray  # (runs,) initial payload of each run
+    trajectory: Trajectory
+    dt: float
+
+
+def _noise(seed: int, ticks: int) -> np.ndarray:
+    return np.random.default_rng(seed).standard_normal((ticks, 2))
+
+
+def _sensors(plant: PlantParams) -> np.ndarray:
+    return np.array([np.radians(plant.angle_noise_deg), np.radians(plant.angle_quantum_deg), plant.pressure_noise_pa])
+
+
+def _delay_steps(plant: PlantParams, dt: float) -> int:
+    return round(plant.valve_delay_s / dt)
+
+
+def initial_state(plant: PlantParams, theta: float, payload_kg: float) -> np.ndarray:
+    """At rest at theta, with the pressure that holds the payload there (both force branches blended
+    half and half, as the plant's hysteresis model has them at zero velocity)."""
+    p = plant.pack()
+    pressure = hold_pressure(plant, theta, payload_kg, extending=extension_weight(0.0, p))
+    return np.array([theta, 0.0, pressure + plant.valve.atmosphere_pa])
+
+
+def _schedule(payload: PayloadSchedule | float) -> PayloadSchedule:
+    return payload if isinstance(payload, PayloadSchedule) else PayloadSchedule(float(payload))
+
+
+def simulate(
+    controller: Controller,
+    trajectory: Trajectory,
+    payload: PayloadSchedule | float,
+    *,
+    plant: PlantParams | None = None,
+    dt: float = 1e-3,
+    seed: int = 0,
+    model_payload_kg: float | None = None,
+) -> SimulationResult:
+    """One closed-loop run. The controller's feedforward assumes `model_payload_kg` (default: the
+    initial payload, known a priori as in the paper); later payload changes are disturbances to it."""
+    plant = plant if plant is not None else default_plant()
+    schedule = _schedule(payload)
+    ticks = int(round(trajectory.duration_s / dt))
+    t = np.arange(ticks) * dt
+    theta_d, omega_d, alpha_d = trajectory.sample(t)
+    payload_trace = schedule.sample(t)
+    assumed = schedule.initial_kg if model_payload_kg is None else model_payload_kg
+    out = np.empty((len(CHANNELS), ticks))
+    controller.reset()
+    _run(
+        plant.pack(),
+        controller.model_vector,
+        controller.kind,
+        controller.gain_vector,
+        theta_d,
+        omega_d,
+        alpha_d,
+        payload_trace,
+        np.full(ticks, assumed),
+        _noise(seed, ticks),
+        _sensors(plant),
+        _delay_steps(plant, dt),
+        dt,
+        initial_state(plant, trajectory.start_rad, schedule.initial_kg),
+        out,
+    )
+    signals = {name: out[i] for i, name in enumerate(CHANNELS)}
+    return SimulationResult(t=t, trajectory=trajectory, controller=controller.name, dt=dt, **signals)
+
+
+def simulate_batch(
+    controller: Controller,
+    gain_sets: Sequence[Gains],
+    payloads_kg: list[float] | np.ndarray,
+    trajectory: Trajectory,
+    *,
+    plant: PlantParams | None = None,
+    payload_changes: tuple = (),
+    dt: float = 1e-3,
+    seed: int = 0,
+) -> BatchResult:
+    """Run each gain set at each payload (gain-major: run r = gain r // P at payload r % P), in parallel.
+
+    All runs share one sensor-noise realisation, so differences between them come from the gains and
+    payloads alone (common random numbers).
+    """
+    plant = plant if plant is not None else default_plant()
+    payloads = np.asarray(payloads_kg, dtype=float)
+    ticks = int(round(trajectory.duration_s / dt))
+    t = np.arange(ticks) * dt
+    theta_d, omega_d, alpha_d = trajectory.sample(t)
+    schedules = [PayloadSchedule(float(m), tuple(payload_changes)) for m in payloads]
+    payload_rows = np.stack([s.sample(t) for s in schedules])
+    model_rows = np.repeat(payloads[:, None], ticks, axis=1)
+    x0_rows = np.stack([initial_state(plant, trajectory.start_rad, float(m)) for m in payloads])
+    gain_rows = np.repeat(np.stack([pack(g) for g in gain_sets]), len(payloads), axis=0)
+    payload_index = np.tile(np.arange(len(payloads)), len(gain_sets))
+    runs = gain_rows.shape[0]
+    theta_out = np.empty((runs, ticks))
+    u_out = np.empty((runs, ticks))
+    _run_batch(
+        plant.pack(),
+        controller.model_vector,
+        controller.kind,
+        gain_rows,
+        theta_d,
+        omega_d,
+        alpha_d,
+        payload_rows,
+        model_rows,
+        payload_index,
+        _noise(seed, ticks),
+        _sensors(plant),
+        _delay_steps(plant, dt),
+        dt,
+        x0_rows,
+        theta_out,
+        u_out,
+    )
+    return BatchResult(
+        t=t,
+        theta_desired=theta_d,
+        theta=theta_out,
+        u=u_out,
+        payload_kg=payloads[payload_index],
+        trajectory=trajectory,
+        dt=dt,
+    )

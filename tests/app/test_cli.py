@@ -1,0 +1,141 @@
+import csv
+import json
+import math
+
+import pytest
+
+from app.cli import main
+
+
+def run_cli(capsys, *args):
+    main(list(args))
+    return capsys.readouterr().out
+
+
+def test_statics_json_reproduces_physics_md(capsys):
+    out = json.loads(run_cli(capsys, "statics", "--payload-kg", "45", "--angle-deg", "90", "--json"))
+    assert out["hold_pressure_kpa"] == pytest.approx(663, rel=0.02)
+    assert out["torque_nm"] == pytest.approx(237.9, rel=1e-3)
+    assert out["moment_arm_mm"] == pytest.approx(49.9, abs=0.1)
+    assert out["contraction_pct"] == pytest.approx(15.3, abs=0.1)
+    assert out["max_payload_kg"] == pytest.approx(59.4, rel=0.01)
+
+
+def test_statics_at_zero_angle_is_strict_json(capsys):
+    text = run_cli(capsys, "statics", "--payload-kg", "10", "--angle-deg", "0", "--json")
+    assert json.loads(text)["max_payload_kg"] is None  # unbounded at 0 deg, not "Infinity"
+
+
+def test_simulate_json_has_the_metrics_and_phases(capsys, tmp_path):
+    csv_path = tmp_path / "run.csv"
+    out = json.loads(
+        run_cli(
+            capsys,
+            "simulate",
+            "--controller",
+            "ff+fuzzy",
+            "--payload-kg",
+            "23",
+            "--gain",
+            "k_m=1.0",
+            "--payload-change",
+            "12:30:2",
+            "--out",
+            str(csv_path),
+            "--json",
+        )
+    )
+    for key in ("rms_error_deg", "max_error_deg", "nu", "omega", "lag_s"):
+        assert math.isfinite(out[key])
+    assert set(out["phases"]) == {"rest", "lift", "hold", "return", "final_rest"}
+    assert out["gains"]["k_m"] == 1.0
+    assert 1.0 < out["rms_error_deg"] < 6.0
+    with csv_path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 25_000
+    assert float(rows[13_000]["payload_kg"]) == pytest.approx(23 + 7 * 0.5, abs=0.01)
+
+
+def test_simulate_steps_and_waypoints(capsys):
+    out = json.loads(
+        run_cli(
+            capsys,
+            "simulate",
+            "--controller",
+            "pid",
+            "--payload-kg",
+            "11",
+            "--trajectory",
+            "steps",
+            "--steps",
+            "2:30,6:20",
+            "--duration-s",
+            "10",
+            "--json",
+        )
+    )
+    assert set(out["phases"]) == {"level_0", "level_1", "level_2"}
+    out = json.loads(
+        run_cli(
+            capsys,
+            "simulate",
+            "--controller",
+            "ff+pid",
+            "--payload-kg",
+            "11",
+            "--trajectory",
+            "waypoints",
+            "--waypoints",
+            "0:10,5:50,9:30",
+            "--json",
+        )
+    )
+    assert out["rms_error_deg"] < 10
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["statics", "--payload-kg", "nan", "--angle-deg", "90"], "not finite"),
+        (["statics", "--payload-kg", "60", "--angle-deg", "90"], "--payload-kg"),
+        (["statics", "--payload-kg", "10", "--angle-deg", "120"], "--angle-deg"),
+        (["simulate", "--controller", "pid", "--payload-kg", "23", "--gain", "k_p=inf"], "not finite"),
+        (["simulate", "--controller", "pid", "--payload-kg", "23", "--gain", "k_p=-1"], "k_p"),
+        (["simulate", "--controller", "pid", "--payload-kg", "23", "--gain", "g1=0.4"], "not a gain"),
+        (["simulate", "--controller", "nope", "--payload-kg", "23"], "invalid choice"),
+        (
+            ["simulate", "--controller", "pid", "--payload-kg", "23", "--hold-angle-deg", "130"],
+            "hold_angle_deg",
+        ),
+        (["simulate", "--controller", "pid", "--payload-kg", "23", "--lift-s", "0.5"], "faster than the rig"),
+        (
+            ["simulate", "--controller", "pid", "--payload-kg", "23", "--payload-change", "5:70:1"],
+            "payload_kg",
+        ),
+        (["simulate", "--controller", "pid", "--payload-kg", "23", "--trajectory", "steps"], "--steps"),
+    ],
+)
+def test_bad_arguments_exit_2_with_a_reason(capsys, args, needle):
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    assert exc.value.code == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_reproduce_writes_the_report(capsys, tmp_path):
+    run_cli(capsys, "reproduce", "--out", str(tmp_path), "--quick")
+    report = (tmp_path / "report.md").read_text()
+    assert "| Fig 16 |" in report and "0.663 MPa" in report
+    for name in (
+        "fig05_fuzzy_sweep.png",
+        "fig06_ff_fuzzy.png",
+        "fig07_ff_pid.png",
+        "fig10_pid.png",
+        "fig11_fuzzy.png",
+        "fig14_km_sweep.png",
+        "fig15_all_four.png",
+        "fig16_payload_step.png",
+    ):
+        assert (tmp_path / name).stat().st_size > 10_000
+    data = json.loads((tmp_path / "figures.json").read_text())
+    assert len(data["findings"]) >= 12

@@ -1,0 +1,118 @@
+import math
+
+import numpy as np
+import pytest
+import skfuzzy as fuzz
+from skfuzzy import control as ctrl
+
+from pamcore.controllers import Measurement, Reference, make_controller
+from pamcore.controllers.kernel import (
+    DEFUZZ_MAX_UNION,
+    DEFUZZ_SUM_OF_AREAS,
+    RULES,
+    fuzzy_inference,
+)
+
+NAMES = ("NB", "NM", "NS", "ZO", "PS", "PM", "PB")
+CENTRES = np.linspace(-1.0, 1.0, 7)
+
+
+def test_rule_table_is_table_1_verbatim():
+    # rows: error rate NB..PB; columns: error NB..PB (DESIGN.md §4.6)
+    printed = [
+        "PB PB PM PS ZO ZO NS",
+        "PB PM PM PS ZO NS NM",
+        "PB PM PS ZO NS NM NB",
+        "PB PM PS ZO NS NM NB",
+        "PB PM PS ZO NS NM NB",
+        "PM PS ZO NS NM NM NB",
+        "PS ZO ZO NS NM NB NB",
+    ]
+    assert [[NAMES[v] for v in row] for row in RULES] == [row.split() for row in printed]
+
+
+def test_rule_table_is_antisymmetric():
+    for j in range(7):
+        for i in range(7):
+            assert RULES[6 - j, 6 - i] - 3 == -(RULES[j, i] - 3)
+
+
+def _skfuzzy_system() -> ctrl.ControlSystemSimulation:
+    universe_in = np.linspace(-1.0, 1.0, 601)
+    universe_out = np.linspace(-4.0 / 3.0, 4.0 / 3.0, 801)
+    e = ctrl.Antecedent(universe_in, "e")
+    r = ctrl.Antecedent(universe_in, "r")
+    out = ctrl.Consequent(universe_out, "u", defuzzify_method="centroid")
+    for var, universe in ((e, universe_in), (r, universe_in), (out, universe_out)):
+        for k, name in enumerate(NAMES):
+            c = CENTRES[k]
+            if var is not out and k == 0:
+                var[name] = fuzz.trimf(universe, [-1.0, -1.0, c + 1 / 3])
+            elif var is not out and k == 6:
+                var[name] = fuzz.trimf(universe, [c - 1 / 3, 1.0, 1.0])
+            else:
+                var[name] = fuzz.trimf(universe, [c - 1 / 3, c, c + 1 / 3])
+    rules = [ctrl.Rule(e[NAMES[i]] & r[NAMES[j]], out[NAMES[RULES[j, i]]]) for j in range(7) for i in range(7)]
+    return ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
+
+
+def test_max_union_centroid_matches_scikit_fuzzy_mamdani():
+    sim = _skfuzzy_system()
+    grid = np.linspace(-0.97, 0.97, 15)
+    worst = 0.0
+    for x in grid:
+        for y in grid:
+            sim.input["e"] = x
+            sim.input["r"] = y
+            sim.compute()
+            worst = max(worst, abs(sim.output["u"] - fuzzy_inference(x, y, DEFUZZ_MAX_UNION)))
+    assert worst < 1e-3
+
+
+def _brute_force_sum_of_areas(x: float, y: float) -> float:
+    """Passino & Yurkovich COG: every fired rule contributes its own clipped output triangle."""
+    universe = np.linspace(-4 / 3, 4 / 3, 200_001)
+
+    def mu(v: float, c: float, outer: int) -> float:
+        if outer < 0 and v <= c:
+            return 1.0
+        if outer > 0 and v >= c:
+            return 1.0
+        return max(0.0, 1.0 - abs(v - c) * 3.0)
+
+    num = den = 0.0
+    for i in range(7):
+        for j in range(7):
+            w = min(mu(x, CENTRES[i], i - 3 if i in (0, 6) else 0), mu(y, CENTRES[j], j - 3 if j in (0, 6) else 0))
+            if w <= 0:
+                continue
+            clipped = np.minimum(w, np.maximum(0.0, 1.0 - np.abs(universe - CENTRES[RULES[j, i]]) * 3.0))
+            num += np.trapezoid(clipped * universe, universe)
+            den += np.trapezoid(clipped, universe)
+    return num / den
+
+
+@pytest.mark.parametrize(
+    "x, y", [(0.1, 0.0), (0.37, -0.52), (-0.8, 0.25), (0.95, 0.95), (-0.2, 0.66), (0.5, -1.0), (0.0, 0.0)]
+)
+def test_sum_of_areas_cog_matches_numerical_integration(x, y):
+    assert fuzzy_inference(x, y, DEFUZZ_SUM_OF_AREAS) == pytest.approx(_brute_force_sum_of_areas(x, y), abs=1e-6)
+
+
+def test_inference_is_odd_and_saturates():
+    for x, y in [(0.3, 0.1), (0.8, -0.4), (-0.15, 0.9)]:
+        for method in (DEFUZZ_SUM_OF_AREAS, DEFUZZ_MAX_UNION):
+            assert fuzzy_inference(-x, -y, method) == pytest.approx(-fuzzy_inference(x, y, method), abs=1e-9)
+    assert fuzzy_inference(5.0, 0.0, DEFUZZ_SUM_OF_AREAS) == fuzzy_inference(1.0, 0.0, DEFUZZ_SUM_OF_AREAS)
+    assert fuzzy_inference(1.0, 0.0, DEFUZZ_SUM_OF_AREAS) == pytest.approx(-1.0)
+
+
+def test_positive_error_fills():
+    controller = make_controller("fuzzy", {"output_cutoff_hz": 500.0})
+    meas = Measurement(theta=math.radians(40), pressure_gauge=2e5)
+    for _ in range(50):
+        command = controller.update(0.0, 1e-3, Reference(math.radians(50)), meas)
+    assert command.u > 0.1
+    # e / g1 = 0.1745 / 0.45 -> COG of the table, times h, through the sign convention
+    expected = -0.65 * fuzzy_inference(math.radians(10) / 0.45, 0.0, DEFUZZ_SUM_OF_AREAS)
+    assert command.u == pytest.approx(expected, rel=1e-3)

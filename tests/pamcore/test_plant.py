@@ -1,0 +1,91 @@
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from pamcore import layout as ix
+from pamcore.arm import joint_geometry
+from pamcore.muscle import air_volume
+from pamcore.plant import Plant, PlantState, effective_pressure
+from pamcore.sim import initial_state
+from pamcore.valve import valve_flows
+
+
+def test_equilibrium_state_does_not_move(plant):
+    p = Plant(plant)
+    x0 = initial_state(plant, math.radians(60), 23.0)
+    _, alpha, dp = p.derivative(PlantState(*x0), 0.0, 23.0)
+    assert abs(alpha) < 1e-6
+    assert dp == 0.0
+
+
+def test_closed_valve_conserves_the_polytropic_invariant_while_the_arm_swings(plant):
+    # With the valve closed no air crosses the boundary; eq 3 then reduces to dP/P = -alpha dV/V, so
+    # P V^alpha stays constant (the air mass at the polytropic temperature is conserved).
+    p = Plant(plant)
+    x0 = initial_state(plant, math.radians(40), 11.0)
+    state = PlantState(x0[0], 0.0, x0[2] + 60e3)  # over-pressure: the arm rises and oscillates
+    packed = p.packed
+
+    def invariant(s: PlantState) -> float:
+        return s.pressure_abs * air_volume(joint_geometry(s.theta, packed)[0], packed) ** plant.alpha_volume
+
+    start = invariant(state)
+    angles = []
+    for _ in range(3000):
+        state = p.step(state, 0.0, 11.0, 1e-3)
+        angles.append(state.theta)
+    assert np.ptp(np.degrees(angles)) > 5.0  # it did move
+    assert invariant(state) == pytest.approx(start, rel=1e-8)
+
+
+def test_air_mass_balance_while_venting(model):
+    # With isothermal exponents (alpha = alpha_out = 1) eq 3 is exactly d(PV/RT)/dt = -mdot_out: the air
+    # mass in the muscles must fall by the integrated vent flow, however the arm moves meanwhile.
+    iso = dataclasses.replace(model, alpha_volume=1.0, alpha_out=1.0)
+    p = Plant(iso)
+    packed = p.packed
+    rt = model.valve.gas_constant * model.valve.temperature_k
+    x0 = initial_state(iso, math.radians(50), 11.0)
+    state = PlantState(*x0)
+
+    def mass(s: PlantState) -> float:
+        return s.pressure_abs * air_volume(joint_geometry(s.theta, packed)[0], packed) / rt
+
+    mass0 = mass(state)
+    vented = 0.0
+    dt = 1e-4
+    for _ in range(10000):
+        before = state
+        state = p.step(state, -1.5, 11.0, dt)
+        vented += (
+            0.5
+            * dt
+            * (valve_flows(-1.5, before.pressure_abs, packed)[1] + valve_flows(-1.5, state.pressure_abs, packed)[1])
+        )
+    assert math.degrees(x0[0] - state.theta) > 10.0  # the arm came down meanwhile
+    assert mass0 - mass(state) == pytest.approx(vented, rel=1e-5)
+
+
+def test_low_pressure_deficit_is_continuous_and_ends_near_57_kpa(plant):
+    p = plant.pack()
+    threshold = plant.low_pressure_threshold_pa
+    assert effective_pressure(threshold - 1e-3, p) == pytest.approx(threshold, abs=1e-2)
+    assert effective_pressure(threshold + 1.0, p) == threshold + 1.0
+    pressures = np.linspace(0, 100e3, 10001)
+    zero = pressures[np.argmin([abs(effective_pressure(x, p)) for x in pressures])]
+    assert zero == pytest.approx(57e3, abs=1.5e3)
+
+
+def test_model_has_no_deficit_and_the_plant_is_weaker(model, plant):
+    assert effective_pressure(50e3, model.pack()) == 50e3
+    assert plant.pack()[ix.FORCE_SCALE] == 0.95
+    assert plant.pack()[ix.I_Z] == pytest.approx(model.pack()[ix.I_Z] * 1.05)
+    assert plant.pack()[ix.VISCOUS_B] == pytest.approx(22.0)
+
+
+def test_leak_fraction_bleeds_a_closed_valve(model):
+    leaky = dataclasses.replace(model, valve=dataclasses.replace(model.valve, leak_fraction=0.005))
+    inflow, outflow = valve_flows(0.0, 3e5, leaky.pack())
+    assert inflow > 0 and outflow > 0

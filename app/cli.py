@@ -191,6 +191,53 @@ def cmd_bench(args: argparse.Namespace) -> None:
     _print(run_benchmarks(batch_runs=args.batch_runs), args.json)
 
 
+def cmd_serve(args: argparse.Namespace) -> None:
+    from app.server import serve
+    from app.settings import Settings
+
+    overrides = {
+        k: v
+        for k, v in {
+            "host": args.host,
+            "port": args.port,
+            "database_url": args.database_url,
+            "viser_port": args.viser_port,
+            "driver": args.driver,
+        }.items()
+        if v is not None
+    }
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:
+        raise UsageError(_validation_text(exc)) from None
+    serve(settings)
+
+
+def cmd_user_add(args: argparse.Namespace) -> None:
+    import getpass
+    import os
+
+    from app.db.engine import make_engine, migrate, session_factory
+    from app.services.errors import Conflict
+    from app.services.users import UserService
+    from app.settings import Settings
+
+    url = args.database_url or Settings().database_url
+    password = os.environ.get("PAMLAB_NEW_USER_PASSWORD") if args.password_stdin is False else sys.stdin.readline()
+    if password is None:
+        password = getpass.getpass(f"password for {args.name}: ")
+    password = password.strip()
+    if len(password) < 8:
+        raise UsageError("password: needs at least 8 characters")
+    migrate(url)
+    users = UserService(session_factory(make_engine(url)))
+    try:
+        users.add(args.name, password, args.role)
+    except Conflict as exc:
+        raise UsageError(str(exc)) from None
+    print(f"user {args.name} added with role {args.role}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pamlab", description="PAM heavy-lift arm: control, simulation, tuning")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -230,6 +277,23 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", required=True, help="folder for report.md, figures and figures.json")
     rp.add_argument("--quick", action="store_true", help="coarser sweeps (for tests)")
     rp.set_defaults(handler=cmd_reproduce)
+
+    sv = sub.add_parser("serve", help="the service: web process, control process, database")
+    sv.add_argument("--host")
+    sv.add_argument("--port", type=int)
+    sv.add_argument("--database-url", help="any SQLAlchemy URL (default sqlite:///pamlab.db)")
+    sv.add_argument("--viser-port", type=int)
+    sv.add_argument("--driver", choices=("sim",))
+    sv.set_defaults(handler=cmd_serve)
+
+    us = sub.add_parser("user", help="manage users")
+    us_sub = us.add_subparsers(dest="user_command", required=True)
+    ua = us_sub.add_parser("add", help="add a user (password from the prompt, stdin or PAMLAB_NEW_USER_PASSWORD)")
+    ua.add_argument("name")
+    ua.add_argument("--role", choices=("viewer", "operator", "admin"), required=True)
+    ua.add_argument("--database-url")
+    ua.add_argument("--password-stdin", action="store_true")
+    ua.set_defaults(handler=cmd_user_add)
 
     bn = sub.add_parser("bench", help="simulation speed, side by side with solve_ivp")
     bn.add_argument("--batch-runs", type=int, default=400)

@@ -10,6 +10,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy.signal import butter, filtfilt
 
 from pamcore.trajectory import Phase
 
@@ -81,7 +82,13 @@ def lag(t: np.ndarray, theta_d: np.ndarray, theta: np.ndarray, start_s: float, e
 
 
 def _scores(
-    t: np.ndarray, theta_d: np.ndarray, theta: np.ndarray, lag_s: float, ref_low: float, ref_high: float
+    t: np.ndarray,
+    theta_d: np.ndarray,
+    theta: np.ndarray,
+    theta_for_curvature: np.ndarray,
+    lag_s: float,
+    ref_low: float,
+    ref_high: float,
 ) -> Scores:
     error_deg = np.degrees(theta_d - theta)
     outside = np.nonzero(np.abs(error_deg) > SETTLING_BAND_DEG)[0]
@@ -95,7 +102,7 @@ def _scores(
     window = max(1, int(round(STEADY_WINDOW_S / dt)))
     return Scores(
         nu=tracking_error_integral(t, theta_d, theta),
-        omega=total_curvature(t, theta),
+        omega=total_curvature(t, theta_for_curvature),
         rms_error_deg=float(np.sqrt(np.mean(error_deg**2))),
         max_error_deg=float(np.max(np.abs(error_deg))),
         lag_s=lag_s,
@@ -106,12 +113,38 @@ def _scores(
     )
 
 
-def score(t: np.ndarray, theta_d: np.ndarray, theta: np.ndarray, phases: tuple[Phase, ...] = ()) -> RunMetrics:
+def smooth(theta: np.ndarray, dt: float, cutoff_hz: float) -> np.ndarray:
+    """Zero-phase low-pass (2nd-order Butterworth, forward and back) of a measured angle.
+
+    The curvature needs theta''; on a quantised, noisy sensor angle that is noise, so a measured run is
+    smoothed first (a simulated run is scored on the true angle and needs none).
+    """
+    if theta.size < 16:
+        return theta
+    b, a = butter(2, cutoff_hz, fs=1.0 / dt)
+    return filtfilt(b, a, theta)
+
+
+def score(
+    t: np.ndarray,
+    theta_d: np.ndarray,
+    theta: np.ndarray,
+    phases: tuple[Phase, ...] = (),
+    curvature_cutoff_hz: float | None = None,
+) -> RunMetrics:
     """Scores of one run over its whole length and over each phase.
 
     The overall lag is the lift phase's where there is one (over a whole run the slow return would
-    dominate), else the whole run's.
+    dominate), else the whole run's. With curvature_cutoff_hz, omega is computed on the smoothed angle.
     """
+    if curvature_cutoff_hz is not None:
+        return _score(t, theta_d, theta, smooth(theta, float(t[1] - t[0]), curvature_cutoff_hz), phases)
+    return _score(t, theta_d, theta, theta, phases)
+
+
+def _score(
+    t: np.ndarray, theta_d: np.ndarray, theta: np.ndarray, theta_for_curvature: np.ndarray, phases: tuple[Phase, ...]
+) -> RunMetrics:
     ref_low, ref_high = float(np.min(theta_d)), float(np.max(theta_d))
     dt = float(t[1] - t[0])
     per_phase: dict[str, Scores] = {}
@@ -120,9 +153,11 @@ def score(t: np.ndarray, theta_d: np.ndarray, theta: np.ndarray, phases: tuple[P
         if i1 - i0 < 3:
             continue
         ph_lag = lag(t, theta_d, theta, ph.start_s, ph.end_s)
-        per_phase[ph.name] = _scores(t[i0:i1], theta_d[i0:i1], theta[i0:i1], ph_lag, ref_low, ref_high)
+        per_phase[ph.name] = _scores(
+            t[i0:i1], theta_d[i0:i1], theta[i0:i1], theta_for_curvature[i0:i1], ph_lag, ref_low, ref_high
+        )
     overall_lag = per_phase["lift"].lag_s if "lift" in per_phase else lag(t, theta_d, theta, 0.0, float(t[-1]))
-    return RunMetrics(_scores(t, theta_d, theta, overall_lag, ref_low, ref_high), per_phase)
+    return RunMetrics(_scores(t, theta_d, theta, theta_for_curvature, overall_lag, ref_low, ref_high), per_phase)
 
 
 def combined_score(nu: np.ndarray, omega: np.ndarray, w_nu: float = W_NU, w_omega: float = W_OMEGA) -> np.ndarray:

@@ -50,7 +50,7 @@ CHANNELS = (
 
 
 @njit(cache=True)
-def _sense_angle(theta: float, noise: float, sigma: float, quantum: float) -> float:
+def sense_angle(theta: float, noise: float, sigma: float, quantum: float) -> float:
     value = theta + sigma * noise
     if quantum > 0.0:
         value = np.round(value / quantum) * quantum
@@ -83,7 +83,7 @@ def _run(
     theta, omega, pressure = x0[0], x0[1], x0[2]
     p_atm = plant[ix.P_ATM]
     for i in range(n):
-        theta_m = _sense_angle(theta, noise[i, 0], sensors[0], sensors[1])
+        theta_m = sense_angle(theta, noise[i, 0], sensors[0], sensors[1])
         p_m = pressure - p_atm + sensors[2] * noise[i, 1]
         u = k.update(
             kind,

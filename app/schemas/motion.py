@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, model_validator
 
 from pamcore import trajectory as tr
 
@@ -115,3 +115,11 @@ class PayloadChangeSpec(_Spec):
 
 def payload_schedule(initial_kg: float, changes: list[PayloadChangeSpec]) -> tr.PayloadSchedule:
     return tr.PayloadSchedule(initial_kg, tuple(tr.PayloadChange(c.time_s, c.payload_kg, c.ramp_s) for c in changes))
+
+
+_TRAJECTORY = TypeAdapter(TrajectorySpec)
+
+
+def trajectory_from_record(record: dict[str, Any]) -> tr.Trajectory:
+    """A stored trajectory spec (its model_dump) back to the pamcore trajectory."""
+    return _TRAJECTORY.validate_python(record).to_pamcore()

@@ -1,0 +1,1 @@
+"""HTTP routes: schema in, service call, schema out."""

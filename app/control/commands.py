@@ -1,0 +1,100 @@
+"""Messages between the web process and the control process (pickled through multiprocessing queues)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from pamcore.trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class StartRun:
+    run_id: int
+    trajectory: Trajectory
+    controller: str
+    gains: dict[str, float]
+    payload_kg: float
+    actor: str
+
+
+@dataclass(frozen=True)
+class StopRun:
+    actor: str
+    reason: str = "operator stop"
+
+
+@dataclass(frozen=True)
+class SetController:
+    controller: str
+    gains: dict[str, float]
+    actor: str
+
+
+@dataclass(frozen=True)
+class SetGains:
+    changes: dict[str, float]
+    actor: str
+
+
+@dataclass(frozen=True)
+class EStop:
+    actor: str
+
+
+@dataclass(frozen=True)
+class Reset:
+    actor: str
+
+
+@dataclass(frozen=True)
+class Lower:
+    target_rad: float
+    rate_rad_s: float
+    actor: str
+
+
+@dataclass(frozen=True)
+class SimPayload:
+    payload_kg: float
+    ramp_s: float
+    actor: str
+
+
+@dataclass(frozen=True)
+class Shutdown:
+    actor: str = "system"
+
+
+Command = StartRun | StopRun | SetController | SetGains | EStop | Reset | Lower | SimPayload | Shutdown
+
+
+@dataclass(frozen=True)
+class Envelope:
+    id: int
+    command: Command
+
+
+@dataclass(frozen=True)
+class Ack:
+    """The control process's answer to one command, sent at the tick it took effect (or was refused)."""
+
+    id: int
+    ok: bool
+    seq: int  # control-process sequence number of the last applied command
+    tick: int
+    error: str | None = None
+    code: str | None = None  # "state": not allowed in this state; "invalid": the values were refused
+    applied: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened in the loop, for the run record and the panel."""
+
+    kind: str
+    tick: int
+    wall: float
+    actor: str
+    run_id: int | None = None
+    data: dict[str, Any] = field(default_factory=dict)

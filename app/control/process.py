@@ -1,0 +1,141 @@
+"""The control process: a fixed-rate loop around ControlLoop, started with multiprocessing's spawn.
+
+Timing: the loop sleeps to each deadline (with the kernel's timer slack cut to 1 us where allowed) and
+measures every tick: period error (start minus deadline), execution time, overruns. If it falls a whole
+period behind it does not try to catch up; it skips to the next deadline and counts an overrun.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import queue
+import sys
+import time
+from dataclasses import dataclass
+from multiprocessing.queues import Queue
+from typing import Any
+
+from app.control import commands as c
+from app.control.drivers import make_driver
+from app.control.loop import ControlLoop
+from app.control.ring import Heartbeat, TelemetryRing
+from app.control.supervisor import Limits, State
+
+PR_SET_TIMERSLACK = 29
+MAX_COMMANDS_PER_TICK = 16
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    rate_hz: float = 1000.0
+    driver: str = "sim"
+    seed: int = 0
+    rest_angle_deg: float = 10.0
+    orphan_grace_s: float = 5.0  # after the web process is gone: hold this long, then exit
+    realtime: bool = False  # ask for SCHED_FIFO (needs the privilege)
+    limits: Limits = Limits()
+
+
+def _tune_scheduling(realtime: bool) -> dict[str, Any]:
+    notes: dict[str, Any] = {}
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        notes["timer_slack_ns"] = 1000 if libc.prctl(PR_SET_TIMERSLACK, 1000, 0, 0, 0) == 0 else None
+    except OSError:
+        notes["timer_slack_ns"] = None
+    if realtime:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+            notes["scheduler"] = "SCHED_FIFO 50"
+        except (PermissionError, OSError) as exc:
+            notes["scheduler"] = f"default ({exc})"
+    return notes
+
+
+def _warm_up(period: float, config: LoopConfig) -> None:
+    """Load every compiled kernel once (seconds on a cold cache) before the first real tick."""
+    from pamcore.controllers import CONTROLLERS, Measurement, Reference, make_controller
+
+    rig = make_driver(config.driver, dt=period, rest_angle_rad=math.radians(config.rest_angle_deg), seed=1)
+    for name in CONTROLLERS:
+        controller = make_controller(name)
+        controller.align(0.0, Reference(0.3), Measurement(0.3, 1e5, 10.0))
+        command = controller.update(0.0, period, Reference(0.3, 0.1), Measurement(0.3, 1e5, 10.0))
+        rig.write(command.u)
+        rig.read()
+
+
+def run(config: LoopConfig, commands: Queue, out: Queue, ring_name: str, heartbeat_name: str, parent_pid: int) -> None:
+    """Entry point of the spawned process."""
+    notes = _tune_scheduling(config.realtime)
+    ring = TelemetryRing(ring_name)
+    heartbeat = Heartbeat(heartbeat_name)
+    period = 1.0 / config.rate_hz
+    driver = make_driver(config.driver, dt=period, rest_angle_rad=math.radians(config.rest_angle_deg), seed=config.seed)
+    loop = ControlLoop(driver, period, out.put_nowait, config.limits)
+    _warm_up(period, config)
+    out.put_nowait(
+        c.Event(
+            "ready",
+            0,
+            time.time(),
+            "control",
+            None,
+            {
+                "pid": os.getpid(),
+                **notes,
+                "driver": driver.info(),
+                "controller": loop.controller.name,
+                "gains": loop.controller.describe_gains(),
+            },
+        )
+    )
+    start = time.monotonic()
+    deadline = start
+    exec_time = 0.0
+    orphaned_at: float | None = None
+    try:
+        while not loop.shutdown:
+            now = time.monotonic()
+            period_error = now - deadline
+            overran = period_error > period
+            if overran:
+                deadline = now  # fell a period behind: start again from here, do not burst
+            pending = []
+            for _ in range(MAX_COMMANDS_PER_TICK):
+                try:
+                    pending.append(commands.get_nowait())
+                except queue.Empty:
+                    break
+            begin = time.monotonic()
+            # the parent's death shows at once (re-parenting); the heartbeat catches a web process that hangs
+            web_alive = os.getppid() == parent_pid
+            row = loop.tick(
+                t=now - start,
+                wall=time.time(),
+                heartbeat_age_s=begin - heartbeat.last(),
+                period_error=period_error,
+                exec_time=exec_time,
+                overran=overran,
+                commands=pending,
+                web_alive=web_alive,
+            )
+            ring.write(row)
+            exec_time = time.monotonic() - begin
+            if not web_alive:
+                orphaned_at = orphaned_at or now
+                if now - orphaned_at > config.orphan_grace_s and loop.supervisor.state != State.RUNNING:
+                    break
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+    finally:
+        driver.close()
+        out.put_nowait(c.Event("exited", loop.tick_count, time.time(), "control", None, {}))
+        out.cancel_join_thread()  # a dead reader must not keep this process from exiting
+        ring.close(unlink=True)
+        heartbeat.close(unlink=True)
+        sys.stdout.flush()

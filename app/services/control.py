@@ -1,0 +1,191 @@
+"""Operator commands to the control process: each one audited, acknowledged, or refused with a reason."""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.auth import Principal
+from app.control import commands as c
+from app.control.client import ControlClient
+from app.control.ring import INDEX
+from app.control.supervisor import State
+from app.db import models as m
+from app.services.errors import Conflict, Invalid
+from app.services.telemetry import TelemetryPump
+from pamcore.controllers.gains import with_changes
+from pamcore.controllers.registry import controller_class, gains_schema
+from pamcore.params import ParameterError
+
+
+def check_gains(controller: str, gains: dict[str, float], field_prefix: str = "gains") -> None:
+    """Refuse unknown or out-of-bounds gains before anything reaches the control process."""
+    try:
+        cls = controller_class(controller)
+    except KeyError as exc:
+        raise Invalid("controller", str(exc)) from None
+    try:
+        with_changes(cls.gains_type(), gains)
+    except ParameterError as exc:
+        raise Invalid(f"{field_prefix}.{exc.field}", exc.reason) from None
+
+
+@dataclass
+class ControllerView:
+    """The controller the control process last reported as applied."""
+
+    name: str = ""
+    gains: dict[str, float] = field(default_factory=dict)
+    seq: int = 0
+
+
+class ControlService:
+    def __init__(
+        self, client: ControlClient, pump: TelemetryPump, sessions: sessionmaker[Session], rest_angle_deg: float
+    ) -> None:
+        self.client = client
+        self.pump = pump
+        self.sessions = sessions
+        self.rest_angle_deg = rest_angle_deg
+        self.controller = ControllerView()
+        self.state_reason = ""
+        self._lock = threading.Lock()
+
+    def on_message(self, message: c.Ack | c.Event) -> None:
+        with self._lock:
+            if isinstance(message, c.Ack):
+                self.controller.seq = max(self.controller.seq, message.seq)
+                applied = message.applied
+            elif message.kind == "state":
+                self.state_reason = str(message.data.get("reason", ""))
+                return
+            elif message.kind in ("ready", "run_started"):
+                applied = {"controller": message.data.get("controller"), "gains": message.data.get("gains")}
+            else:
+                return
+            if applied.get("controller"):
+                self.controller.name = applied["controller"]
+                self.controller.gains = dict(applied["gains"])
+
+    # -- commands -------------------------------------------------------------------------------------
+    def command(self, user: Principal, action: str, request: dict[str, Any], command: c.Command) -> c.Ack:
+        """Send one command; audit it with its outcome; a refusal in this state is a Conflict."""
+        try:
+            ack = self.client.send(command)
+        except Exception as exc:
+            self._audit(user, action, request, "error", str(exc))
+            raise
+        if ack.ok:
+            self._audit(user, action, request, "applied", f"seq {ack.seq} at tick {ack.tick}")
+            return ack
+        self._audit(user, action, request, "refused", ack.error)
+        if ack.code == "invalid":
+            raise Invalid("gains", ack.error or "refused")
+        raise Conflict(ack.error or "refused in this state")
+
+    def audit_invalid(self, user: Principal, action: str, request: dict[str, Any], error: Invalid) -> None:
+        self._audit(user, action, request, "invalid", str(error))
+
+    def _audit(self, user: Principal, action: str, request: dict[str, Any], outcome: str, detail: str | None) -> None:
+        with self.sessions.begin() as session:
+            session.add(
+                m.AuditEntry(actor=user.username, action=action, request=request, outcome=outcome, detail=detail)
+            )
+
+    def set_controller(self, user: Principal, controller: str, gains: dict[str, float]) -> c.Ack:
+        request = {"controller": controller, "gains": gains}
+        self._checked(user, "set_controller", request, lambda: check_gains(controller, gains))
+        return self.command(user, "set_controller", request, c.SetController(controller, gains, user.username))
+
+    def patch_gains(self, user: Principal, gains: dict[str, float]) -> c.Ack:
+        request = {"gains": gains}
+        self._checked(user, "set_gains", request, lambda: self._check_active_gains(gains))
+        return self.command(user, "set_gains", request, c.SetGains(gains, user.username))
+
+    def _check_active_gains(self, gains: dict[str, float]) -> None:
+        with self._lock:
+            name, current = self.controller.name, dict(self.controller.gains)
+        check_gains(name, {**current, **gains})
+        unknown = set(gains) - set(current)
+        if unknown:
+            raise Invalid(f"gains.{sorted(unknown)[0]}", f"not a gain of {name}")
+
+    def _checked(self, user: Principal, action: str, request: dict[str, Any], check: Any) -> None:
+        try:
+            check()
+        except Invalid as exc:
+            self.audit_invalid(user, action, request, exc)
+            raise
+
+    def estop(self, user: Principal) -> c.Ack:
+        return self.command(user, "estop", {}, c.EStop(user.username))
+
+    def reset(self, user: Principal) -> c.Ack:
+        return self.command(user, "reset", {}, c.Reset(user.username))
+
+    def lower(self, user: Principal, target_deg: float | None, rate_deg_s: float) -> c.Ack:
+        target = self.rest_angle_deg if target_deg is None else target_deg
+        request = {"target_angle_deg": target, "rate_deg_s": rate_deg_s}
+        return self.command(
+            user, "lower", request, c.Lower(math.radians(target), math.radians(rate_deg_s), user.username)
+        )
+
+    def sim_payload(self, user: Principal, payload_kg: float, ramp_s: float) -> c.Ack:
+        request = {"payload_kg": payload_kg, "ramp_s": ramp_s}
+        return self.command(user, "sim_payload", request, c.SimPayload(payload_kg, ramp_s, user.username))
+
+    def stop_run(self, user: Principal, run_id: int) -> c.Ack:
+        if self.current_run() != run_id:
+            raise Conflict(f"run {run_id} is not the run in progress")
+        return self.command(user, "stop_run", {"run_id": run_id}, c.StopRun(user.username))
+
+    # -- status ---------------------------------------------------------------------------------------
+    def state(self) -> State:
+        row = self.pump.latest
+        return State(int(row[INDEX["state"]])) if row is not None else State.IDLE
+
+    def current_run(self) -> int | None:
+        row = self.pump.latest
+        if row is None or row[INDEX["run_id"]] <= 0:
+            return None
+        return int(row[INDEX["run_id"]])
+
+    def status(self) -> dict[str, Any]:
+        row = self.pump.latest
+        with self._lock:
+            view = ControllerView(self.controller.name, dict(self.controller.gains), self.controller.seq)
+
+        def value(name: str, scale: float = 1.0) -> float | None:
+            if row is None or not math.isfinite(row[INDEX[name]]):
+                return None
+            return float(row[INDEX[name]]) * scale
+
+        return {
+            "state": self.state().name,
+            "reason": self.state_reason,
+            "controller": view.name,
+            "gains": view.gains,
+            "seq": int(row[INDEX["seq"]]) if row is not None else view.seq,
+            "loop_health": self.pump.health(),
+            "driver": self.client.ready_info.get("driver", {}),
+            "control_alive": self.client.alive,
+            "current_run": self.current_run(),
+            "angle_deg": value("theta", 180.0 / math.pi),
+            "pressure_kpa": value("pressure", 1e-3),
+            "payload_kg": value("payload_kg"),
+            "telemetry_ring": self.client.ring.name,
+        }
+
+    @staticmethod
+    def controllers() -> list[dict[str, Any]]:
+        out = []
+        for name, gains in gains_schema().items():
+            for info in gains.values():
+                if info["default"] == math.inf:
+                    info["default"] = None
+            out.append({"name": name, "gains": gains})
+        return out

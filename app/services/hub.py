@@ -1,0 +1,145 @@
+"""WebSocket fan-out: each client gets the telemetry decimated to its own rate through a bounded queue.
+
+The pump thread only hands rows over; a client that reads slowly has its oldest messages dropped, so
+it never delays the other clients, the recorder or the loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from app.control import commands as c
+from app.control.ring import INDEX
+from app.control.supervisor import State
+
+QUEUE_MESSAGES = 64
+DEG = 180.0 / math.pi
+SAMPLE_FIELDS = (
+    ("t", "t", 1.0),
+    ("wall", "wall", 1.0),
+    ("tick", "tick", 1.0),
+    ("run_id", "run_id", 1.0),
+    ("seq", "seq", 1.0),
+    ("angle_deg", "theta", DEG),
+    ("angle_desired_deg", "theta_d", DEG),
+    ("pressure_kpa", "pressure", 1e-3),
+    ("pressure_desired_kpa", "pressure_d", 1e-3),
+    ("u_v", "u", 1.0),
+    ("u_ff_v", "u_ff", 1.0),
+    ("u_fb_v", "u_fb", 1.0),
+    ("p_v", "p_term", 1.0),
+    ("i_v", "i_term", 1.0),
+    ("d_v", "d_term", 1.0),
+    ("payload_kg", "payload_kg", 1.0),
+    ("period_error_ms", "period_error", 1e3),
+    ("exec_time_ms", "exec_time", 1e3),
+)
+STATE_NAMES = {int(s): s.name for s in State}
+
+
+def sample_json(row: np.ndarray) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, source, scale in SAMPLE_FIELDS:
+        value = float(row[INDEX[source]])
+        out[name] = value * scale if math.isfinite(value) else None
+    out["state"] = STATE_NAMES.get(int(row[INDEX["state"]]), "UNKNOWN")
+    out["tick"] = int(row[INDEX["tick"]])
+    out["error_deg"] = (
+        out["angle_desired_deg"] - out["angle_deg"]
+        if out["angle_desired_deg"] is not None and out["angle_deg"] is not None
+        else None
+    )
+    return out
+
+
+@dataclass(eq=False)
+class Subscriber:
+    rate_hz: float
+    queue: asyncio.Queue[str] = field(default_factory=lambda: asyncio.Queue(QUEUE_MESSAGES))
+    next_t: float = -math.inf
+    dropped: int = 0
+    sent: int = 0
+
+
+class TelemetryHub:
+    def __init__(self, loop: asyncio.AbstractEventLoop, health: Any) -> None:
+        self._loop = loop
+        self._subscribers: set[Subscriber] = set()
+        self._health = health
+        self._next_health = 0.0
+
+    def subscribe(self, rate_hz: float) -> Subscriber:
+        sub = Subscriber(rate_hz)
+        self._subscribers.add(sub)
+        return sub
+
+    def unsubscribe(self, sub: Subscriber) -> None:
+        self._subscribers.discard(sub)
+
+    @property
+    def count(self) -> int:
+        return len(self._subscribers)
+
+    # pump thread
+    def on_rows(self, rows: np.ndarray) -> None:
+        if not self._subscribers:
+            return
+        t = rows[:, INDEX["t"]]
+        for sub in list(self._subscribers):
+            picked = []
+            for i in range(len(rows)):
+                if t[i] >= sub.next_t:
+                    picked.append(sample_json(rows[i]))
+                    sub.next_t = max(sub.next_t + 1.0 / sub.rate_hz, t[i])
+            if picked:
+                self._post(sub, json.dumps({"type": "telemetry", "samples": picked}))
+        if t[-1] >= self._next_health:
+            self._next_health = t[-1] + 1.0
+            self.broadcast({"type": "health", "loop": self._health()})
+
+    # ack thread
+    def on_message(self, message: c.Ack | c.Event) -> None:
+        if isinstance(message, c.Ack):
+            self.broadcast(
+                {
+                    "type": "ack",
+                    "ok": message.ok,
+                    "seq": message.seq,
+                    "tick": message.tick,
+                    "error": message.error,
+                    "applied": message.applied,
+                }
+            )
+        else:
+            self.broadcast(
+                {
+                    "type": "event",
+                    "kind": message.kind,
+                    "tick": message.tick,
+                    "actor": message.actor,
+                    "run_id": message.run_id,
+                    "data": message.data,
+                    "wall": message.wall,
+                }
+            )
+
+    def broadcast(self, payload: dict[str, Any]) -> None:
+        text = json.dumps(payload, default=str)
+        for sub in list(self._subscribers):
+            self._post(sub, text)
+
+    def _post(self, sub: Subscriber, text: str) -> None:
+        self._loop.call_soon_threadsafe(self._deliver, sub, text)
+
+    @staticmethod
+    def _deliver(sub: Subscriber, text: str) -> None:
+        if sub.queue.full():
+            sub.queue.get_nowait()
+            sub.dropped += 1
+        sub.queue.put_nowait(text)

@@ -1,0 +1,220 @@
+"""The recorder: every sample of every run, and every event, into the database.
+
+It runs on its own thread so database latency never reaches the telemetry pump. Samples are flushed in
+compressed chunks every `flush_s`; a run is finalised (metrics, status) once the samples up to its last
+tick have arrived.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+import zlib
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.control import commands as c
+from app.control.ring import INDEX
+from app.db import models as m
+from app.schemas.motion import trajectory_from_record
+from pamcore.metrics import score
+
+log = logging.getLogger("pamlab.recorder")
+
+RECORDED = (
+    "tick",
+    "t",
+    "wall",
+    "state",
+    "seq",
+    "theta_d",
+    "omega_d",
+    "theta",
+    "pressure",
+    "pressure_d",
+    "u",
+    "u_ff",
+    "u_fb",
+    "p_term",
+    "i_term",
+    "d_term",
+    "payload_kg",
+    "period_error",
+    "exec_time",
+)
+_COLUMNS = [INDEX[name] for name in RECORDED]
+CURVATURE_CUTOFF_HZ = 5.0
+RECORDED_EVENTS = (
+    "run_started",
+    "run_completed",
+    "run_ended",
+    "gain_change",
+    "controller_switched",
+    "payload_change",
+    "state",
+    "ready",
+    "exited",
+)
+
+
+def encode(rows: np.ndarray) -> bytes:
+    return zlib.compress(np.ascontiguousarray(rows[:, _COLUMNS], dtype="<f8").tobytes(), 1)
+
+
+def decode(chunk: m.TelemetryChunk) -> np.ndarray:
+    names = chunk.columns.split(",")
+    return np.frombuffer(zlib.decompress(chunk.data), dtype="<f8").reshape(chunk.count, len(names))
+
+
+def load_samples(session: Session, run_id: int) -> np.ndarray:
+    """All stored samples of a run, (n, len(RECORDED)), in tick order."""
+    chunks = session.scalars(
+        select(m.TelemetryChunk).where(m.TelemetryChunk.run_id == run_id).order_by(m.TelemetryChunk.first_tick)
+    ).all()
+    if not chunks:
+        return np.empty((0, len(RECORDED)))
+    return np.concatenate([decode(ch) for ch in chunks])
+
+
+def run_metrics(run: m.Run, samples: np.ndarray, dt: float) -> dict[str, Any] | None:
+    """The paper's scores of a recorded run, on the measured angle (omega on its 5-Hz low-pass)."""
+    if len(samples) < 16 or run.start_tick is None:
+        return None
+    col = {name: i for i, name in enumerate(RECORDED)}
+    t = (samples[:, col["tick"]] - run.start_tick) * dt
+    theta_d, theta = samples[:, col["theta_d"]], samples[:, col["theta"]]
+    ok = np.isfinite(theta_d) & np.isfinite(theta)
+    if ok.sum() < 16:
+        return None
+    phases = trajectory_from_record(run.trajectory).phases
+    metrics = score(t[ok], theta_d[ok], theta[ok], phases, curvature_cutoff_hz=CURVATURE_CUTOFF_HZ)
+    return metrics.as_dict()
+
+
+class Recorder:
+    def __init__(self, sessions: sessionmaker[Session], dt: float, flush_s: float) -> None:
+        self._sessions = sessions
+        self._dt = dt
+        self._flush_s = flush_s
+        self._inbox: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self._buffers: dict[int, list[np.ndarray]] = {}
+        self._finishing: dict[int, tuple[int, str, str | None]] = {}
+        self._last_tick = -1
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="pamlab-recorder", daemon=True)
+        self.idle = threading.Event()
+
+    # called from the pump and the ack reader: never block them
+    def on_rows(self, rows: np.ndarray) -> None:
+        self._inbox.put(("rows", rows))
+
+    def on_message(self, message: c.Event | c.Ack) -> None:
+        if isinstance(message, c.Event) and message.kind in RECORDED_EVENTS:
+            self._inbox.put(("event", message))
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(10.0)
+
+    def _run(self) -> None:
+        next_flush = time.monotonic() + self._flush_s
+        while True:
+            stopping = self._stop.is_set()
+            try:
+                kind, item = self._inbox.get(timeout=0.05)
+                self.idle.clear()
+                self._handle(kind, item)
+            except queue.Empty:
+                self.idle.set()
+                if stopping:
+                    break
+            except Exception:  # a recorder that dies loses data: log and keep going
+                log.exception("recorder failed on a message")
+            if time.monotonic() >= next_flush or stopping:
+                self._flush_and_finish()
+                next_flush = time.monotonic() + self._flush_s
+        self._flush_and_finish()
+
+    def _handle(self, kind: str, item: Any) -> None:
+        if kind == "rows":
+            rows: np.ndarray = item
+            self._last_tick = int(rows[-1, INDEX["tick"]])
+            run_ids = rows[:, INDEX["run_id"]]
+            for run_id in np.unique(run_ids[run_ids > 0]):
+                self._buffers.setdefault(int(run_id), []).append(rows[run_ids == run_id])
+            if self._finishing:
+                self._flush_and_finish()
+            return
+        event: c.Event = item
+        with self._sessions.begin() as session:
+            if event.run_id is not None and session.get(m.Run, event.run_id) is None:
+                log.warning("event %s for unknown run %s", event.kind, event.run_id)
+                run_id = None
+            else:
+                run_id = event.run_id
+            session.add(
+                m.Event(
+                    run_id=run_id,
+                    at=datetime.fromtimestamp(event.wall, UTC),
+                    tick=event.tick,
+                    kind=event.kind,
+                    actor=event.actor,
+                    data=event.data,
+                )
+            )
+            if event.kind == "run_started" and run_id is not None:
+                run = session.get(m.Run, run_id)
+                assert run is not None
+                run.status = "running"
+                run.gains = event.data.get("gains", run.gains)
+                run.started_at = datetime.fromtimestamp(event.wall, UTC)
+                run.start_tick = event.tick
+        if event.run_id is not None and event.kind == "run_completed":
+            self._finishing[event.run_id] = (event.tick, "completed", None)
+        elif event.run_id is not None and event.kind == "run_ended":
+            self._finishing[event.run_id] = (event.tick - 1, event.data["status"], event.data.get("reason"))
+
+    def _flush_and_finish(self) -> None:
+        if self._buffers:
+            with self._sessions.begin() as session:
+                for run_id, parts in self._buffers.items():
+                    rows = np.concatenate(parts)
+                    session.add(
+                        m.TelemetryChunk(
+                            run_id=run_id,
+                            first_tick=int(rows[0, INDEX["tick"]]),
+                            count=len(rows),
+                            columns=",".join(RECORDED),
+                            data=encode(rows),
+                        )
+                    )
+            self._buffers.clear()
+        for run_id, (last_tick, status, reason) in list(self._finishing.items()):
+            if self._last_tick >= last_tick:
+                del self._finishing[run_id]
+                self.finalise(run_id, status, reason, last_tick)
+
+    def finalise(self, run_id: int, status: str, reason: str | None, last_tick: int | None) -> None:
+        with self._sessions.begin() as session:
+            run = session.get(m.Run, run_id)
+            if run is None:
+                return
+            samples = load_samples(session, run_id)
+            run.status = status
+            run.status_reason = reason
+            run.ended_at = datetime.now(UTC)
+            run.end_tick = last_tick if last_tick is not None else (int(samples[-1, 0]) if len(samples) else None)
+            run.sample_count = len(samples)
+            try:
+                run.metrics = run_metrics(run, samples, self._dt)
+            except Exception:
+                log.exception("metrics of run %s failed", run_id)

@@ -1,0 +1,237 @@
+"""Runs: start, list, read, export, and the bookkeeping of runs a crash interrupted."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.auth import Principal
+from app.control import commands as c
+from app.db import models as m
+from app.schemas.api import RunCreate
+from app.services.control import ControlService, check_gains
+from app.services.errors import Invalid, NotFound
+from app.services.recorder import RECORDED, load_samples, run_metrics
+from pamcore.plant import nominal_model
+from pamcore.statics import hold_pressure
+
+# units at the boundary for exported telemetry: (column, output name, scale)
+EXPORT = (
+    ("t", "t_s", 1.0),
+    ("tick", "tick", 1.0),
+    ("wall", "wall_s", 1.0),
+    ("state", "state", 1.0),
+    ("seq", "seq", 1.0),
+    ("theta_d", "angle_desired_deg", 180 / math.pi),
+    ("theta", "angle_deg", 180 / math.pi),
+    ("omega_d", "rate_desired_deg_s", 180 / math.pi),
+    ("pressure", "pressure_kpa", 1e-3),
+    ("pressure_d", "pressure_desired_kpa", 1e-3),
+    ("u", "u_v", 1.0),
+    ("u_ff", "u_feedforward_v", 1.0),
+    ("u_fb", "u_feedback_v", 1.0),
+    ("p_term", "p_term_v", 1.0),
+    ("i_term", "i_term_v", 1.0),
+    ("d_term", "d_term_v", 1.0),
+    ("payload_kg", "payload_kg", 1.0),
+    ("period_error", "period_error_ms", 1e3),
+    ("exec_time", "exec_time_ms", 1e3),
+)
+HOLDING_MARGIN = 0.95  # of supply pressure: above this the rig cannot hold the payload at that angle
+
+
+@dataclass(frozen=True)
+class RunQuery:
+    controller: str | None = None
+    status: str | None = None
+    payload_min_kg: float | None = None
+    payload_max_kg: float | None = None
+    since: datetime | None = None
+    until: datetime | None = None
+    limit: int = 50
+    offset: int = 0
+
+
+class RunService:
+    def __init__(self, sessions: sessionmaker[Session], control: ControlService, dt: float) -> None:
+        self.sessions = sessions
+        self.control = control
+        self.dt = dt
+
+    def create(self, user: Principal, spec: RunCreate) -> dict[str, Any]:
+        request = spec.model_dump(mode="json")
+        try:
+            check_gains(spec.controller, spec.gains)
+            self._check_holdable(spec)
+        except Invalid as exc:
+            self.control.audit_invalid(user, "start_run", request, exc)
+            raise
+        trajectory = spec.trajectory.to_pamcore()
+        with self.sessions.begin() as session:
+            run = m.Run(
+                status="pending",
+                operator=user.username,
+                controller=spec.controller,
+                gains=spec.gains,
+                trajectory=spec.trajectory.model_dump(mode="json"),
+                payload_kg=spec.payload_kg,
+                sample_count=0,
+            )
+            session.add(run)
+            session.flush()
+            run_id = run.id
+        try:
+            self.control.command(
+                user,
+                "start_run",
+                {**request, "run_id": run_id},
+                c.StartRun(run_id, trajectory, spec.controller, spec.gains, spec.payload_kg, user.username),
+            )
+        except Exception:
+            with self.sessions.begin() as session:
+                session.delete(session.get(m.Run, run_id))
+            raise
+        return self.get(run_id, with_events=False)
+
+    @staticmethod
+    def _check_holdable(spec: RunCreate) -> None:
+        model = nominal_model()
+        _, highest = spec.trajectory.to_pamcore().angle_range()
+        needed = hold_pressure(model, highest, spec.payload_kg)
+        if needed > HOLDING_MARGIN * model.valve.supply_gauge_pa:
+            raise Invalid(
+                "payload_kg",
+                f"{spec.payload_kg} kg at {math.degrees(highest):.0f} deg needs "
+                f"{needed / 1e3:.0f} kPa, beyond what the supply can hold",
+            )
+
+    def search(self, query: RunQuery) -> dict[str, Any]:
+        filters = []
+        if query.controller:
+            filters.append(m.Run.controller == query.controller)
+        if query.status:
+            filters.append(m.Run.status == query.status)
+        if query.payload_min_kg is not None:
+            filters.append(m.Run.payload_kg >= query.payload_min_kg)
+        if query.payload_max_kg is not None:
+            filters.append(m.Run.payload_kg <= query.payload_max_kg)
+        if query.since is not None:
+            filters.append(m.Run.created_at >= query.since)
+        if query.until is not None:
+            filters.append(m.Run.created_at <= query.until)
+        with self.sessions() as session:
+            total = session.scalar(select(func.count()).select_from(m.Run).where(*filters)) or 0
+            runs = session.scalars(
+                select(m.Run).where(*filters).order_by(m.Run.id.desc()).limit(query.limit).offset(query.offset)
+            ).all()
+            items = [self._out(r) for r in runs]
+        return {"items": items, "total": total, "limit": query.limit, "offset": query.offset}
+
+    def get(self, run_id: int, with_events: bool = True) -> dict[str, Any]:
+        with self.sessions() as session:
+            run = session.get(m.Run, run_id)
+            if run is None:
+                raise NotFound(f"run {run_id}")
+            out = self._out(run)
+            if with_events:
+                events = session.scalars(select(m.Event).where(m.Event.run_id == run_id).order_by(m.Event.id)).all()
+                out["events"] = [self._event_out(e, run) for e in events]
+        return out
+
+    def _event_out(self, event: m.Event, run: m.Run) -> dict[str, Any]:
+        t_s = None
+        if event.tick is not None and run.start_tick is not None:
+            t_s = (event.tick - run.start_tick) * self.dt
+        return {
+            "id": event.id,
+            "at": event.at,
+            "tick": event.tick,
+            "kind": event.kind,
+            "actor": event.actor,
+            "data": event.data,
+            "t_s": t_s,
+        }
+
+    @staticmethod
+    def _out(run: m.Run) -> dict[str, Any]:
+        return {
+            k: getattr(run, k)
+            for k in (
+                "id",
+                "status",
+                "status_reason",
+                "operator",
+                "controller",
+                "gains",
+                "trajectory",
+                "payload_kg",
+                "created_at",
+                "started_at",
+                "ended_at",
+                "start_tick",
+                "end_tick",
+                "sample_count",
+                "metrics",
+            )
+        }
+
+    def telemetry(self, run_id: int, every: int = 1) -> tuple[list[str], np.ndarray]:
+        """Columns (named with their units) and rows, every `every`-th sample."""
+        with self.sessions() as session:
+            run = session.get(m.Run, run_id)
+            if run is None:
+                raise NotFound(f"run {run_id}")
+            samples = load_samples(session, run_id)[::every]
+            start = run.start_tick
+        col = {name: i for i, name in enumerate(RECORDED)}
+        names, columns = [], []
+        for source, name, scale in EXPORT:
+            if source == "t":
+                values = (samples[:, col["tick"]] - (start or 0)) * self.dt
+            else:
+                values = samples[:, col[source]] * scale
+            names.append(name)
+            columns.append(values)
+        return names, np.column_stack(columns) if columns else np.empty((0, 0))
+
+    def telemetry_csv(self, run_id: int, every: int = 1) -> str:
+        names, rows = self.telemetry(run_id, every)
+        buffer = io.StringIO()
+        writer = csv.writer(buffer)
+        writer.writerow(names)
+        for row in rows:
+            writer.writerow(["" if not math.isfinite(v) else f"{v:.7g}" for v in row])
+        return buffer.getvalue()
+
+    def telemetry_json(self, run_id: int, every: int = 1) -> dict[str, Any]:
+        names, rows = self.telemetry(run_id, every)
+        return {
+            "run_id": run_id,
+            "every": every,
+            "columns": {
+                name: [None if not math.isfinite(v) else float(v) for v in rows[:, i]] for i, name in enumerate(names)
+            },
+        }
+
+    def mark_interrupted(self) -> list[int]:
+        """Runs left pending or running by a process that died: aborted, keeping what was recorded."""
+        with self.sessions.begin() as session:
+            runs = session.scalars(select(m.Run).where(m.Run.status.in_(("pending", "running")))).all()
+            for run in runs:
+                samples = load_samples(session, run.id)
+                run.status = "aborted"
+                run.status_reason = "the service stopped while the run was in progress"
+                run.ended_at = datetime.now(UTC)
+                run.sample_count = len(samples)
+                run.end_tick = int(samples[-1, 0]) if len(samples) else None
+                run.metrics = run_metrics(run, samples, self.dt)
+                session.add(m.Event(run_id=run.id, kind="aborted", actor="system", data={"samples_kept": len(samples)}))
+            return [r.id for r in runs]

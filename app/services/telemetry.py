@@ -1,0 +1,84 @@
+"""The telemetry pump: reads the ring every few milliseconds and feeds the sinks; keeps loop health."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from app.control.ring import INDEX, Batch, TelemetryRing
+
+PUMP_PERIOD_S = 0.005
+HEALTH_WINDOW_TICKS = 5000
+
+
+class TelemetryPump:
+    def __init__(self, ring: TelemetryRing, rate_hz: float) -> None:
+        self._ring = ring
+        self._rate_hz = rate_hz
+        self._sinks: list[Callable[[np.ndarray], None]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="pamlab-telemetry", daemon=True)
+        self._window: deque[np.ndarray] = deque()
+        self._window_rows = 0
+        self.latest: np.ndarray | None = None
+        self.dropped = 0
+        self.total = 0
+
+    def add_sink(self, sink: Callable[[np.ndarray], None]) -> None:
+        self._sinks.append(sink)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.pump_once()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.pump_once()
+            time.sleep(PUMP_PERIOD_S)
+
+    def pump_once(self) -> Batch:
+        batch = self._ring.read_new()
+        self.dropped += batch.dropped
+        if batch.rows.size:
+            self.total += len(batch.rows)
+            self.latest = batch.rows[-1]
+            self._window.append(batch.rows[:, [INDEX["period_error"], INDEX["exec_time"], INDEX["overrun"]]])
+            self._window_rows += len(batch.rows)
+            while self._window_rows - len(self._window[0]) >= HEALTH_WINDOW_TICKS:
+                self._window_rows -= len(self._window.popleft())
+            for sink in self._sinks:
+                sink(batch.rows)
+        return batch
+
+    def health(self) -> dict[str, Any]:
+        """Loop health over the last HEALTH_WINDOW_TICKS ticks, in ms."""
+        if not self._window:
+            return {"window_ticks": 0}
+        data = np.concatenate(list(self._window))
+        period = np.abs(data[:, 0]) * 1e3
+        execution = data[:, 1] * 1e3
+        return {
+            "window_ticks": int(len(data)),
+            "rate_hz": self._rate_hz,
+            "period_error_ms": {
+                "p50": float(np.percentile(period, 50)),
+                "p99": float(np.percentile(period, 99)),
+                "max": float(period.max()),
+            },
+            "exec_time_ms": {
+                "p50": float(np.percentile(execution, 50)),
+                "p99": float(np.percentile(execution, 99)),
+                "max": float(execution.max()),
+            },
+            "overruns": int(data[:, 2].sum()),
+            "dropped_by_reader": self.dropped,
+        }

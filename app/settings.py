@@ -1,0 +1,26 @@
+"""Service settings: PAMLAB_* environment variables, overridden by `pamlab serve` flags."""
+
+from __future__ import annotations
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="PAMLAB_", extra="ignore")
+
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=1, le=65535)
+    viser_port: int = Field(8080, ge=0, le=65535, description="0: no 3D view")
+    database_url: str = "sqlite:///pamlab.db"
+    admin_password: str | None = None
+    secret_key: str | None = Field(None, description="token signing key; generated and kept in the database if unset")
+    token_minutes: int = Field(12 * 60, ge=1, le=7 * 24 * 60)
+    control_rate_hz: float = Field(1000.0, ge=50.0, le=2000.0)
+    driver: str = "sim"
+    sim_seed: int = 0
+    rest_angle_deg: float = Field(10.0, ge=0.0, le=30.0)
+    realtime: bool = False
+    allowed_origins: list[str] = Field(default_factory=list, description="extra Origins allowed on the WebSocket")
+    telemetry_flush_s: float = Field(0.25, gt=0.0, le=5.0)
+    max_body_bytes: int = Field(64 * 1024, ge=1024)

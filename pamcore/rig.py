@@ -1,0 +1,75 @@
+"""The simulated rig one tick at a time, as a real-time driver sees it: command in, sensors out.
+
+Same plant equations, transport delay and sensor model as the batch simulator (pamcore.sim), with the
+payload changeable while it runs (a person getting in or out) and time passed in by the caller.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from pamcore.plant import PlantParams, rk4_step
+from pamcore.sim import initial_state, sense_angle
+
+
+@dataclass(frozen=True)
+class Sensors:
+    theta: float  # rad, quantised and noisy
+    pressure_gauge: float  # Pa, noisy
+
+
+class SimulatedRig:
+    def __init__(self, params: PlantParams, *, theta: float, payload_kg: float, dt: float, seed: int = 0) -> None:
+        self.params = params
+        self.packed = params.pack()
+        self.dt = dt
+        self._rng = np.random.default_rng(seed)
+        self._delay = deque([0.0] * round(params.valve_delay_s / dt), maxlen=round(params.valve_delay_s / dt) + 1)
+        self._sensor_sigma = (
+            math.radians(params.angle_noise_deg),
+            math.radians(params.angle_quantum_deg),
+            params.pressure_noise_pa,
+        )
+        self.payload_kg = payload_kg
+        self._payload_from = payload_kg
+        self._payload_to = payload_kg
+        self._ramp_left_s = 0.0
+        self._ramp_s = 0.0
+        self.settle(theta, payload_kg)
+
+    def settle(self, theta: float, payload_kg: float) -> None:
+        """Put the arm at rest at theta with the pressure that holds payload_kg there."""
+        self.theta, self.omega, self.pressure_abs = (float(v) for v in initial_state(self.params, theta, payload_kg))
+        self.payload_kg = self._payload_from = self._payload_to = payload_kg
+        self._ramp_left_s = 0.0
+
+    def change_payload(self, payload_kg: float, ramp_s: float) -> None:
+        """Ramp the payload linearly to payload_kg over ramp_s (0: at once)."""
+        self._payload_from = self.payload_kg
+        self._payload_to = payload_kg
+        self._ramp_s = ramp_s
+        self._ramp_left_s = ramp_s
+        if ramp_s <= 0:
+            self.payload_kg = payload_kg
+
+    def sense(self) -> Sensors:
+        noise = self._rng.standard_normal(2)
+        sigma_theta, quantum, sigma_p = self._sensor_sigma
+        theta = sense_angle(self.theta, noise[0], sigma_theta, quantum)
+        return Sensors(theta, self.pressure_abs - self.params.valve.atmosphere_pa + sigma_p * noise[1])
+
+    def apply(self, u: float) -> None:
+        """Queue command u [V] through the transport delay and advance the plant by one tick."""
+        self._delay.append(u)
+        u_valve = self._delay.popleft() if len(self._delay) == self._delay.maxlen else 0.0
+        self.theta, self.omega, self.pressure_abs = rk4_step(
+            self.theta, self.omega, self.pressure_abs, u_valve, self.payload_kg, self.dt, self.packed
+        )
+        if self._ramp_left_s > 0:
+            self._ramp_left_s = max(self._ramp_left_s - self.dt, 0.0)
+            done = 1.0 - self._ramp_left_s / self._ramp_s
+            self.payload_kg = self._payload_from + done * (self._payload_to - self._payload_from)

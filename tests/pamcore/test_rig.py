@@ -1,0 +1,41 @@
+import math
+
+import numpy as np
+import pytest
+
+from pamcore.controllers import Measurement, Reference, make_controller
+from pamcore.rig import SimulatedRig
+from pamcore.sim import simulate
+from pamcore.trajectory import lift_hold_return
+
+
+def test_stepwise_rig_matches_the_batch_simulator_without_noise(plant):
+    import dataclasses
+
+    quiet = dataclasses.replace(plant, angle_noise_deg=0.0, angle_quantum_deg=0.0, pressure_noise_pa=0.0)
+    traj = lift_hold_return(rest_s=1.0, lift_s=3.0, hold_s=1.0, return_s=3.0, final_rest_s=1.0)
+    batch = simulate(make_controller("ff+pid"), traj, 23.0, plant=quiet)
+    rig = SimulatedRig(quiet, theta=traj.start_rad, payload_kg=23.0, dt=1e-3)
+    controller = make_controller("ff+pid")
+    pos, vel, acc = traj.sample(batch.t)
+    theta = []
+    for i in range(batch.t.size):
+        theta.append(rig.theta)
+        s = rig.sense()
+        cmd = controller.update(
+            batch.t[i], 1e-3, Reference(pos[i], vel[i], acc[i]), Measurement(s.theta, s.pressure_gauge, 23.0)
+        )
+        rig.apply(cmd.u)
+    assert np.max(np.abs(np.degrees(np.array(theta) - batch.theta))) < 1e-9
+
+
+def test_payload_ramp(plant):
+    rig = SimulatedRig(plant, theta=math.radians(45), payload_kg=0.0, dt=1e-3)
+    rig.change_payload(27.0, 2.0)
+    for _ in range(1000):
+        rig.apply(0.0)
+    assert rig.payload_kg == pytest.approx(13.5, abs=0.02)
+    for _ in range(1500):
+        rig.apply(0.0)
+    assert rig.payload_kg == pytest.approx(27.0)
+    assert rig.theta < math.radians(45)  # the air spring gave way under the person

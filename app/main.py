@@ -4,6 +4,7 @@ shutdown, error mapping and the request-size limit."""
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import sys
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -12,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
@@ -29,6 +31,7 @@ from app.services.runs import RunService
 from app.services.telemetry import TelemetryPump
 from app.services.users import PresetService, UserService
 from app.settings import Settings
+from app.simulation import json_safe
 
 log = logging.getLogger("pamlab")
 STATIC = Path(__file__).resolve().parents[1] / "static"
@@ -84,6 +87,15 @@ async def _too_large(send: Callable[[dict[str, Any]], Awaitable[None]], limit: i
         }
     )
     await send({"type": "http.response.body", "body": body})
+
+
+def _echo(value: Any) -> Any:
+    cleaned = json_safe(value)
+    try:
+        json.dumps(cleaned, allow_nan=False)
+    except (TypeError, ValueError):
+        return repr(value)[:200]
+    return cleaned
 
 
 def create_app(settings: Settings) -> FastAPI:
@@ -147,6 +159,15 @@ def create_app(settings: Settings) -> FastAPI:
     )
     app.include_router(routes.router)
     app.include_router(ws.router)
+
+    @app.exception_handler(RequestValidationError)
+    async def _unprocessable(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        # the offending input may itself be NaN or infinity, which strict JSON cannot carry back
+        errors = [
+            {"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"], "input": _echo(e.get("input"))}
+            for e in exc.errors()
+        ]
+        return JSONResponse({"detail": errors}, status_code=422)
 
     @app.exception_handler(NotFound)
     async def _not_found(_request: Request, exc: NotFound) -> JSONResponse:

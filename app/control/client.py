@@ -6,6 +6,7 @@ hands every event to the listeners (the recorder, the WebSocket hub).
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import multiprocessing as mp
 import os
@@ -120,10 +121,8 @@ class ControlClient:
 
     def stop(self) -> None:
         if self.alive:
-            try:
+            with contextlib.suppress(ControlUnavailable):
                 self.send(c.Shutdown(), timeout_s=2.0)
-            except ControlUnavailable:
-                pass
             self.process.join(5.0)
             if self.process.is_alive():
                 self.process.terminate()

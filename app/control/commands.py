@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from pamcore.controllers.gains import GainChanges
 from pamcore.trajectory import Trajectory
 
 
@@ -13,7 +14,7 @@ class StartRun:
     run_id: int
     trajectory: Trajectory
     controller: str
-    gains: dict[str, float]
+    gains: GainChanges
     payload_kg: float
     actor: str
 
@@ -27,13 +28,13 @@ class StopRun:
 @dataclass(frozen=True)
 class SetController:
     controller: str
-    gains: dict[str, float]
+    gains: GainChanges
     actor: str
 
 
 @dataclass(frozen=True)
 class SetGains:
-    changes: dict[str, float]
+    changes: GainChanges
     actor: str
 
 

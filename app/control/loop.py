@@ -16,8 +16,9 @@ from app.control import commands as c
 from app.control.drivers import Driver, DriverFault, SimulatorDriver
 from app.control.ring import FIELDS, INDEX
 from app.control.supervisor import LATCHED, Limits, State, Supervisor
+from app.simulation import json_safe
 from pamcore.controllers import Controller, Measurement, Reference, make_controller
-from pamcore.controllers.gains import with_changes
+from pamcore.controllers.gains import GainChanges, with_changes
 from pamcore.params import ParameterError
 from pamcore.trajectory import Segment, Trajectory
 
@@ -154,9 +155,9 @@ class ControlLoop:
                 gains = with_changes(self.controller.gains, cmd.changes)
             except ParameterError as exc:
                 raise _Refused("invalid", str(exc)) from None
-            old = self.controller.describe_gains()
+            old = json_safe(self.controller.describe_gains())
             self.controller.set_gains(gains)
-            new = self.controller.describe_gains()
+            new = json_safe(self.controller.describe_gains())
             changed = {k: {"old": old[k], "new": new[k]} for k in cmd.changes}
             self.emit(
                 c.Event(
@@ -203,7 +204,7 @@ class ControlLoop:
             return {"payload_kg": cmd.payload_kg, "ramp_s": cmd.ramp_s}
         raise _Refused("invalid", f"unknown command {type(cmd).__name__}")
 
-    def _build(self, name: str, gains: dict[str, float]) -> Controller:
+    def _build(self, name: str, gains: GainChanges) -> Controller:
         try:
             return make_controller(name, gains)
         except (KeyError, ParameterError) as exc:
@@ -257,8 +258,8 @@ class ControlLoop:
                 command.d_term,
             )
             row[INDEX["run_id"]] = self.reference.run_id or 0
-            if finished:
-                self._finish_reference(theta, pos, wall)
+        else:
+            finished = False
         u = self.supervisor.limit(u)
         try:
             self.driver.write(u)
@@ -280,6 +281,8 @@ class ControlLoop:
         row[INDEX["period_error"]] = period_error
         row[INDEX["exec_time"]] = exec_time
         row[INDEX["overrun"]] = 1.0 if overran else 0.0
+        if finished:
+            self._finish_reference(theta, row[INDEX["theta_d"]], wall)
         self.tick_count += 1
         return row
 
@@ -338,7 +341,8 @@ class ControlLoop:
         return self.reference.run_id if self.reference is not None else None
 
     def _controller_status(self) -> dict[str, Any]:
-        return {"controller": self.controller.name, "gains": self.controller.describe_gains()}
+        # an unbounded limit (inf) travels as None: the status goes on to JSON and the database
+        return {"controller": self.controller.name, "gains": json_safe(self.controller.describe_gains())}
 
     def _status(self) -> dict[str, Any]:
         return {"state": self.supervisor.state.name, "reason": self.supervisor.reason}

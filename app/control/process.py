@@ -13,7 +13,7 @@ import os
 import queue
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing.queues import Queue
 from typing import Any
 
@@ -35,7 +35,7 @@ class LoopConfig:
     rest_angle_deg: float = 10.0
     orphan_grace_s: float = 5.0  # after the web process is gone: hold this long, then exit
     realtime: bool = False  # ask for SCHED_FIFO (needs the privilege)
-    limits: Limits = Limits()
+    limits: Limits = field(default_factory=Limits)
 
 
 def _tune_scheduling(realtime: bool) -> dict[str, Any]:

@@ -69,7 +69,8 @@ class Supervisor:
         if not math.radians(lim.angle_min_deg) <= theta <= math.radians(lim.angle_max_deg):
             return f"angle {math.degrees(theta):.1f} deg outside {lim.angle_min_deg}..{lim.angle_max_deg}"
         if not lim.pressure_min_pa <= pressure <= lim.pressure_max_pa:
-            return f"pressure {pressure / 1e3:.0f} kPa outside {lim.pressure_min_pa / 1e3:.0f}..{lim.pressure_max_pa / 1e3:.0f}"
+            low, high = lim.pressure_min_pa / 1e3, lim.pressure_max_pa / 1e3
+            return f"pressure {pressure / 1e3:.0f} kPa outside {low:.0f}..{high:.0f} kPa"
         if heartbeat_age_s > lim.heartbeat_timeout_s:
             return f"web process heartbeat lost ({heartbeat_age_s * 1e3:.0f} ms)"
         if self.overruns_in_a_row >= lim.consecutive_overruns:

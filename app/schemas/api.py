@@ -10,7 +10,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from app.schemas.motion import Angle, Finite, LiftHoldReturnSpec, Payload, PayloadChangeSpec, TrajectorySpec
 
 ControllerName = Literal["pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy"]
-GainValues = Annotated[dict[Annotated[str, Field(max_length=40)], Finite], Field(max_length=20)]
+# null turns off a gain that can be off (an integral bound); NaN and infinity are refused
+GainValues = Annotated[dict[Annotated[str, Field(max_length=40)], Finite | None], Field(max_length=20)]
 
 
 class _In(BaseModel):

@@ -12,8 +12,8 @@ from pamcore import trajectory as tr
 JOINT_MIN_DEG = 0.0
 JOINT_MAX_DEG = 100.0
 PAYLOAD_MAX_KG = 50.0
-# the valve fills 45 kg at about 14 deg/s on the default rig; steeper references only build error
-MAX_RATE_DEG_S = 40.0
+# the default rig follows about 14 deg/s with 45 kg (the paper's ramps); much steeper references only build error
+MAX_RATE_DEG_S = 20.0
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Angle = Annotated[float, Field(ge=JOINT_MIN_DEG, le=JOINT_MAX_DEG, allow_inf_nan=False)]

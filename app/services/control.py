@@ -17,12 +17,12 @@ from app.control.supervisor import State
 from app.db import models as m
 from app.services.errors import Conflict, Invalid
 from app.services.telemetry import TelemetryPump
-from pamcore.controllers.gains import with_changes
+from pamcore.controllers.gains import GainChanges, with_changes
 from pamcore.controllers.registry import controller_class, gains_schema
 from pamcore.params import ParameterError
 
 
-def check_gains(controller: str, gains: dict[str, float], field_prefix: str = "gains") -> None:
+def check_gains(controller: str, gains: GainChanges, field_prefix: str = "gains") -> None:
     """Refuse unknown or out-of-bounds gains before anything reaches the control process."""
     try:
         cls = controller_class(controller)
@@ -39,7 +39,7 @@ class ControllerView:
     """The controller the control process last reported as applied."""
 
     name: str = ""
-    gains: dict[str, float] = field(default_factory=dict)
+    gains: dict[str, float | None] = field(default_factory=dict)
     seq: int = 0
 
 
@@ -96,17 +96,17 @@ class ControlService:
                 m.AuditEntry(actor=user.username, action=action, request=request, outcome=outcome, detail=detail)
             )
 
-    def set_controller(self, user: Principal, controller: str, gains: dict[str, float]) -> c.Ack:
+    def set_controller(self, user: Principal, controller: str, gains: GainChanges) -> c.Ack:
         request = {"controller": controller, "gains": gains}
         self._checked(user, "set_controller", request, lambda: check_gains(controller, gains))
         return self.command(user, "set_controller", request, c.SetController(controller, gains, user.username))
 
-    def patch_gains(self, user: Principal, gains: dict[str, float]) -> c.Ack:
+    def patch_gains(self, user: Principal, gains: GainChanges) -> c.Ack:
         request = {"gains": gains}
         self._checked(user, "set_gains", request, lambda: self._check_active_gains(gains))
         return self.command(user, "set_gains", request, c.SetGains(gains, user.username))
 
-    def _check_active_gains(self, gains: dict[str, float]) -> None:
+    def _check_active_gains(self, gains: GainChanges) -> None:
         with self._lock:
             name, current = self.controller.name, dict(self.controller.gains)
         check_gains(name, {**current, **gains})

@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.auth import ROLES, Principal, hash_password, verify_password
 from app.db import models as m
 from app.services.errors import Conflict, Invalid, NotFound
+from pamcore.controllers.gains import GainChanges
 
 FAILED_SIGN_INS_PER_MINUTE = 10
 
@@ -102,17 +103,18 @@ class PresetService:
     def __init__(self, sessions: sessionmaker[Session]) -> None:
         self.sessions = sessions
 
-    def save(self, user: Principal, name: str, controller: str, gains: dict[str, float]) -> dict[str, Any]:
+    def save(self, user: Principal, name: str, controller: str, gains: GainChanges) -> dict[str, Any]:
         from app.services.control import check_gains
 
         check_gains(controller, gains)
+        stored = dict(gains)
         with self.sessions.begin() as session:
             preset = session.scalar(select(m.Preset).where(m.Preset.name == name))
             if preset is None:
-                preset = m.Preset(name=name, controller=controller, gains=gains, created_by=user.username)
+                preset = m.Preset(name=name, controller=controller, gains=stored, created_by=user.username)
                 session.add(preset)
             else:
-                preset.controller, preset.gains, preset.created_by = controller, gains, user.username
+                preset.controller, preset.gains, preset.created_by = controller, stored, user.username
             session.flush()
             return self._out(preset)
 

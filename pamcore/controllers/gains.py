@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -96,6 +97,7 @@ class FeedforwardFuzzyGains:
 
 
 Gains = PIDGains | FuzzyGains | FeedforwardGains | FeedforwardPIDGains | FeedforwardFuzzyGains
+GainChanges = Mapping[str, float | None]  # None: off, for a gain that can be off
 
 _SLOTS = {
     "k_p": k.G_KP,
@@ -132,13 +134,22 @@ def pack(gains: Gains) -> np.ndarray:
     return vector
 
 
-def with_changes(gains: Gains, changes: dict[str, float]) -> Gains:
-    """A copy with some gains changed; unknown names and bad values raise ParameterError."""
-    names = {f.name for f in dataclasses.fields(gains)}
-    for name in changes:
-        if name not in names:
-            raise ParameterError(name, f"not a gain of this controller (has {sorted(names)})")
-    return dataclasses.replace(gains, **changes)  # type: ignore[arg-type]
+def with_changes(gains: Gains, changes: GainChanges) -> Gains:
+    """A copy with some gains changed; unknown names and bad values raise ParameterError.
+
+    None turns off a gain that is off at infinity (an integral bound); for any other gain it is refused.
+    """
+    fields = {f.name: f for f in dataclasses.fields(gains)}
+    values: dict[str, float] = {}
+    for name, value in changes.items():
+        if name not in fields:
+            raise ParameterError(name, f"not a gain of this controller (has {sorted(fields)})")
+        if value is None:
+            if not fields[name].metadata.get("off_at_inf"):
+                raise ParameterError(name, "must be a number")
+            value = math.inf
+        values[name] = value
+    return dataclasses.replace(gains, **values)  # type: ignore[arg-type]
 
 
 def schema(gains_type: type) -> dict[str, dict[str, Any]]:

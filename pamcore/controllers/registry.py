@@ -59,7 +59,7 @@ def controller_class(name: str) -> type[Controller]:
         raise KeyError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}") from None
 
 
-def make_controller(name: str, gains: dict[str, float] | None = None, model: PlantParams | None = None) -> Controller:
+def make_controller(name: str, gains: g.GainChanges | None = None, model: PlantParams | None = None) -> Controller:
     """A controller by name with the paper's default gains, some of them overridden."""
     cls = controller_class(name)
     base = cls.gains_type()

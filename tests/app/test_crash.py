@@ -1,0 +1,55 @@
+"""kill -9 of the web process mid-run: the control process holds, and the run is kept as aborted."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from app.control.ring import INDEX, TelemetryRing
+from app.control.supervisor import State
+from tests.app.conftest import Server, start_server, stop_server
+
+RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_kill_9_of_the_web_process_holds_within_50_ms_and_keeps_the_run(server: Server, tmp_path):
+    operator = server.client(server.token())
+    run_id = operator.post("/api/runs", json=RUN).json()["id"]
+    ring_name = operator.get("/api/status").json()["telemetry_ring"]
+    ring = TelemetryRing(ring_name)
+    time.sleep(7.5)  # into the lift, valve open
+    killed_at = time.time()
+    os.kill(server.process.pid, signal.SIGKILL)
+    server.process.wait(5)
+    time.sleep(1.5)
+    rows = ring.read_new().rows
+    ring.close()
+    wall, state, u = rows[:, INDEX["wall"]], rows[:, INDEX["state"]], rows[:, INDEX["u"]]
+    before = rows[wall < killed_at]
+    assert before[-1, INDEX["state"]] == State.RUNNING and abs(before[-1, INDEX["u"]]) > 0.1
+    held = np.nonzero((wall >= killed_at) & (state == State.HOLD))[0]
+    assert held.size, "the control process never held"
+    first = held[0]
+    assert wall[first] - killed_at < 0.050
+    assert np.all(state[first:] == State.HOLD) and np.all(u[first:] == 0.0)  # latched, valve at centre
+    pressure = rows[first:, INDEX["pressure"]]
+    assert pressure[-200:].mean() > pressure[:200].mean() - 10e3  # no venting: the person stays up
+    assert math.degrees(rows[-1, INDEX["theta"]]) > 20.0
+
+    restarted = start_server(server.database_url, tmp_path / "restart.log")
+    try:
+        run = restarted.client(restarted.token()).get(f"/api/runs/{run_id}").json()
+        assert run["status"] == "aborted"
+        recorded_s = run["sample_count"] / 1000.0
+        started = next(e for e in run["events"] if e["kind"] == "run_started")
+        assert started is not None
+        assert recorded_s > 7.5 - 0.6  # everything up to the last flush before the kill
+        assert run["metrics"] is not None and run["metrics"]["phases"]["lift"]["rms_error_deg"] > 0
+    finally:
+        stop_server(restarted)

@@ -1,0 +1,157 @@
+"""End to end over HTTP and WebSocket against a real `pamlab serve`."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import time
+
+import pytest
+import websockets
+
+from tests.app.conftest import Server, stop_server
+
+RUN = {"payload_kg": 23, "controller": "ff+fuzzy", "trajectory": {"kind": "lift-hold-return"}}
+
+
+async def _watch(url: str, token: str, seconds: float) -> list[dict]:
+    messages = []
+    async with websockets.connect(f"{url}/ws/telemetry?token={token}&rate_hz=50") as ws:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                raw = await asyncio.wait_for(ws.recv(), timeout=max(0.05, end - time.monotonic()))
+            except TimeoutError:
+                break
+            message = json.loads(raw)
+            message["received"] = time.time()
+            messages.append(message)
+    return messages
+
+
+def test_a_23_kg_run_end_to_end(server: Server):
+    admin = server.client(server.token())
+    operator = server.client(server.add_user(admin, "olga", "operator"))
+    token = operator.headers["Authorization"].split()[1]
+
+    created = operator.post("/api/runs", json=RUN)
+    assert created.status_code == 201, created.text
+    run_id = created.json()["id"]
+    watched = asyncio.run(_watch(server.url.replace("http", "ws"), token, 8.0))
+    change = operator.patch("/api/controller/gains", json={"gains": {"k_m": 1.0}})
+    assert change.status_code == 200, change.text
+    assert change.json()["applied"]["gains"]["k_m"] == 1.0 and change.json()["seq"] >= 2
+
+    samples = [s for m in watched if m["type"] == "telemetry" for s in m["samples"]]
+    assert len(samples) > 8.0 * 50 * 0.8  # about 50 Hz
+    angles = [s["angle_deg"] for s in samples if s["run_id"] == run_id]
+    assert max(angles) - min(angles) > 20.0  # the lift began within 8 s
+    latency = sorted(m["received"] - m["samples"][-1]["wall"] for m in watched if m["type"] == "telemetry")
+    assert latency[len(latency) // 2] < 0.1
+
+    deadline = time.monotonic() + 40
+    while time.monotonic() < deadline:
+        run = operator.get(f"/api/runs/{run_id}").json()
+        if run["status"] not in ("pending", "running"):
+            break
+        time.sleep(0.5)
+    listed = operator.get("/api/runs", params={"controller": "ff+fuzzy", "status": "completed"}).json()
+    assert [r["id"] for r in listed["items"]] == [run_id]
+    run = listed["items"][0]
+    assert run["sample_count"] >= 0.999 * 25_000
+    assert 1.0 < run["metrics"]["rms_error_deg"] < 10.0
+    assert set(run["metrics"]["phases"]) == {"rest", "lift", "hold", "return", "final_rest"}
+    detail = operator.get(f"/api/runs/{run_id}").json()
+    changes = [e for e in detail["events"] if e["kind"] == "gain_change"]
+    assert len(changes) == 1 and changes[0]["actor"] == "olga"
+    assert changes[0]["data"]["changes"]["k_m"] == {"old": 0.5, "new": 1.0}
+    assert 7.0 < changes[0]["t_s"] < 10.0
+    csv = operator.get(f"/api/runs/{run_id}/telemetry", params={"format": "csv", "every": 10})
+    assert csv.status_code == 200 and len(csv.text.splitlines()) == math.ceil(run["sample_count"] / 10) + 1
+    assert stop_server(server) == 0  # Ctrl-C stops everything cleanly
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_bad_input_is_refused_and_changes_nothing(server: Server):
+    admin = server.client(server.token())
+    operator = server.client(server.add_user(admin, "otto", "operator"))
+    viewer = server.client(server.add_user(admin, "vera", "viewer"))
+    before = operator.get("/api/status").json()
+
+    def post_raw(path: str, body: str) -> int:
+        return operator.post(path, content=body, headers={"content-type": "application/json"}).status_code
+
+    assert post_raw("/api/runs", '{"payload_kg": NaN, "controller": "pid"}') == 422
+    assert post_raw("/api/runs", '{"payload_kg": Infinity, "controller": "pid"}') == 422
+    cases = [
+        ({"payload_kg": 60, "controller": "pid"}, "payload_kg"),
+        ({"payload_kg": 23, "controller": "pid", "gains": {"k_p": -1}}, "k_p"),
+        ({"payload_kg": 23, "controller": "pid", "gains": {"g1": 0.4}}, "g1"),
+        ({"payload_kg": 23, "controller": "nope"}, "controller"),
+        ({"payload_kg": "heavy", "controller": "pid"}, "payload_kg"),
+        ({"payload_kg": 23, "controller": "pid", "colour": "red"}, "colour"),
+        (
+            {"payload_kg": 23, "controller": "pid", "trajectory": {"kind": "lift-hold-return", "hold_angle_deg": 120}},
+            "hold_angle_deg",
+        ),
+        (
+            {"payload_kg": 23, "controller": "pid", "trajectory": {"kind": "lift-hold-return", "lift_s": 1}},
+            "faster than the rig",
+        ),
+        (
+            {"payload_kg": 50, "controller": "pid", "trajectory": {"kind": "lift-hold-return", "hold_angle_deg": 100}},
+            "supply",
+        ),
+    ]
+    for body, needle in cases:
+        r = operator.post("/api/runs", json=body)
+        assert r.status_code == 422, (body, r.text)
+        assert needle in r.text
+    r = operator.patch("/api/controller/gains", json={"gains": {"k_m": 99}})
+    assert r.status_code == 422 and "k_m" in r.text
+    assert operator.patch("/api/controller/gains", json={"gains": {}}).status_code == 422
+    assert operator.post("/api/sim/payload", json={"payload_kg": -1}).status_code == 422
+    assert operator.post("/api/lower", json={"rate_deg_s": 50}).status_code == 422
+    assert (
+        operator.post("/api/runs", content=b"x" * 200_000, headers={"content-type": "application/json"}).status_code
+        == 413
+    )
+    after = operator.get("/api/status").json()
+    assert after["seq"] == before["seq"] and after["gains"] == before["gains"]
+    assert operator.get("/api/runs").json()["total"] == 0
+
+    # roles: a viewer watches and may press STOP, nothing else
+    assert viewer.post("/api/runs", json=RUN).status_code == 403
+    assert viewer.patch("/api/controller/gains", json={"gains": {"k_m": 1.0}}).status_code == 403
+    assert viewer.post("/api/users", json={"username": "x", "password": "12345678", "role": "admin"}).status_code == 403
+    assert server.client().get("/api/status").status_code == 401
+    assert viewer.post("/api/estop").status_code == 200
+    # wrong state
+    conflict = operator.post("/api/runs", json=RUN)
+    assert conflict.status_code == 409 and "ESTOP" in conflict.text
+    assert operator.get("/api/runs").json()["total"] == 0
+    assert operator.post("/api/reset").status_code == 200
+    assert operator.get("/api/status").json()["state"] == "IDLE"
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_websocket_needs_a_token_and_our_origin(server: Server):
+    ws_url = server.url.replace("http", "ws") + "/ws/telemetry"
+    token = server.token()
+
+    async def attempt(url: str, origin: str | None) -> str:
+        headers = {"Origin": origin} if origin else {}
+        try:
+            async with websockets.connect(url, additional_headers=headers) as ws:
+                return json.loads(await ws.recv())["type"]
+        except websockets.exceptions.InvalidStatus as exc:
+            return f"refused {exc.response.status_code}"
+        except websockets.exceptions.ConnectionClosed as exc:
+            return f"closed {exc.rcvd.code if exc.rcvd else ''}"
+
+    assert asyncio.run(attempt(ws_url, None)).startswith(("refused", "closed"))
+    assert asyncio.run(attempt(f"{ws_url}?token=forged", None)).startswith(("refused", "closed"))
+    assert asyncio.run(attempt(f"{ws_url}?token={token}", "http://evil.example")).startswith(("refused", "closed"))
+    host = server.url.removeprefix("http://")
+    assert asyncio.run(attempt(f"{ws_url}?token={token}", f"http://{host}")) == "hello"

@@ -1,5 +1,4 @@
-# pamlab with PostgreSQL. The service itself (pamlab serve) arrives with the service issue; until then
-# the app container runs the simulation study. Docker is not available on the development machines.
+# pamlab with PostgreSQL: docker compose up, then http://localhost:8000
 services:
   db:
     image: postgres:15
@@ -9,6 +8,10 @@ services:
       POSTGRES_DB: pamlab
     volumes:
       - pgdata:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U pamlab"]
+      interval: 2s
+      retries: 30
   app:
     image: python:3.11-slim
     working_dir: /srv/pamlab
@@ -16,8 +19,14 @@ services:
       - .:/srv/pamlab
     environment:
       PAMLAB_DATABASE_URL: postgresql+psycopg://pamlab:pamlab@db:5432/pamlab
-    command: bash scripts/run.sh
+      PAMLAB_HOST: 0.0.0.0
+      PAMLAB_ADMIN_PASSWORD: ${PAMLAB_ADMIN_PASSWORD:-change-me-now}
+    command: bash scripts/run.sh serve
+    ports:
+      - "8000:8000"
+      - "8080:8080"
     depends_on:
-      - db
+      db:
+        condition: service_healthy
 volumes:
   pgdata:

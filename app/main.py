@@ -4,6 +4,7 @@ shutdown, error mapping and the request-size limit."""
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import logging
 import sys
@@ -142,6 +143,9 @@ def create_app(settings: Settings) -> FastAPI:
             runs,
             hub,
         )
+        # keep full collections short: they hold the GIL, and with it the heartbeat thread
+        gc.collect()
+        gc.freeze()
         print(f"pamlab: serving on http://{settings.host}:{settings.port}", file=sys.stderr, flush=True)
         try:
             yield

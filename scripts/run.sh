@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# Sets up pamlab on this machine and runs it. With no arguments: the paper's study, rerun in simulation,
-# written to reports/latest/report.md. Any arguments go to the pamlab command line instead.
+# Sets up pamlab on this machine and starts the service: the operator panel and API on
+# http://127.0.0.1:8000, the 1-kHz control loop on the simulated rig, the run database in ./pamlab.db.
+# Any arguments go to the pamlab command line instead (for example: reproduce --out reports/latest).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 if [ "$#" -eq 0 ]; then
-  set -- reproduce --out reports/latest
+  set -- serve
 fi
 exec .venv/bin/pamlab "$@"

@@ -50,7 +50,7 @@ class ControlLoop:
         self.driver = driver
         self.dt = dt
         self.emit = emit
-        self.supervisor = Supervisor(limits or Limits())
+        self.supervisor = Supervisor(limits or Limits(tick_s=dt))
         self.controller: Controller = make_controller(controller)
         self.tick_count = 0
         self.seq = 0
@@ -86,7 +86,7 @@ class ControlLoop:
         if isinstance(cmd, c.Reset):
             if state not in LATCHED:
                 raise _Refused("state", f"nothing to reset in {state.name}")
-            reason = self.supervisor.check(self._last_theta, self._last_pressure, 0.0, False)
+            reason = self.supervisor.check_reading(self._last_theta, self._last_pressure)
             if reason:
                 raise _Refused("state", f"cannot reset: {reason}")
             self._set_state(State.IDLE, f"reset by {cmd.actor}", cmd.actor, wall)
@@ -216,7 +216,7 @@ class ControlLoop:
         *,
         t: float,
         wall: float,
-        heartbeat_age_s: float,
+        heartbeat: float,
         period_error: float,
         exec_time: float,
         overran: bool,
@@ -234,7 +234,7 @@ class ControlLoop:
             theta, pressure = sensors.theta, sensors.pressure_gauge
         self._last_theta, self._last_pressure = theta, pressure
         if self.supervisor.state not in LATCHED:
-            reason = self.supervisor.check(theta, pressure, heartbeat_age_s, overran, web_alive)
+            reason = self.supervisor.check(theta, pressure, heartbeat, overran, web_alive)
             if reason:
                 self._end_run("stopped", reason, "supervisor", wall)
                 self._set_state(State.HOLD, reason, "supervisor", wall)

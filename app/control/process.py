@@ -8,6 +8,7 @@ period behind it does not try to catch up; it skips to the next deadline and cou
 from __future__ import annotations
 
 import ctypes
+import gc
 import math
 import os
 import queue
@@ -25,6 +26,7 @@ from app.control.supervisor import Limits, State
 
 PR_SET_TIMERSLACK = 29
 MAX_COMMANDS_PER_TICK = 16
+GC_PERIOD_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -34,7 +36,7 @@ class LoopConfig:
     seed: int = 0
     rest_angle_deg: float = 10.0
     orphan_grace_s: float = 5.0  # after the web process is gone: hold this long, then exit
-    realtime: bool = False  # ask for SCHED_FIFO (needs the privilege)
+    realtime: bool = True  # ask for SCHED_FIFO where the process may have it; falls back quietly
     limits: Limits = field(default_factory=Limits)
 
 
@@ -55,16 +57,37 @@ def _tune_scheduling(realtime: bool) -> dict[str, Any]:
 
 
 def _warm_up(period: float, config: LoopConfig) -> None:
-    """Load every compiled kernel once (seconds on a cold cache) before the first real tick."""
-    from pamcore.controllers import CONTROLLERS, Measurement, Reference, make_controller
+    """Exercise every path of a tick once on a throwaway loop and rig: the first call of a compiled
+    kernel or a lazily imported module costs milliseconds, which must not land in a real tick."""
+    from pamcore.controllers import CONTROLLERS
+    from pamcore.trajectory import lift_hold_return
 
-    rig = make_driver(config.driver, dt=period, rest_angle_rad=math.radians(config.rest_angle_deg), seed=1)
-    for name in CONTROLLERS:
-        controller = make_controller(name)
-        controller.align(0.0, Reference(0.3), Measurement(0.3, 1e5, 10.0))
-        command = controller.update(0.0, period, Reference(0.3, 0.1), Measurement(0.3, 1e5, 10.0))
-        rig.write(command.u)
-        rig.read()
+    rest = math.radians(config.rest_angle_deg)
+    rig = make_driver(config.driver, dt=period, rest_angle_rad=rest, seed=1)
+    loop = ControlLoop(rig, period, lambda _message: None, config.limits)
+    script: list[c.Command] = [
+        c.StartRun(0, lift_hold_return(rest_deg=config.rest_angle_deg), "ff+fuzzy", {}, 10.0, "warm-up")
+    ]
+    script += [c.SetController(name, {}, "warm-up") for name in CONTROLLERS]
+    script += [
+        c.SetGains({"k_m": 0.6}, "warm-up"),
+        c.SimPayload(11.0, 0.5, "warm-up"),
+        c.StopRun("warm-up"),
+        c.Lower(rest, math.radians(5.0), "warm-up"),
+        c.EStop("warm-up"),
+        c.Reset("warm-up"),
+    ]
+    for k, command in enumerate(script):
+        for _ in range(20):
+            loop.tick(
+                t=0.0,
+                wall=0.0,
+                heartbeat=float(k),
+                period_error=0.0,
+                exec_time=0.0,
+                overran=False,
+                commands=[c.Envelope(k, command)] if _ == 0 else [],
+            )
 
 
 def run(config: LoopConfig, commands: Queue, out: Queue, ring_name: str, heartbeat_name: str, parent_pid: int) -> None:
@@ -76,6 +99,13 @@ def run(config: LoopConfig, commands: Queue, out: Queue, ring_name: str, heartbe
     driver = make_driver(config.driver, dt=period, rest_angle_rad=math.radians(config.rest_angle_deg), seed=config.seed)
     loop = ControlLoop(driver, period, out.put_nowait, config.limits)
     _warm_up(period, config)
+    # A full collection walks every object numpy, scipy and numba brought in: a hundred milliseconds and
+    # more, at a moment of the allocator's choosing. Freeze what exists now and collect only the young
+    # generation, between ticks, on a schedule.
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    next_gc = time.monotonic() + GC_PERIOD_S
     out.put_nowait(
         c.Event(
             "ready",
@@ -115,7 +145,7 @@ def run(config: LoopConfig, commands: Queue, out: Queue, ring_name: str, heartbe
             row = loop.tick(
                 t=now - start,
                 wall=time.time(),
-                heartbeat_age_s=begin - heartbeat.last(),
+                heartbeat=heartbeat.last(),
                 period_error=period_error,
                 exec_time=exec_time,
                 overran=overran,
@@ -129,6 +159,9 @@ def run(config: LoopConfig, commands: Queue, out: Queue, ring_name: str, heartbe
                 if now - orphaned_at > config.orphan_grace_s and loop.supervisor.state != State.RUNNING:
                     break
             deadline += period
+            if now >= next_gc:
+                gc.collect(0)
+                next_gc = now + GC_PERIOD_S
             delay = deadline - time.monotonic()
             if delay > 0:
                 time.sleep(delay)

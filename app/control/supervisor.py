@@ -34,7 +34,8 @@ class Limits:
     pressure_min_pa: float = bounded(-30e3, "Pa", -101e3, 0.0, "gauge; lower readings are a sensor fault")
     pressure_max_pa: float = bounded(0.9e6, "Pa", 1e5, 2e6, "gauge; over-pressure trips to HOLD")
     heartbeat_timeout_s: float = bounded(0.25, "s", 0.005, 5.0, "web process alive but silent this long: HOLD")
-    consecutive_overruns: float = bounded(5, "-", 1, 1000, "this many overruns in a row: HOLD")
+    tick_s: float = bounded(1e-3, "s", 1e-4, 0.1, "loop period, to count the heartbeat's silence in ticks")
+    consecutive_overruns: float = bounded(25, "-", 1, 1000, "this many late ticks in a row: HOLD")
     lowering_vent_limit_v: float = bounded(1.5, "V", 0.1, 5.0, "largest valve offset while lowering")
 
     def __post_init__(self) -> None:
@@ -47,6 +48,8 @@ class Supervisor:
     state: State = State.IDLE
     reason: str = ""
     overruns_in_a_row: int = 0
+    _last_beat: float = math.nan
+    _silent_ticks: int = 0
 
     def trip(self, state: State, reason: str) -> bool:
         """Enter a latched state; returns whether the state changed."""
@@ -57,13 +60,35 @@ class Supervisor:
         return True
 
     def check(
-        self, theta: float, pressure: float, heartbeat_age_s: float, overran: bool, web_alive: bool = True
+        self, theta: float, pressure: float, heartbeat: float, overran: bool, web_alive: bool = True
     ) -> str | None:
-        """The reason to hold, if any, for this tick's inputs."""
+        """The reason to hold, if any, for this tick's inputs.
+
+        The heartbeat's silence is counted in ticks the loop ran, not in wall time: when the whole
+        machine stalls (a virtual machine descheduled by its host) the web process could not beat either,
+        and that is not its fault. The web process's death shows at once through web_alive.
+        """
         self.overruns_in_a_row = self.overruns_in_a_row + 1 if overran else 0
+        if heartbeat != self._last_beat:
+            self._last_beat = heartbeat
+            self._silent_ticks = 0
+        else:
+            self._silent_ticks += 1
         lim = self.limits
         if not web_alive:
             return "web process gone"
+        reading = self.check_reading(theta, pressure)
+        if reading:
+            return reading
+        if self._silent_ticks * lim.tick_s > lim.heartbeat_timeout_s:
+            return f"web process heartbeat lost ({self._silent_ticks} ticks)"
+        if self.overruns_in_a_row >= lim.consecutive_overruns:
+            return f"{self.overruns_in_a_row} loop overruns in a row"
+        return None
+
+    def check_reading(self, theta: float, pressure: float) -> str | None:
+        """The reason the sensor readings are not to be trusted, if any."""
+        lim = self.limits
         if not (math.isfinite(theta) and math.isfinite(pressure)):
             return "non-finite sensor value"
         if not math.radians(lim.angle_min_deg) <= theta <= math.radians(lim.angle_max_deg):
@@ -71,10 +96,6 @@ class Supervisor:
         if not lim.pressure_min_pa <= pressure <= lim.pressure_max_pa:
             low, high = lim.pressure_min_pa / 1e3, lim.pressure_max_pa / 1e3
             return f"pressure {pressure / 1e3:.0f} kPa outside {low:.0f}..{high:.0f} kPa"
-        if heartbeat_age_s > lim.heartbeat_timeout_s:
-            return f"web process heartbeat lost ({heartbeat_age_s * 1e3:.0f} ms)"
-        if self.overruns_in_a_row >= lim.consecutive_overruns:
-            return f"{self.overruns_in_a_row} loop overruns in a row"
         return None
 
     def limit(self, u: float) -> float:

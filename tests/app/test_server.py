@@ -46,7 +46,7 @@ def test_a_23_kg_run_end_to_end(server: Server):
     samples = [s for m in watched if m["type"] == "telemetry" for s in m["samples"]]
     assert len(samples) > 8.0 * 50 * 0.8  # about 50 Hz
     angles = [s["angle_deg"] for s in samples if s["run_id"] == run_id]
-    assert max(angles) - min(angles) > 20.0  # the lift began within 8 s
+    assert max(angles) - min(angles) > 20.0, operator.get(f"/api/runs/{run_id}").text  # the lift began
     latency = sorted(m["received"] - m["samples"][-1]["wall"] for m in watched if m["type"] == "telemetry")
     assert latency[len(latency) // 2] < 0.1
 
@@ -57,7 +57,7 @@ def test_a_23_kg_run_end_to_end(server: Server):
             break
         time.sleep(0.5)
     listed = operator.get("/api/runs", params={"controller": "ff+fuzzy", "status": "completed"}).json()
-    assert [r["id"] for r in listed["items"]] == [run_id]
+    assert [r["id"] for r in listed["items"]] == [run_id], operator.get(f"/api/runs/{run_id}").text
     run = listed["items"][0]
     assert run["sample_count"] >= 0.999 * 25_000
     assert 1.0 < run["metrics"]["rms_error_deg"] < 10.0

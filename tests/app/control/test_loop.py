@@ -28,7 +28,7 @@ class Rig:
         self,
         n: int = 1,
         *,
-        heartbeat_age: float = 0.0,
+        beating: bool = True,
         overran: bool = False,
         web_alive: bool = True,
         commands: list[c.Command] | None = None,
@@ -42,7 +42,7 @@ class Rig:
             row = self.loop.tick(
                 t=t,
                 wall=1000.0 + t,
-                heartbeat_age_s=heartbeat_age,
+                heartbeat=t if beating else -1.0,
                 period_error=0.0,
                 exec_time=0.0,
                 overran=overran,
@@ -117,16 +117,16 @@ def test_estop_mid_run_ends_the_run_and_closes_the_valve(rig):
 @pytest.mark.parametrize(
     "kwargs, reason",
     [
-        ({"heartbeat_age": 0.3}, "heartbeat"),
+        ({"beating": False, "n": 300}, "heartbeat"),
         ({"web_alive": False}, "web process gone"),
-        ({"overran": True}, "overruns"),
+        ({"overran": True, "n": 30}, "overruns"),
     ],
 )
 def test_faults_latch_hold_and_keep_the_air_in(rig, kwargs, reason):
     rig.send(c.StartRun(3, SHORT, "ff+fuzzy", {}, 23.0, "op"))
     rig.step(2000)  # mid-lift
     pressure_before = rig.driver.rig.pressure_abs
-    rig.step(10, **kwargs)
+    rig.step(**{"n": 10, **kwargs})
     rig.step(500)
     assert rig.state == State.HOLD
     assert reason in rig.loop.supervisor.reason

@@ -1,0 +1,185 @@
+"""Control-loop timing under load: `pamlab serve` with N WebSocket clients for S seconds.
+
+    python bench/bench_loop.py [--seconds 60] [--clients 10]
+
+Starts the service on a free port with a temporary SQLite database, runs lift-hold-return cycles while
+N clients read telemetry at 50 Hz, and prints, measured in this one run: the loop's period error
+(p50/p99/max) and overruns, read from every tick in the telemetry ring, and the latency from the
+sample's stamp in the loop to its receipt by a client (p50/p95), against the goals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import websockets
+
+from app.control.ring import INDEX, TelemetryRing
+
+GOALS = {"period_error_p99_ms": 0.25, "overruns": 0, "latency_p95_ms": 50.0}
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def _client(url: str, seconds: float, latencies: list[float]) -> int:
+    received = 0
+    async with websockets.connect(url, max_size=None) as ws:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                raw = await asyncio.wait_for(ws.recv(), timeout=1.0)
+            except TimeoutError:
+                continue
+            now = time.time()
+            message = json.loads(raw)
+            if message["type"] == "telemetry":
+                received += len(message["samples"])
+                latencies.extend(now - s["wall"] for s in message["samples"])
+    return received
+
+
+async def _drive(base: str, token: str, seconds: float) -> int:
+    """Start a run whenever the rig is idle, so the loop works while it is measured."""
+    runs = 0
+    async with httpx.AsyncClient(base_url=base, headers={"Authorization": f"Bearer {token}"}) as http:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            status = (await http.get("/api/status")).json()
+            if status["state"] == "IDLE":
+                r = await http.post("/api/runs", json={"payload_kg": 23, "controller": "ff+fuzzy"})
+                runs += r.status_code == 201
+            await asyncio.sleep(1.0)
+    return runs
+
+
+async def _read_ring(ring: TelemetryRing, seconds: float, rows: list[np.ndarray], lost: list[int]) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        batch = ring.read_new()
+        rows.append(batch.rows)
+        lost.append(batch.dropped)
+        await asyncio.sleep(0.5)
+
+
+async def _measure(
+    base: str, token: str, seconds: float, clients: int, ring: TelemetryRing
+) -> tuple[list[float], int, int, np.ndarray, int]:
+    latencies: list[float] = []
+    rows: list[np.ndarray] = []
+    lost: list[int] = []
+    ws_url = base.replace("http", "ws") + f"/ws/telemetry?token={token}&rate_hz=50"
+    results = await asyncio.gather(
+        _drive(base, token, seconds),
+        _read_ring(ring, seconds, rows, lost),
+        *[_client(ws_url, seconds, latencies) for _ in range(clients)],
+    )
+    return latencies, results[0], sum(results[2:]), np.concatenate(rows), sum(lost)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--clients", type=int, default=10)
+    parser.add_argument("--no-realtime", action="store_true", help="the control process without SCHED_FIFO")
+    args = parser.parse_args()
+    port = _port()
+    base = f"http://127.0.0.1:{port}"
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {
+            **os.environ,
+            "PAMLAB_ADMIN_PASSWORD": "bench-password",
+            "PAMLAB_VISER_PORT": "0",
+            "PAMLAB_REALTIME": "0" if args.no_realtime else "1",
+        }
+        server = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "app.cli",
+                "serve",
+                "--port",
+                str(port),
+                "--database-url",
+                f"sqlite:///{Path(tmp) / 'bench.db'}",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        try:
+            for _ in range(300):
+                try:
+                    if httpx.get(f"{base}/api/health", timeout=1).json()["ok"]:
+                        break
+                except httpx.HTTPError:
+                    time.sleep(0.2)
+            token = httpx.post(
+                f"{base}/api/auth/token", data={"username": "admin", "password": "bench-password"}
+            ).json()["access_token"]
+            ring_name = httpx.get(f"{base}/api/status", headers={"Authorization": f"Bearer {token}"}).json()[
+                "telemetry_ring"
+            ]
+            ring = TelemetryRing(ring_name)
+            ring.read_new()
+            latencies, runs, samples, rows, lost = asyncio.run(_measure(base, token, args.seconds, args.clients, ring))
+            ring.close()
+        finally:
+            server.send_signal(signal.SIGINT)
+            server.wait(30)
+    period = np.abs(rows[:, INDEX["period_error"]]) * 1e3
+    lat = np.array(latencies) * 1e3
+    result = {
+        "seconds": args.seconds,
+        "clients": args.clients,
+        "realtime_requested": not args.no_realtime,
+        "runs_started": runs,
+        "ticks": int(len(period)),
+        "ticks_lost_by_this_reader": lost,
+        "tick_rate_hz": len(period) / args.seconds,
+        "period_error_p50_ms": float(np.percentile(period, 50)),
+        "period_error_p99_ms": float(np.percentile(period, 99)),
+        "period_error_max_ms": float(period.max()),
+        "overruns": int(rows[:, INDEX["overrun"]].sum()),
+        "exec_time_p99_ms": float(np.percentile(rows[:, INDEX["exec_time"]], 99) * 1e3),
+        # exec_time in a row is the previous tick's computation: a late tick with a short one overslept
+        "ticks_in_hold": int((rows[:, INDEX["state"]] == 2).sum()),
+        "worst_ticks": [
+            {
+                "t": float(rows[i, INDEX["t"]]),
+                "period_error_ms": float(period[i]),
+                "previous_exec_ms": float(rows[i, INDEX["exec_time"]] * 1e3),
+                "state": int(rows[i, INDEX["state"]]),
+            }
+            for i in np.argsort(period)[-5:]
+        ],
+        "samples_received_by_clients": samples,
+        "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else None,
+        "latency_p95_ms": float(np.percentile(lat, 95)) if lat.size else None,
+        "goals": GOALS,
+    }
+    result["meets_goals"] = {
+        "period_error_p99": result["period_error_p99_ms"] <= GOALS["period_error_p99_ms"],
+        "overruns": result["overruns"] <= GOALS["overruns"],
+        "latency_p95": (result["latency_p95_ms"] or 1e9) <= GOALS["latency_p95_ms"],
+    }
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -33,6 +33,7 @@ from app.services.telemetry import TelemetryPump
 from app.services.users import PresetService, UserService
 from app.settings import Settings
 from app.simulation import json_safe
+from app.view3d import ArmView
 
 log = logging.getLogger("pamlab")
 STATIC = Path(__file__).resolve().parents[1] / "static"
@@ -120,7 +121,7 @@ def create_app(settings: Settings) -> FastAPI:
             )
         )
         pump = TelemetryPump(client.reader(), settings.control_rate_hz)
-        control = ControlService(client, pump, sessions, settings.rest_angle_deg)
+        control = ControlService(client, pump, sessions, settings.rest_angle_deg, settings.viser_port)
         runs = RunService(sessions, control, dt)
         aborted = runs.mark_interrupted()
         if aborted:
@@ -134,6 +135,9 @@ def create_app(settings: Settings) -> FastAPI:
         recorder.start()
         pump.start()
         client.start()
+        view = ArmView(settings.host, settings.viser_port, lambda: pump.latest) if settings.viser_port else None
+        if view is not None:
+            view.start()
         app.state.services = Services(
             settings,
             Tokens(users.secret(settings.secret_key), settings.token_minutes),
@@ -150,6 +154,8 @@ def create_app(settings: Settings) -> FastAPI:
         try:
             yield
         finally:
+            if view is not None:
+                view.stop()
             client.stop()
             pump.stop()
             recorder.stop()

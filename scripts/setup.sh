@@ -15,3 +15,7 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip install --quiet -e ".[test]"
   echo "$want" > "$stamp"
 fi
+# the operator panel's front-end packages (uPlot), served by pamlab serve from static/node_modules
+if [ ! -d static/node_modules/uplot ] || [ static/package-lock.json -nt static/node_modules/.package-lock.json ]; then
+  (cd static && npm ci --silent --no-audit --no-fund)
+fi

@@ -10,7 +10,7 @@ from fastapi.security import OAuth2PasswordRequestForm
 
 from app.api.deps import Admin, Operator, ServicesDep, Viewer
 from app.schemas import api as s
-from app.services.runs import RunQuery
+from app.services.runs import RunQuery, preview
 from app.services.users import SignInThrottled
 
 router = APIRouter(prefix="/api")
@@ -87,6 +87,20 @@ def list_runs(
         RunQuery(controller, run_status, payload_min_kg, payload_max_kg, since, until, limit, offset)
     )
     return s.RunList(**result)
+
+
+@router.get("/runs/compare")
+def compare_runs(
+    svc: ServicesDep,
+    _user: Viewer,
+    ids: Annotated[str, Query(pattern=r"^\d+(,\d+){0,19}$", description="comma-separated run ids, up to 20")],
+) -> s.CompareOut:
+    return s.CompareOut(**svc.runs.compare([int(i) for i in ids.split(",")]))
+
+
+@router.post("/trajectory/preview")
+def preview_trajectory(_user: Viewer, body: s.PreviewIn) -> s.PreviewOut:
+    return s.PreviewOut(**preview(body.trajectory, body.rate_hz))
 
 
 @router.get("/runs/{run_id}")

@@ -149,6 +149,38 @@ class StatusOut(BaseModel):
     pressure_kpa: float | None
     payload_kg: float | None
     telemetry_ring: str
+    viser_port: int
+
+
+class PreviewIn(_In):
+    trajectory: TrajectorySpec
+    rate_hz: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 20.0
+
+
+class PreviewOut(BaseModel):
+    t_s: list[float]
+    angle_deg: list[float]
+    rate_deg_s: list[float]
+    phases: list[dict[str, Any]]
+    duration_s: float
+    peak_rate_deg_s: float
+
+
+class CompareRun(BaseModel):
+    id: int
+    controller: str
+    payload_kg: float
+    t_s: list[float]  # from the start of the lift
+    angle_deg: list[float | None]
+    angle_desired_deg: list[float | None]
+    nu: float | None
+    omega: float | None
+    j: float | None
+
+
+class CompareOut(BaseModel):
+    runs: list[CompareRun]
+    weights: dict[str, float]
 
 
 __all__ = ["Angle", "Finite", "PayloadChangeSpec"]

@@ -45,8 +45,14 @@ class ControllerView:
 
 class ControlService:
     def __init__(
-        self, client: ControlClient, pump: TelemetryPump, sessions: sessionmaker[Session], rest_angle_deg: float
+        self,
+        client: ControlClient,
+        pump: TelemetryPump,
+        sessions: sessionmaker[Session],
+        rest_angle_deg: float,
+        viser_port: int = 0,
     ) -> None:
+        self.viser_port = viser_port
         self.client = client
         self.pump = pump
         self.sessions = sessions
@@ -178,6 +184,7 @@ class ControlService:
             "pressure_kpa": value("pressure", 1e-3),
             "payload_kg": value("payload_kg"),
             "telemetry_ring": self.client.ring.name,
+            "viser_port": self.viser_port,
         }
 
     @staticmethod

@@ -17,9 +17,11 @@ from app.auth import Principal
 from app.control import commands as c
 from app.db import models as m
 from app.schemas.api import RunCreate
+from app.schemas.motion import TrajectorySpec, trajectory_from_record
 from app.services.control import ControlService, check_gains
 from app.services.errors import Invalid, NotFound
 from app.services.recorder import RECORDED, load_samples, run_metrics
+from pamcore.metrics import W_NU, W_OMEGA, combined_score
 from pamcore.plant import nominal_model
 from pamcore.statics import hold_pressure
 
@@ -216,10 +218,38 @@ class RunService:
         return {
             "run_id": run_id,
             "every": every,
-            "columns": {
-                name: [None if not math.isfinite(v) else float(v) for v in rows[:, i]] for i, name in enumerate(names)
-            },
+            "columns": {name: _finite_list(rows[:, i]) for i, name in enumerate(names)},
         }
+
+    def compare(self, run_ids: list[int], every: int = 20) -> dict[str, Any]:
+        """Runs overlaid on the start of their lift, with J of eq 18 over this selection."""
+        runs = [self.get(run_id, with_events=False) for run_id in run_ids]
+        scored = [r for r in runs if r["metrics"] and r["metrics"].get("nu") and r["metrics"].get("omega")]
+        j_by_id: dict[int, float] = {}
+        if scored:
+            nu = np.array([r["metrics"]["nu"] for r in scored])
+            omega = np.array([r["metrics"]["omega"] for r in scored])
+            j_by_id = {r["id"]: float(j) for r, j in zip(scored, combined_score(nu, omega), strict=True)}
+        out = []
+        for run in runs:
+            names, rows = self.telemetry(run["id"], every)
+            col = {name: i for i, name in enumerate(names)}
+            shift = lift_start_s(run["trajectory"])
+            metrics = run["metrics"] or {}
+            out.append(
+                {
+                    "id": run["id"],
+                    "controller": run["controller"],
+                    "payload_kg": run["payload_kg"],
+                    "t_s": (rows[:, col["t_s"]] - shift).tolist(),
+                    "angle_deg": _finite_list(rows[:, col["angle_deg"]]),
+                    "angle_desired_deg": _finite_list(rows[:, col["angle_desired_deg"]]),
+                    "nu": metrics.get("nu"),
+                    "omega": metrics.get("omega"),
+                    "j": j_by_id.get(run["id"]),
+                }
+            )
+        return {"runs": out, "weights": {"nu": W_NU, "omega": W_OMEGA}}
 
     def mark_interrupted(self) -> list[int]:
         """Runs left pending or running by a process that died: aborted, keeping what was recorded."""
@@ -235,3 +265,28 @@ class RunService:
                 run.metrics = run_metrics(run, samples, self.dt)
                 session.add(m.Event(run_id=run.id, kind="aborted", actor="system", data={"samples_kept": len(samples)}))
             return [r.id for r in runs]
+
+
+def _finite_list(values: np.ndarray) -> list[float | None]:
+    return [None if not math.isfinite(v) else float(v) for v in values]
+
+
+def preview(spec: TrajectorySpec, rate_hz: float) -> dict[str, Any]:
+    """The reference a trajectory spec makes, sampled for the editor's plot."""
+    trajectory = spec.to_pamcore()
+    t = np.arange(0.0, trajectory.duration_s + 1e-9, 1.0 / rate_hz)
+    pos, vel, _ = trajectory.sample(t)
+    return {
+        "t_s": t.tolist(),
+        "angle_deg": np.degrees(pos).tolist(),
+        "rate_deg_s": np.degrees(vel).tolist(),
+        "phases": [{"name": p.name, "start_s": p.start_s, "end_s": p.end_s} for p in trajectory.phases],
+        "duration_s": trajectory.duration_s,
+        "peak_rate_deg_s": math.degrees(trajectory.peak_rate()),
+    }
+
+
+def lift_start_s(trajectory_record: dict[str, Any]) -> float:
+    """Where runs are aligned for comparison: the start of the lift, or the start of the run."""
+    phases = trajectory_from_record(trajectory_record).phases
+    return next((p.start_s for p in phases if p.name == "lift"), 0.0)

@@ -48,9 +48,9 @@ class Server:
         return self.token(username, password)
 
 
-def start_server(database_url: str, log: Path, port: int | None = None) -> Server:
+def start_server(database_url: str, log: Path, port: int | None = None, viser_port: int = 0) -> Server:
     port = port or free_port()
-    env = {**os.environ, "PAMLAB_ADMIN_PASSWORD": ADMIN_PASSWORD, "PAMLAB_VISER_PORT": "0"}
+    env = {**os.environ, "PAMLAB_ADMIN_PASSWORD": ADMIN_PASSWORD, "PAMLAB_VISER_PORT": str(viser_port)}
     out = log.open("ab")
     process = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--database-url", database_url],

@@ -1,0 +1,128 @@
+"""The 3D view (viser, its own port): upper link, forearm at the measured angle, the muscle bundle at its
+current length and radius coloured by pressure, the tendon, the payload sized by its mass, and a
+translucent ghost of the desired pose. Updated at 30 Hz from the latest telemetry sample."""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+
+import numpy as np
+import viser
+
+from app.control.ring import INDEX
+from pamcore import layout as ix
+from pamcore.arm import joint_geometry
+from pamcore.muscle import shape
+from pamcore.plant import PlantParams, nominal_model
+
+UPDATE_HZ = 30.0
+SUPPLY_PA = 0.83e6
+
+
+def _about_y(angle: float) -> tuple[float, float, float, float]:
+    return (math.cos(angle / 2), 0.0, math.sin(angle / 2), 0.0)
+
+
+def pressure_colour(pressure_pa: float) -> tuple[int, int, int]:
+    """Blue at atmosphere to red at supply."""
+    f = min(max(pressure_pa / SUPPLY_PA, 0.0), 1.0)
+    return (int(40 + 215 * f), int(90 + 40 * (1 - abs(2 * f - 1))), int(255 - 215 * f))
+
+
+class ArmView:
+    def __init__(
+        self, host: str, port: int, latest: Callable[[], np.ndarray | None], params: PlantParams | None = None
+    ) -> None:
+        self.params = params or nominal_model()
+        self.p = self.params.pack()
+        self._latest = latest
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.server.gui.configure_theme(show_logo=False)
+        self.server.gui.main_panel.minimize()
+        self.server.initial_camera.position = (0.35, -1.6, 0.15)
+        self.server.initial_camera.look_at = (0.15, 0.0, -0.15)
+        self._stop = threading.Event()
+        self._build()
+        self._thread = threading.Thread(target=self._run, name="pamlab-3d", daemon=True)
+        self.updates = 0
+
+    def _build(self) -> None:
+        scene = self.server.scene
+        arm = self.params.arm
+        self.link_length = arm.link_length_m
+        scene.add_grid("/floor", width=2.0, height=2.0, position=(0.0, 0.0, -0.7))
+        scene.add_box("/upper_link", color=(150, 150, 160), dimensions=(0.05, 0.05, 0.7), position=(0.0, 0.0, 0.35))
+        scene.add_icosphere("/pivot", radius=0.03, color=(60, 60, 60))
+        self.forearm = scene.add_box("/forearm", color=(200, 200, 210), dimensions=(0.045, 0.045, self.link_length))
+        self.ghost = scene.add_box(
+            "/ghost", color=(80, 200, 120), dimensions=(0.045, 0.045, self.link_length), opacity=0.3
+        )
+        self.payload = scene.add_icosphere("/payload", radius=0.05, color=(230, 160, 40))
+        count = int(self.p[ix.N_PAM])
+        self.muscle_offsets = [(k - (count - 1) / 2) * 0.045 for k in range(count)]
+        self.muscles = [
+            scene.add_cylinder(f"/muscles/{k}", radius=1.0, height=1.0, color=(40, 90, 255)) for k in range(count)
+        ]
+        self.guide = (float(self.p[ix.GUIDE_E]), float(self.p[ix.GUIDE_H]))
+        self.muscle_top = self.guide[1] + 0.08 + float(self.p[ix.L0])
+        self.tendon = scene.add_line_segments(
+            "/tendon", points=np.zeros((3, 2, 3)), colors=(30, 30, 30), thickness=0.006
+        )
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(2.0)
+        self.server.stop()
+
+    def _run(self) -> None:
+        while not self._stop.wait(1.0 / UPDATE_HZ):
+            row = self._latest()
+            if row is not None:
+                self.show(
+                    float(row[INDEX["theta"]]),
+                    float(row[INDEX["theta_d"]]),
+                    float(row[INDEX["pressure"]]),
+                    float(row[INDEX["payload_kg"]]),
+                )
+
+    def _forearm_pose(self, theta: float) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+        half = 0.5 * self.link_length
+        return (half * math.sin(theta), 0.0, -half * math.cos(theta)), _about_y(math.pi - theta)
+
+    def show(self, theta: float, theta_d: float, pressure: float, payload_kg: float) -> None:
+        if not math.isfinite(theta):
+            return
+        self.forearm.position, self.forearm.wxyz = self._forearm_pose(theta)
+        self.ghost.visible = math.isfinite(theta_d)
+        if math.isfinite(theta_d):
+            self.ghost.position, self.ghost.wxyz = self._forearm_pose(theta_d)
+        tip = (self.link_length * math.sin(theta), 0.0, -self.link_length * math.cos(theta))
+        radius = 0.03 + 0.07 * (max(payload_kg, 0.0) / 45.0) ** (1 / 3)
+        self.payload.visible = payload_kg > 0.1
+        self.payload.position = (tip[0], 0.0, tip[2] - radius)
+        self.payload.scale = radius / 0.05
+        dl, _ = joint_geometry(theta, self.p)
+        length, muscle_radius, _ = shape(dl, self.p)
+        bottom = self.muscle_top - length
+        colour = pressure_colour(pressure if math.isfinite(pressure) else 0.0)
+        for handle, y in zip(self.muscles, self.muscle_offsets, strict=True):
+            handle.position = (self.guide[0], y, bottom + length / 2)
+            handle.scale = (muscle_radius, muscle_radius, length)
+            handle.color = colour
+        a, beta = float(self.p[ix.CRANK_A]), float(self.p[ix.CRANK_BETA])
+        anchor = (a * math.sin(theta + beta), 0.0, -a * math.cos(theta + beta))
+        guide = (self.guide[0], 0.0, self.guide[1])
+        self.tendon.points = np.array(
+            [
+                [anchor, guide],
+                [guide, (self.guide[0], 0.0, bottom)],
+                [(self.guide[0], 0.0, bottom), (self.guide[0], 0.0, bottom)],
+            ]
+        )
+        self.updates += 1

@@ -190,7 +190,7 @@ function addSample(s) {
   const push = (k, v) => live[k].push(v === null ? null : v);
   push("t", s.t); push("angle", s.angle_deg); push("angleD", s.angle_desired_deg);
   push("p", s.pressure_kpa); push("pD", s.pressure_desired_kpa);
-  push("u", s.u_v); push("uff", s.u_ff_v); push("ufb", s.u_fb_v); push("err", s.error_deg);
+  push("u", s.u_v); push("uff", s.u_feedforward_v); push("ufb", s.u_feedback_v); push("err", s.error_deg);
   while (live.t.length && live.t[0] < s.t - WINDOW_S) for (const k in live) live[k].shift();
 }
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
 from fastapi.security import OAuth2PasswordRequestForm
@@ -11,7 +11,7 @@ from fastapi.security import OAuth2PasswordRequestForm
 from app.api.deps import Admin, Operator, ServicesDep, Viewer
 from app.schemas import api as s
 from app.services.runs import RunQuery, preview
-from app.services.users import SignInThrottled
+from app.services.users import SignInThrottled, audit_log
 
 router = APIRouter(prefix="/api")
 
@@ -164,6 +164,16 @@ def save_preset(svc: ServicesDep, user: Operator, body: s.PresetIn) -> s.PresetO
 @router.delete("/presets/{preset_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_preset(svc: ServicesDep, _user: Operator, preset_id: int) -> None:
     svc.presets.delete(preset_id)
+
+
+@router.get("/audit")
+def audit(
+    svc: ServicesDep,
+    _user: Admin,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> list[dict[str, Any]]:
+    return audit_log(svc.users.sessions, limit, offset)
 
 
 @router.get("/users")

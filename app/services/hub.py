@@ -17,44 +17,26 @@ import numpy as np
 from app.control import commands as c
 from app.control.ring import INDEX
 from app.control.supervisor import State
+from app.schemas.telemetry import UNITS
 
 QUEUE_MESSAGES = 64
-DEG = 180.0 / math.pi
-SAMPLE_FIELDS = (
-    ("t", "t", 1.0),
-    ("wall", "wall", 1.0),
-    ("tick", "tick", 1.0),
-    ("run_id", "run_id", 1.0),
-    ("seq", "seq", 1.0),
-    ("angle_deg", "theta", DEG),
-    ("angle_desired_deg", "theta_d", DEG),
-    ("pressure_kpa", "pressure", 1e-3),
-    ("pressure_desired_kpa", "pressure_d", 1e-3),
-    ("u_v", "u", 1.0),
-    ("u_ff_v", "u_ff", 1.0),
-    ("u_fb_v", "u_fb", 1.0),
-    ("p_v", "p_term", 1.0),
-    ("i_v", "i_term", 1.0),
-    ("d_v", "d_term", 1.0),
-    ("payload_kg", "payload_kg", 1.0),
-    ("period_error_ms", "period_error", 1e3),
-    ("exec_time_ms", "exec_time", 1e3),
-)
 STATE_NAMES = {int(s): s.name for s in State}
 
 
 def sample_json(row: np.ndarray) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for name, source, scale in SAMPLE_FIELDS:
+    out: dict[str, Any] = {
+        "t": float(row[INDEX["t"]]),
+        "wall": float(row[INDEX["wall"]]),
+        "tick": int(row[INDEX["tick"]]),
+        "run_id": int(row[INDEX["run_id"]]),
+        "seq": int(row[INDEX["seq"]]),
+        "state": STATE_NAMES.get(int(row[INDEX["state"]]), "UNKNOWN"),
+    }
+    for source, name, scale in UNITS:
         value = float(row[INDEX[source]])
         out[name] = value * scale if math.isfinite(value) else None
-    out["state"] = STATE_NAMES.get(int(row[INDEX["state"]]), "UNKNOWN")
-    out["tick"] = int(row[INDEX["tick"]])
-    out["error_deg"] = (
-        out["angle_desired_deg"] - out["angle_deg"]
-        if out["angle_desired_deg"] is not None and out["angle_deg"] is not None
-        else None
-    )
+    desired, measured = out["angle_desired_deg"], out["angle_deg"]
+    out["error_deg"] = desired - measured if desired is not None and measured is not None else None
     return out
 
 

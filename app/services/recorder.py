@@ -20,34 +20,15 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.control import commands as c
-from app.control.ring import INDEX
+from app.control.ring import FIELDS, INDEX
 from app.db import models as m
 from app.schemas.motion import trajectory_from_record
 from pamcore.metrics import score
 
 log = logging.getLogger("pamlab.recorder")
 
-RECORDED = (
-    "tick",
-    "t",
-    "wall",
-    "state",
-    "seq",
-    "theta_d",
-    "omega_d",
-    "theta",
-    "pressure",
-    "pressure_d",
-    "u",
-    "u_ff",
-    "u_fb",
-    "p_term",
-    "i_term",
-    "d_term",
-    "payload_kg",
-    "period_error",
-    "exec_time",
-)
+# every ring field but the two a stored run implies: its id, and overruns (period_error shows them)
+RECORDED = tuple(name for name in FIELDS if name not in ("run_id", "overrun"))
 _COLUMNS = [INDEX[name] for name in RECORDED]
 CURVATURE_CUTOFF_HZ = 5.0
 RECORDED_EVENTS = (

@@ -18,6 +18,7 @@ from app.control import commands as c
 from app.db import models as m
 from app.schemas.api import RunCreate
 from app.schemas.motion import TrajectorySpec, trajectory_from_record
+from app.schemas.telemetry import UNITS
 from app.services.control import ControlService, check_gains
 from app.services.errors import Invalid, NotFound
 from app.services.recorder import RECORDED, load_samples, run_metrics
@@ -25,28 +26,6 @@ from pamcore.metrics import W_NU, W_OMEGA, combined_score
 from pamcore.plant import nominal_model
 from pamcore.statics import hold_pressure
 
-# units at the boundary for exported telemetry: (column, output name, scale)
-EXPORT = (
-    ("t", "t_s", 1.0),
-    ("tick", "tick", 1.0),
-    ("wall", "wall_s", 1.0),
-    ("state", "state", 1.0),
-    ("seq", "seq", 1.0),
-    ("theta_d", "angle_desired_deg", 180 / math.pi),
-    ("theta", "angle_deg", 180 / math.pi),
-    ("omega_d", "rate_desired_deg_s", 180 / math.pi),
-    ("pressure", "pressure_kpa", 1e-3),
-    ("pressure_d", "pressure_desired_kpa", 1e-3),
-    ("u", "u_v", 1.0),
-    ("u_ff", "u_feedforward_v", 1.0),
-    ("u_fb", "u_feedback_v", 1.0),
-    ("p_term", "p_term_v", 1.0),
-    ("i_term", "i_term_v", 1.0),
-    ("d_term", "d_term_v", 1.0),
-    ("payload_kg", "payload_kg", 1.0),
-    ("period_error", "period_error_ms", 1e3),
-    ("exec_time", "exec_time_ms", 1e3),
-)
 HOLDING_MARGIN = 0.95  # of supply pressure: above this the rig cannot hold the payload at that angle
 
 
@@ -194,14 +173,14 @@ class RunService:
             samples = load_samples(session, run_id)[::every]
             start = run.start_tick
         col = {name: i for i, name in enumerate(RECORDED)}
-        names, columns = [], []
-        for source, name, scale in EXPORT:
-            if source == "t":
-                values = (samples[:, col["tick"]] - (start or 0)) * self.dt
-            else:
-                values = samples[:, col[source]] * scale
+        names = ["t_s", "tick", "wall_s", "state", "seq"]
+        columns = [
+            (samples[:, col["tick"]] - (start or 0)) * self.dt,
+            *(samples[:, col[f]] for f in ("tick", "wall", "state", "seq")),
+        ]
+        for source, name, scale in UNITS:
             names.append(name)
-            columns.append(values)
+            columns.append(samples[:, col[source]] * scale)
         return names, np.column_stack(columns) if columns else np.empty((0, 0))
 
     def telemetry_csv(self, run_id: int, every: int = 1) -> str:

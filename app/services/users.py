@@ -99,6 +99,24 @@ class UserService:
         return {"id": user.id, "username": user.username, "role": user.role, "created_at": user.created_at}
 
 
+def audit_log(sessions: sessionmaker[Session], limit: int, offset: int) -> list[dict[str, Any]]:
+    """The newest commands first, each with who, what and how it ended."""
+    with sessions() as session:
+        rows = session.scalars(select(m.AuditEntry).order_by(m.AuditEntry.id.desc()).limit(limit).offset(offset))
+        return [
+            {
+                "id": a.id,
+                "at": a.at,
+                "actor": a.actor,
+                "action": a.action,
+                "request": a.request,
+                "outcome": a.outcome,
+                "detail": a.detail,
+            }
+            for a in rows
+        ]
+
+
 class PresetService:
     def __init__(self, sessions: sessionmaker[Session]) -> None:
         self.sessions = sessions

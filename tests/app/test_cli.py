@@ -139,3 +139,22 @@ def test_reproduce_writes_the_report(capsys, tmp_path):
         assert (tmp_path / name).stat().st_size > 10_000
     data = json.loads((tmp_path / "figures.json").read_text())
     assert len(data["findings"]) >= 12
+
+
+def test_user_add(capsys, tmp_path, monkeypatch):
+    from app.db.engine import make_engine, session_factory
+    from app.services.users import UserService
+
+    url = f"sqlite:///{tmp_path / 'users.db'}"
+    monkeypatch.setenv("PAMLAB_NEW_USER_PASSWORD", "pilot-password")
+    out = run_cli(capsys, "user", "add", "pia", "--role", "operator", "--database-url", url)
+    assert "pia" in out
+    principal = UserService(session_factory(make_engine(url))).authenticate("pia", "pilot-password")
+    assert principal is not None and principal.role == "operator"
+    with pytest.raises(SystemExit) as exc:
+        main(["user", "add", "pia", "--role", "viewer", "--database-url", url])
+    assert exc.value.code == 2 and "exists" in capsys.readouterr().err
+    monkeypatch.setenv("PAMLAB_NEW_USER_PASSWORD", "short")
+    with pytest.raises(SystemExit) as exc:
+        main(["user", "add", "pio", "--role", "viewer", "--database-url", url])
+    assert exc.value.code == 2

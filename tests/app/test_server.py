@@ -134,6 +134,15 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
     assert operator.post("/api/reset").status_code == 200
     assert operator.get("/api/status").json()["state"] == "IDLE"
 
+    # every command is in the audit log with its outcome; only an admin reads it
+    assert operator.get("/api/audit").status_code == 403
+    log = admin.get("/api/audit").json()
+    outcomes = {(a["actor"], a["action"], a["outcome"]) for a in log}
+    assert ("otto", "start_run", "invalid") in outcomes  # bounds checked in the web process
+    assert ("otto", "start_run", "refused") in outcomes  # refused by the control process in ESTOP
+    assert ("vera", "estop", "applied") in outcomes
+    assert ("otto", "reset", "applied") in outcomes
+
 
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
 def test_websocket_needs_a_token_and_our_origin(server: Server):

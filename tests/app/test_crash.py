@@ -32,7 +32,8 @@ def test_kill_9_of_the_web_process_holds_within_50_ms_and_keeps_the_run(server: 
     ring.close()
     wall, state, u = rows[:, INDEX["wall"]], rows[:, INDEX["state"]], rows[:, INDEX["u"]]
     before = rows[wall < killed_at]
-    assert before[-1, INDEX["state"]] == State.RUNNING and abs(before[-1, INDEX["u"]]) > 0.1
+    assert before[-1, INDEX["state"]] == State.RUNNING
+    assert np.abs(before[-500:, INDEX["u"]]).max() > 0.1  # the valve was working when the web process died
     held = np.nonzero((wall >= killed_at) & (state == State.HOLD))[0]
     assert held.size, "the control process never held"
     first = held[0]

@@ -69,6 +69,10 @@ def test_a_23_kg_run_end_to_end(server: Server):
     assert 7.0 < changes[0]["t_s"] < 10.0
     csv = operator.get(f"/api/runs/{run_id}/telemetry", params={"format": "csv", "every": 10})
     assert csv.status_code == 200 and len(csv.text.splitlines()) == math.ceil(run["sample_count"] / 10) + 1
+    compared = operator.get("/api/runs/compare", params={"ids": f"{run_id},{run_id}"}).json()
+    assert [r["j"] for r in compared["runs"]] == [1.0, 1.0]  # J of eq 18 over a set of identical runs
+    aligned = compared["runs"][0]
+    assert aligned["t_s"][0] == pytest.approx(-5.0, abs=0.05)  # aligned on the start of the lift
     assert stop_server(server) == 0  # Ctrl-C stops everything cleanly
 
 
@@ -117,6 +121,10 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
         operator.post("/api/runs", content=b"x" * 200_000, headers={"content-type": "application/json"}).status_code
         == 413
     )
+    preview = operator.post("/api/trajectory/preview", json={"trajectory": {"kind": "lift-hold-return"}}).json()
+    assert preview["duration_s"] == 25.0 and preview["angle_deg"][150] == pytest.approx(45.0)
+    assert operator.post("/api/trajectory/preview", json={"trajectory": {"kind": "steps", "duration_s": 5,
+                                                                           "steps": []}}).status_code == 422
     after = operator.get("/api/status").json()
     assert after["seq"] == before["seq"] and after["gains"] == before["gains"]
     assert operator.get("/api/runs").json()["total"] == 0
@@ -164,3 +172,20 @@ def test_websocket_needs_a_token_and_our_origin(server: Server):
     assert asyncio.run(attempt(f"{ws_url}?token={token}", "http://evil.example")).startswith(("refused", "closed"))
     host = server.url.removeprefix("http://")
     assert asyncio.run(attempt(f"{ws_url}?token={token}", f"http://{host}")) == "hello"
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_a_client_that_does_not_read_delays_no_one(server: Server):
+    token = server.token()
+    url = server.url.replace("http", "ws") + f"/ws/telemetry?token={token}&rate_hz=1000"
+
+    async def scenario() -> int:
+        async with websockets.connect(url, max_queue=1) as stalled:  # never read: its buffers fill
+            await stalled.recv()
+            fast = await _watch(server.url.replace("http", "ws"), token, 4.0)
+            return sum(len(m["samples"]) for m in fast if m["type"] == "telemetry")
+
+    samples = asyncio.run(scenario())
+    assert samples > 4.0 * 50 * 0.8
+    health = server.client(token).get("/api/status").json()["loop_health"]
+    assert health["dropped_by_reader"] == 0 and health["period_error_ms"]["p99"] < 1.0

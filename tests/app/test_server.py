@@ -123,8 +123,12 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
     )
     preview = operator.post("/api/trajectory/preview", json={"trajectory": {"kind": "lift-hold-return"}}).json()
     assert preview["duration_s"] == 25.0 and preview["angle_deg"][150] == pytest.approx(45.0)
-    assert operator.post("/api/trajectory/preview", json={"trajectory": {"kind": "steps", "duration_s": 5,
-                                                                           "steps": []}}).status_code == 422
+    assert (
+        operator.post(
+            "/api/trajectory/preview", json={"trajectory": {"kind": "steps", "duration_s": 5, "steps": []}}
+        ).status_code
+        == 422
+    )
     after = operator.get("/api/status").json()
     assert after["seq"] == before["seq"] and after["gains"] == before["gains"]
     assert operator.get("/api/runs").json()["total"] == 0

@@ -223,9 +223,10 @@ def cmd_user_add(args: argparse.Namespace) -> None:
     from app.settings import Settings
 
     url = args.database_url or Settings().database_url
-    password = os.environ.get("PAMLAB_NEW_USER_PASSWORD") if args.password_stdin is False else sys.stdin.readline()
-    if password is None:
-        password = getpass.getpass(f"password for {args.name}: ")
+    if args.password_stdin:
+        password = sys.stdin.readline()
+    else:
+        password = os.environ.get("PAMLAB_NEW_USER_PASSWORD") or getpass.getpass(f"password for {args.name}: ")
     password = password.strip()
     if len(password) < 8:
         raise UsageError("password: needs at least 8 characters")

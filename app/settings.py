@@ -22,5 +22,5 @@ class Settings(BaseSettings):
     rest_angle_deg: float = Field(10.0, ge=0.0, le=30.0)
     realtime: bool = Field(True, description="SCHED_FIFO for the control loop where permitted")
     allowed_origins: list[str] = Field(default_factory=list, description="extra Origins allowed on the WebSocket")
-    telemetry_flush_s: float = Field(0.25, gt=0.0, le=5.0)
+    telemetry_flush_s: float = Field(0.1, gt=0.0, le=5.0)
     max_body_bytes: int = Field(64 * 1024, ge=1024)

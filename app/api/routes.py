@@ -188,6 +188,4 @@ def add_user(svc: ServicesDep, _user: Admin, body: s.UserIn) -> s.UserOut:
 
 @router.delete("/users/{username}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_user(svc: ServicesDep, user: Admin, username: str) -> None:
-    if username == user.username:
-        raise HTTPException(status.HTTP_409_CONFLICT, "you cannot delete yourself")
-    svc.users.delete(username)
+    svc.users.delete(username, by=user)

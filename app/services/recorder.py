@@ -89,7 +89,6 @@ class Recorder:
         self._last_tick = -1
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="pamlab-recorder", daemon=True)
-        self.idle = threading.Event()
 
     # called from the pump and the ack reader: never block them
     def on_rows(self, rows: np.ndarray) -> None:
@@ -112,10 +111,8 @@ class Recorder:
             stopping = self._stop.is_set()
             try:
                 kind, item = self._inbox.get(timeout=0.05)
-                self.idle.clear()
                 self._handle(kind, item)
             except queue.Empty:
-                self.idle.set()
                 if stopping:
                     break
             except Exception:  # a recorder that dies loses data: log and keep going

@@ -44,7 +44,9 @@ class UserService:
         with self.sessions() as session:
             return [self._out(u) for u in session.scalars(select(m.User).order_by(m.User.id))]
 
-    def delete(self, username: str) -> None:
+    def delete(self, username: str, by: Principal) -> None:
+        if username == by.username:
+            raise Conflict("an admin cannot delete their own account")
         with self.sessions.begin() as session:
             user = session.scalar(select(m.User).where(m.User.username == username))
             if user is None:

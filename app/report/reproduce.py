@@ -66,8 +66,10 @@ def _fig5(study: Study, out: Path) -> str:
     sweep = study.sweep
     assert sweep is not None
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    # log10: each metric spans two decades over the grid, and the optimum sits in the lowest one
     for ax, values, label in zip(axes, (sweep.nu, sweep.omega, sweep.j), ("ν [rad² s]", "ω", "J"), strict=True):
-        cs = ax.contourf(sweep.h, sweep.g1, values, levels=14, cmap="viridis")
+        cs = ax.contourf(sweep.h, sweep.g1, np.log10(values), levels=14, cmap="viridis")
+        label = f"log10 {label}"
         fig.colorbar(cs, ax=ax)
         ax.plot(sweep.best_h, sweep.best_g1, "r*", ms=12)
         ax.plot(0.65, 0.45, "wx", ms=9)

@@ -155,7 +155,7 @@ class Study:
             for payload in (11.0, 23.0, 34.0, 45.0):
                 self.get(controller, payload)
         n = 6 if self.quick else 12
-        self.sweep = fuzzy_sweep(np.linspace(0.15, 1.2, n), np.linspace(0.25, 1.5, n))
+        self.sweep = fuzzy_sweep(np.linspace(0.15, 1.2, n), np.linspace(0.25, 3.0, n))
         self.km_runs = [run("ff+fuzzy", 23.0, gains={**FIG14_FUZZY, "k_m": float(km)}) for km in self.km_values]
         self.windup = {
             "off": self.get("pid", 34.0),

@@ -70,9 +70,13 @@ def test_disturbance_with_a_base_load():
     assert 5.0 <= d.deflection_deg <= 15.0
 
 
-def test_every_finding_but_the_fuzzy_sweep_optimum_holds(study):
-    failing = [f.claim for f in study.findings() if not f.holds and f.figure != "Fig 5"]
-    assert failing == []
+def test_every_finding_the_report_prints_holds(study):
+    assert [f.claim for f in study.findings() if not f.holds] == []
+
+
+def test_fuzzy_sweep_has_an_interior_optimum(study):
+    sweep = study.sweep
+    assert sweep.g1[0] < sweep.best_g1 < sweep.g1[-1] and sweep.h[0] < sweep.best_h < sweep.h[-1]
 
 
 def test_fuzzy_sweep_shapes(study):

@@ -66,6 +66,13 @@ def samples_seen(page: Page) -> int:
 def test_operator_runs_tunes_stops_and_reviews(browser: Browser, panel_server: Server):
     SHOTS.mkdir(parents=True, exist_ok=True)
     page = sign_in(browser, panel_server, "olga")
+    # an invalid value is refused in the form with the API's reason, and nothing starts
+    page.fill("input[name=hold_angle_deg]", "120")
+    expect(page.get_by_test_id("run-error")).to_contain_text("hold_angle_deg", timeout=5_000)
+    page.click("[data-testid=start]")
+    expect(page.get_by_test_id("run-error")).to_contain_text("less than or equal to 100")
+    expect(page.get_by_test_id("state")).to_have_text("IDLE")
+    page.fill("input[name=hold_angle_deg]", "80")
     page.fill("[data-testid=payload]", "23")
     page.select_option("[data-testid=run-controller]", "ff+fuzzy")
     page.click("[data-testid=start]")

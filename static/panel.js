@@ -511,6 +511,8 @@ function eventLabel(e) {
     return `${e.actor}: ` + Object.entries(e.data.changes).map(([k, c]) => `${k} ${c.old}→${c.new}`).join(", ");
   }
   if (e.kind === "state") return `${e.data.new} (${e.actor})`;
+  if (e.kind === "run_ended") return `${e.data.status}: ${e.data.reason} (${e.actor})`;
+  if (e.kind === "payload_change") return `payload ${e.data.old_kg}→${e.data.new_kg} kg over ${e.data.ramp_s} s (${e.actor})`;
   return `${e.kind} (${e.actor})`;
 }
 

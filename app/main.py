@@ -134,24 +134,25 @@ def create_app(settings: Settings) -> FastAPI:
         pump.add_sink(hub.on_rows)
         recorder.start()
         pump.start()
-        client.start()
-        view = ArmView(settings.host, settings.viser_port, lambda: pump.latest) if settings.viser_port else None
-        if view is not None:
-            view.start()
-        app.state.services = Services(
-            settings,
-            Tokens(users.secret(settings.secret_key), settings.token_minutes),
-            users,
-            PresetService(sessions),
-            control,
-            runs,
-            hub,
-        )
-        # keep full collections short: they hold the GIL, and with it the heartbeat thread
-        gc.collect()
-        gc.freeze()
-        print(f"pamlab: serving on http://{settings.host}:{settings.port}", file=sys.stderr, flush=True)
+        view: ArmView | None = None
         try:
+            client.start()
+            if settings.viser_port:
+                view = ArmView(settings.host, settings.viser_port, lambda: pump.latest)
+                view.start()
+            app.state.services = Services(
+                settings,
+                Tokens(users.secret(settings.secret_key), settings.token_minutes),
+                users,
+                PresetService(sessions),
+                control,
+                runs,
+                hub,
+            )
+            # keep full collections short: they hold the GIL, and with it the heartbeat thread
+            gc.collect()
+            gc.freeze()
+            print(f"pamlab: serving on http://{settings.host}:{settings.port}", file=sys.stderr, flush=True)
             yield
         finally:
             if view is not None:

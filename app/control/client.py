@@ -58,7 +58,9 @@ class ControlClient:
         ]
         for thread in self._threads:
             thread.start()
+        # daemonic: should the web process exit without stopping it, the loop does not outlive it
         self.process = ctx.Process(
+            daemon=True,
             target=run,
             name="pamlab-control",
             args=(self.config, self._commands, self._out, self.ring.name, self.heartbeat.name, os.getpid()),

@@ -49,7 +49,7 @@ class Controller:
 
     def __init__(self, gains: gain_types.Gains | None = None, model: PlantParams | None = None) -> None:
         self.gains: gain_types.Gains = gains if gains is not None else self.gains_type()
-        if not isinstance(self.gains, self.gains_type):
+        if type(self.gains) is not self.gains_type:
             raise TypeError(f"{self.name} takes {self.gains_type.__name__}")
         self.model = model if model is not None else PlantParams()
         self.model_vector = self.model.pack()
@@ -94,7 +94,7 @@ class Controller:
     def set_gains(self, gains: gain_types.Gains) -> None:
         """Live gain change without a jump: the integral is stored in volts, and a change of k_P is
         absorbed into it so the output continues from where it was."""
-        if not isinstance(gains, self.gains_type):
+        if type(gains) is not self.gains_type:
             raise TypeError(f"{self.name} takes {self.gains_type.__name__}")
         old_kp = getattr(self.gains, "k_p", 0.0)
         new_kp = getattr(gains, "k_p", 0.0)

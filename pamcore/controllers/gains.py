@@ -14,86 +14,83 @@ from pamcore.controllers import kernel as k
 from pamcore.params import ParameterError, bounded, check_bounds, describe
 
 
+def _k_m() -> Any:
+    return bounded(0.5, "1/s", 0.0, 20.0, "pressure convergence gain of P_d_dot = -k_M (P - P_d)")
+
+
+def _k_p(default: float) -> Any:
+    return bounded(default, "V/rad", 0.0, 50.0, "proportional gain")
+
+
+def _k_i(default: float) -> Any:
+    return bounded(default, "V/(rad s)", 0.0, 50.0, "integral gain")
+
+
+def _g1(default: float) -> Any:
+    return bounded(default, "rad", 1e-3, 10.0, "error scale (divides)")
+
+
+def _g2(default: float) -> Any:
+    return bounded(default, "rad/s", 1e-3, 50.0, "error-rate scale (divides)")
+
+
+def _h(default: float) -> Any:
+    return bounded(default, "V", 0.0, 5.0, "output scale (multiplies)")
+
+
 @dataclass(frozen=True, kw_only=True)
-class PIDGains:
+class _Checked:
+    def __post_init__(self) -> None:
+        _check(self)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PIDGains(_Checked):
     """Eq 9 on the angle error in rad; output low-passed. Paper's best at 23 kg: 1.4, 2.5, 0."""
 
-    k_p: float = bounded(1.4, "V/rad", 0.0, 50.0, "proportional gain")
-    k_i: float = bounded(2.5, "V/(rad s)", 0.0, 50.0, "integral gain")
+    k_p: float = _k_p(1.4)
+    k_i: float = _k_i(2.5)
     k_d: float = bounded(0.0, "V s/rad", 0.0, 10.0, "derivative gain")
-    integral_limit_v: float = bounded(
-        math.inf,
-        "V",
-        0.0,
-        5.0,
-        "bound on |k_I * integral|; inf: off",
-        off_at_inf=True,
-    )
+    integral_limit_v: float = bounded(math.inf, "V", 0.0, 5.0, "bound on |k_I * integral|; inf: off", off_at_inf=True)
     derivative_on_measurement: float = bounded(0.0, "-", 0.0, 1.0, "1: derivative of -theta, not of e")
-    output_cutoff_hz: float = bounded(5.0, "Hz", 0.1, 500.0, "output low-pass")
-    rate_cutoff_hz: float = bounded(10.0, "Hz", 0.1, 500.0, "low-pass of the derivative")
-
-    def __post_init__(self) -> None:
-        _check(self)
+    output_cutoff_hz: float = bounded(5.0, "Hz", 0.1, 500.0, "low-pass of the feedback output")
+    rate_cutoff_hz: float = bounded(10.0, "Hz", 0.1, 500.0, "low-pass of the error rate")
 
 
 @dataclass(frozen=True, kw_only=True)
-class FuzzyGains:
+class FuzzyGains(_Checked):
     """Table 1 with inputs e/g1, e_dot/g2 and output h * COG. Paper's best at 23 kg: 0.45, 0.6, 0.65."""
 
-    g1: float = bounded(0.45, "rad", 1e-3, 10.0, "error scale (divides)")
-    g2: float = bounded(0.6, "rad/s", 1e-3, 50.0, "error-rate scale (divides)")
-    h: float = bounded(0.65, "V", 0.0, 5.0, "output scale (multiplies)")
-    output_cutoff_hz: float = bounded(5.0, "Hz", 0.1, 500.0, "output low-pass")
+    g1: float = _g1(0.45)
+    g2: float = _g2(0.6)
+    h: float = _h(0.65)
+    output_cutoff_hz: float = bounded(5.0, "Hz", 0.1, 500.0, "low-pass of the feedback output")
     rate_cutoff_hz: float = bounded(10.0, "Hz", 0.1, 500.0, "low-pass of the error rate")
     max_union: float = bounded(0.0, "-", 0.0, 1.0, "1: max-union centroid instead of sum of areas")
 
-    def __post_init__(self) -> None:
-        _check(self)
+
+@dataclass(frozen=True, kw_only=True)
+class FeedforwardGains(_Checked):
+    k_m: float = _k_m()
 
 
 @dataclass(frozen=True, kw_only=True)
-class FeedforwardGains:
-    k_m: float = bounded(0.5, "1/s", 0.0, 20.0, "pressure convergence gain of P_d_dot = -k_M (P - P_d)")
+class FeedforwardPIDGains(PIDGains):
+    """The paper's combined gains: k_P 5, k_I 2, k_D 0, with k_M."""
 
-    def __post_init__(self) -> None:
-        _check(self)
-
-
-@dataclass(frozen=True, kw_only=True)
-class FeedforwardPIDGains:
-    k_m: float = bounded(0.5, "1/s", 0.0, 20.0, "pressure convergence gain")
-    k_p: float = bounded(5.0, "V/rad", 0.0, 50.0, "proportional gain")
-    k_i: float = bounded(2.0, "V/(rad s)", 0.0, 50.0, "integral gain")
-    k_d: float = bounded(0.0, "V s/rad", 0.0, 10.0, "derivative gain")
-    integral_limit_v: float = bounded(
-        math.inf,
-        "V",
-        0.0,
-        5.0,
-        "bound on |k_I * integral|; inf: off",
-        off_at_inf=True,
-    )
-    derivative_on_measurement: float = bounded(0.0, "-", 0.0, 1.0, "1: derivative of -theta, not of e")
-    output_cutoff_hz: float = bounded(5.0, "Hz", 0.1, 500.0, "feedback output low-pass")
-    rate_cutoff_hz: float = bounded(10.0, "Hz", 0.1, 500.0, "low-pass of the derivative")
-
-    def __post_init__(self) -> None:
-        _check(self)
+    k_m: float = _k_m()
+    k_p: float = _k_p(5.0)
+    k_i: float = _k_i(2.0)
 
 
 @dataclass(frozen=True, kw_only=True)
-class FeedforwardFuzzyGains:
-    k_m: float = bounded(0.5, "1/s", 0.0, 20.0, "pressure convergence gain")
-    g1: float = bounded(0.4, "rad", 1e-3, 10.0, "error scale (divides)")
-    g2: float = bounded(0.3, "rad/s", 1e-3, 50.0, "error-rate scale (divides)")
-    h: float = bounded(0.7, "V", 0.0, 5.0, "output scale (multiplies)")
-    output_cutoff_hz: float = bounded(5.0, "Hz", 0.1, 500.0, "feedback output low-pass")
-    rate_cutoff_hz: float = bounded(10.0, "Hz", 0.1, 500.0, "low-pass of the error rate")
-    max_union: float = bounded(0.0, "-", 0.0, 1.0, "1: max-union centroid instead of sum of areas")
+class FeedforwardFuzzyGains(FuzzyGains):
+    """The paper's combined gains: g1 0.4, g2 0.3, h 0.7, with k_M."""
 
-    def __post_init__(self) -> None:
-        _check(self)
+    k_m: float = _k_m()
+    g1: float = _g1(0.4)
+    g2: float = _g2(0.3)
+    h: float = _h(0.7)
 
 
 Gains = PIDGains | FuzzyGains | FeedforwardGains | FeedforwardPIDGains | FeedforwardFuzzyGains

@@ -28,7 +28,7 @@ from app.services.control import ControlService
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.hub import TelemetryHub
 from app.services.recorder import Recorder
-from app.services.runs import RunService
+from app.services.runs import RunService, previous_ring
 from app.services.telemetry import TelemetryPump
 from app.services.users import PresetService, UserService
 from app.settings import Settings
@@ -123,7 +123,7 @@ def create_app(settings: Settings) -> FastAPI:
         pump = TelemetryPump(client.reader(), settings.control_rate_hz)
         control = ControlService(client, pump, sessions, settings.rest_angle_deg, settings.viser_port)
         runs = RunService(sessions, control, dt)
-        aborted = runs.mark_interrupted()
+        aborted = runs.mark_interrupted(previous_ring(sessions, client.ring.name))
         if aborted:
             log.warning("marked interrupted runs as aborted: %s", aborted)
         recorder = Recorder(sessions, dt, settings.telemetry_flush_s)

@@ -102,6 +102,14 @@ class TelemetryRing:
         self._read = end
         return Batch(rows, dropped)
 
+    def history(self) -> np.ndarray:
+        """Every row the ring still holds, oldest first (for a reader that attaches late)."""
+        end = int(self._header[0])
+        start = max(0, end - self.slots)
+        rows = self._rows[np.arange(start, end) % self.slots].copy()
+        lapped = int(self._header[0]) - self.slots
+        return rows[max(0, lapped - start) :]
+
     def latest(self) -> np.ndarray | None:
         end = int(self._header[0])
         return None if end == 0 else self._rows[(end - 1) % self.slots].copy()

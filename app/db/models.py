@@ -94,3 +94,11 @@ class Secret(Base):
     __tablename__ = "secrets"
     name: Mapped[str] = mapped_column(String(32), primary_key=True)
     value: Mapped[str] = mapped_column(Text)
+
+
+class ServiceState(Base):
+    """What one start of the service leaves for the next (the control process's telemetry ring)."""
+
+    __tablename__ = "service_state"
+    name: Mapped[str] = mapped_column(String(32), primary_key=True)
+    value: Mapped[str] = mapped_column(Text)

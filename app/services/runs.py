@@ -15,13 +15,14 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.auth import Principal
 from app.control import commands as c
+from app.control.ring import INDEX, TelemetryRing
 from app.db import models as m
 from app.schemas.api import RunCreate
 from app.schemas.motion import TrajectorySpec, trajectory_from_record
 from app.schemas.telemetry import UNITS
 from app.services.control import ControlService, check_gains
 from app.services.errors import Invalid, NotFound
-from app.services.recorder import RECORDED, load_samples, run_metrics
+from app.services.recorder import RECORDED, encode, load_samples, run_metrics
 from pamcore.metrics import W_NU, W_OMEGA, combined_score
 from pamcore.plant import nominal_model
 from pamcore.statics import hold_pressure
@@ -230,20 +231,73 @@ class RunService:
             )
         return {"runs": out, "weights": {"nu": W_NU, "omega": W_OMEGA}}
 
-    def mark_interrupted(self) -> list[int]:
-        """Runs left pending or running by a process that died: aborted, keeping what was recorded."""
+    def mark_interrupted(self, salvaged: np.ndarray | None = None) -> list[int]:
+        """Runs left pending or running by a process that died: aborted, keeping what was recorded.
+
+        `salvaged` are the rows the previous control process's ring still held (it outlives a killed web
+        process for a few seconds): the samples that had not been flushed yet are stored from them.
+        """
         with self.sessions.begin() as session:
             runs = session.scalars(select(m.Run).where(m.Run.status.in_(("pending", "running")))).all()
             for run in runs:
                 samples = load_samples(session, run.id)
+                recovered = self._recover(session, run.id, samples, salvaged)
+                if recovered:
+                    samples = load_samples(session, run.id)
                 run.status = "aborted"
                 run.status_reason = "the service stopped while the run was in progress"
                 run.ended_at = datetime.now(UTC)
                 run.sample_count = len(samples)
                 run.end_tick = int(samples[-1, 0]) if len(samples) else None
                 run.metrics = run_metrics(run, samples, self.dt)
-                session.add(m.Event(run_id=run.id, kind="aborted", actor="system", data={"samples_kept": len(samples)}))
+                session.add(
+                    m.Event(
+                        run_id=run.id,
+                        kind="aborted",
+                        actor="system",
+                        data={"samples_kept": len(samples), "recovered_from_ring": recovered},
+                    )
+                )
             return [r.id for r in runs]
+
+    @staticmethod
+    def _recover(session: Session, run_id: int, stored: np.ndarray, salvaged: np.ndarray | None) -> int:
+        if salvaged is None or not len(salvaged):
+            return 0
+        last = int(stored[-1, 0]) if len(stored) else -1
+        rows = salvaged[(salvaged[:, INDEX["run_id"]] == run_id) & (salvaged[:, INDEX["tick"]] > last)]
+        if len(rows):
+            session.add(
+                m.TelemetryChunk(
+                    run_id=run_id,
+                    first_tick=int(rows[0, INDEX["tick"]]),
+                    count=len(rows),
+                    columns=",".join(RECORDED),
+                    data=encode(rows),
+                )
+            )
+        return len(rows)
+
+
+def previous_ring(sessions: sessionmaker[Session], current: str) -> np.ndarray | None:
+    """Rows still held by the ring of the service's previous start, and note this start's ring."""
+    with sessions.begin() as session:
+        state = session.get(m.ServiceState, "telemetry_ring")
+        previous = state.value if state is not None else None
+        if state is None:
+            session.add(m.ServiceState(name="telemetry_ring", value=current))
+        else:
+            state.value = current
+    if previous is None:
+        return None
+    try:
+        ring = TelemetryRing(previous)
+    except FileNotFoundError:
+        return None  # its control process has exited and taken the ring with it
+    try:
+        return ring.history()
+    finally:
+        ring.close()
 
 
 def _finite_list(values: np.ndarray) -> list[float | None]:

@@ -47,10 +47,12 @@ def test_kill_9_of_the_web_process_holds_within_50_ms_and_keeps_the_run(server: 
     try:
         run = restarted.client(restarted.token()).get(f"/api/runs/{run_id}").json()
         assert run["status"] == "aborted"
-        recorded_s = run["sample_count"] / 1000.0
-        started = next(e for e in run["events"] if e["kind"] == "run_started")
-        assert started is not None
-        assert recorded_s > 7.5 - 0.6  # everything up to the last flush before the kill
+        assert run["sample_count"] > 7_000  # 7.5 s of the run at 1 kHz
+        kill_tick = int(before[-1, INDEX["tick"]])
+        assert run["end_tick"] >= kill_tick - 2  # every sample up to the kill ...
+        assert run["sample_count"] == run["end_tick"] - run["start_tick"] + 1  # ... and none missing
+        aborted = next(e for e in run["events"] if e["kind"] == "aborted")
+        assert aborted["data"]["recovered_from_ring"] > 0  # the unflushed tail came from the old ring
         assert run["metrics"] is not None and run["metrics"]["phases"]["lift"]["rms_error_deg"] > 0
     finally:
         stop_server(restarted)

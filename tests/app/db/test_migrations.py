@@ -1,0 +1,16 @@
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+
+from app.db.engine import make_engine, migrate
+from app.db.models import Base
+
+
+def test_migrations_build_exactly_the_models(database_url):
+    migrate(database_url)
+    migrate(database_url)  # idempotent at head
+    engine = make_engine(database_url)
+    try:
+        with engine.connect() as connection:
+            assert compare_metadata(MigrationContext.configure(connection), Base.metadata) == []
+    finally:
+        engine.dispose()

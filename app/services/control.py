@@ -87,6 +87,7 @@ class ControlService:
             raise
         if ack.ok:
             self._audit(user, action, request, "applied", f"seq {ack.seq} at tick {ack.tick}")
+            self.pump.wait_for_tick(ack.tick)  # what a client reads next already shows the command
             return ack
         self._audit(user, action, request, "refused", ack.error)
         if ack.code == "invalid":

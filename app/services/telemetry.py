@@ -26,6 +26,7 @@ class TelemetryPump:
         self._window: deque[np.ndarray] = deque()
         self._window_rows = 0
         self.latest: np.ndarray | None = None
+        self._seen = threading.Condition()
         self.dropped = 0
         self.total = 0
 
@@ -50,7 +51,9 @@ class TelemetryPump:
         self.dropped += batch.dropped
         if batch.rows.size:
             self.total += len(batch.rows)
-            self.latest = batch.rows[-1]
+            with self._seen:
+                self.latest = batch.rows[-1]
+                self._seen.notify_all()
             self._window.append(batch.rows[:, [INDEX["period_error"], INDEX["exec_time"], INDEX["overrun"]]])
             self._window_rows += len(batch.rows)
             while self._window_rows - len(self._window[0]) >= HEALTH_WINDOW_TICKS:
@@ -58,6 +61,13 @@ class TelemetryPump:
             for sink in self._sinks:
                 sink(batch.rows)
         return batch
+
+    def wait_for_tick(self, tick: int, timeout_s: float = 0.1) -> bool:
+        """Block until a row of this tick (or later) has been read, so a status follows its command."""
+        with self._seen:
+            return self._seen.wait_for(
+                lambda: self.latest is not None and self.latest[INDEX["tick"]] >= tick, timeout_s
+            )
 
     def health(self) -> dict[str, Any]:
         """Loop health over the last HEALTH_WINDOW_TICKS ticks, in ms."""

@@ -23,6 +23,7 @@ from pamcore.params import ParameterError
 from pamcore.trajectory import Segment, Trajectory
 
 LOWERING_DONE_BAND_RAD = math.radians(2.0)
+START_BAND_RAD = math.radians(3.0)  # a run starts only with the arm this close to its first angle
 LOWERING_GRACE_S = 5.0
 
 
@@ -74,135 +75,117 @@ class ControlLoop:
         self.emit(c.Ack(envelope.id, True, self.seq, self.tick_count, applied=applied))
 
     def _apply(self, cmd: c.Command, wall: float) -> dict[str, Any]:
+        handler = _HANDLERS.get(type(cmd))
+        if handler is None:
+            raise _Refused("invalid", f"unknown command {type(cmd).__name__}")
+        return handler(self, cmd, wall)  # type: ignore[operator]
+
+    def _estop(self, cmd: c.EStop, wall: float) -> dict[str, Any]:
+        self._end_run("stopped", "e-stop", cmd.actor, wall)
+        self._set_state(State.ESTOP, f"e-stop by {cmd.actor}", cmd.actor, wall)
+        return self._status()
+
+    def _shutdown(self, cmd: c.Shutdown, wall: float) -> dict[str, Any]:
+        self._end_run("stopped", "control process shut down", cmd.actor, wall)
+        self.shutdown = True
+        return {}
+
+    def _reset(self, cmd: c.Reset, wall: float) -> dict[str, Any]:
         state = self.supervisor.state
-        if isinstance(cmd, c.EStop):
-            self._end_run("stopped", "e-stop", cmd.actor, wall)
-            self._set_state(State.ESTOP, f"e-stop by {cmd.actor}", cmd.actor, wall)
-            return self._status()
-        if isinstance(cmd, c.Shutdown):
-            self._end_run("stopped", "control process shut down", cmd.actor, wall)
-            self.shutdown = True
-            return {}
-        if isinstance(cmd, c.Reset):
-            if state not in LATCHED:
-                raise _Refused("state", f"nothing to reset in {state.name}")
-            reason = self.supervisor.check_reading(self._last_theta, self._last_pressure)
-            if reason:
-                raise _Refused("state", f"cannot reset: {reason}")
-            self._set_state(State.IDLE, f"reset by {cmd.actor}", cmd.actor, wall)
-            return self._status()
-        if isinstance(cmd, c.StartRun):
-            if state != State.IDLE:
-                raise _Refused("state", f"a run starts from IDLE, not {state.name}")
-            start = cmd.trajectory.start_rad
-            if not math.isfinite(self._last_theta) or abs(self._last_theta - start) > math.radians(3.0):
-                raise _Refused(
-                    "state",
-                    f"the arm is at {math.degrees(self._last_theta):.1f} deg and the trajectory "
-                    f"starts at {math.degrees(start):.1f} deg: lower or move it there first",
-                )
-            controller = self._build(cmd.controller, cmd.gains)
-            if isinstance(self.driver, SimulatorDriver):
-                self.driver.attach_payload(cmd.payload_kg)
-            self.model_payload_kg = cmd.payload_kg
-            self.controller = controller
-            self.controller.align(
-                0.0, Reference(start), Measurement(self._last_theta, self._last_pressure, cmd.payload_kg)
+        if state not in LATCHED:
+            raise _Refused("state", f"nothing to reset in {state.name}")
+        reason = self.supervisor.check_reading(self._last_theta, self._last_pressure)
+        if reason:
+            raise _Refused("state", f"cannot reset: {reason}")
+        self._set_state(State.IDLE, f"reset by {cmd.actor}", cmd.actor, wall)
+        return self._status()
+
+    def _start_run(self, cmd: c.StartRun, wall: float) -> dict[str, Any]:
+        state = self.supervisor.state
+        if state != State.IDLE:
+            raise _Refused("state", f"a run starts from IDLE, not {state.name}")
+        start = cmd.trajectory.start_rad
+        if not math.isfinite(self._last_theta) or abs(self._last_theta - start) > START_BAND_RAD:
+            raise _Refused(
+                "state",
+                f"the arm is at {math.degrees(self._last_theta):.1f} deg and the trajectory "
+                f"starts at {math.degrees(start):.1f} deg: lower or move it there first",
             )
-            self.reference = ActiveReference(cmd.trajectory, self.tick_count, cmd.run_id)
-            self._set_state(State.RUNNING, f"run {cmd.run_id} started", cmd.actor, wall, cmd.run_id)
-            self.emit(
-                c.Event(
-                    "run_started",
-                    self.tick_count,
-                    wall,
-                    cmd.actor,
-                    cmd.run_id,
-                    {"controller": controller.name, "gains": controller.describe_gains()},
-                )
-            )
-            return {"run_id": cmd.run_id, "start_tick": self.tick_count, **self._controller_status()}
-        if isinstance(cmd, c.StopRun):
-            if state not in (State.RUNNING, State.LOWERING):
-                raise _Refused("state", f"nothing to stop in {state.name}")
-            self._end_run("stopped", cmd.reason, cmd.actor, wall)
-            self._set_state(State.HOLD, f"{cmd.reason} by {cmd.actor}", cmd.actor, wall)
-            return self._status()
-        if isinstance(cmd, c.SetController):
-            controller = self._build(cmd.controller, cmd.gains)
-            old = self._controller_status()
-            if state in (State.RUNNING, State.LOWERING) and self.reference is not None:
-                pos, vel, acc, _ = self.reference.sample(self.tick_count, self.dt)
-                controller.align(
-                    self._last_u,
-                    Reference(pos, vel, acc),
-                    Measurement(self._last_theta, self._last_pressure, self.model_payload_kg),
-                )
-            self.controller = controller
-            self.emit(
-                c.Event(
-                    "controller_switched",
-                    self.tick_count,
-                    wall,
-                    cmd.actor,
-                    self._run_id(),
-                    {"old": old, "new": self._controller_status()},
-                )
-            )
-            return self._controller_status()
-        if isinstance(cmd, c.SetGains):
-            try:
-                gains = with_changes(self.controller.gains, cmd.changes)
-            except ParameterError as exc:
-                raise _Refused("invalid", str(exc)) from None
-            old = json_safe(self.controller.describe_gains())
-            self.controller.set_gains(gains)
-            new = json_safe(self.controller.describe_gains())
-            changed = {k: {"old": old[k], "new": new[k]} for k in cmd.changes}
-            self.emit(
-                c.Event(
-                    "gain_change",
-                    self.tick_count,
-                    wall,
-                    cmd.actor,
-                    self._run_id(),
-                    {"controller": self.controller.name, "changes": changed, "seq": self.seq + 1},
-                )
-            )
-            return self._controller_status()
-        if isinstance(cmd, c.Lower):
-            if state not in (State.IDLE, State.HOLD, State.RUNNING):
-                raise _Refused("state", f"cannot lower from {state.name}")
-            if self._last_theta <= cmd.target_rad + LOWERING_DONE_BAND_RAD:
-                raise _Refused("state", "the arm is already at or below the lowering target")
-            self._end_run("stopped", "lowered", cmd.actor, wall)
-            span = (self._last_theta - cmd.target_rad) / cmd.rate_rad_s
-            path = Trajectory([Segment(0.0, span, self._last_theta, cmd.target_rad, "linear")], [], span)
-            self.controller.align(
-                self._last_u,
-                Reference(self._last_theta),
-                Measurement(self._last_theta, self._last_pressure, self.model_payload_kg),
-            )
-            self.reference = ActiveReference(path, self.tick_count, None)
-            self._set_state(State.LOWERING, f"lowering by {cmd.actor}", cmd.actor, wall)
-            return {"target_deg": math.degrees(cmd.target_rad), "duration_s": span}
-        if isinstance(cmd, c.SimPayload):
-            if not isinstance(self.driver, SimulatorDriver):
-                raise _Refused("state", "payload changes are for the simulator only")
-            old_kg = self.driver.payload_kg
-            self.driver.change_payload(cmd.payload_kg, cmd.ramp_s)
-            self.emit(
-                c.Event(
-                    "payload_change",
-                    self.tick_count,
-                    wall,
-                    cmd.actor,
-                    self._run_id(),
-                    {"old_kg": old_kg, "new_kg": cmd.payload_kg, "ramp_s": cmd.ramp_s},
-                )
-            )
-            return {"payload_kg": cmd.payload_kg, "ramp_s": cmd.ramp_s}
-        raise _Refused("invalid", f"unknown command {type(cmd).__name__}")
+        controller = self._build(cmd.controller, cmd.gains)
+        if isinstance(self.driver, SimulatorDriver):
+            self.driver.attach_payload(cmd.payload_kg)
+        self.model_payload_kg = cmd.payload_kg
+        self.controller = controller
+        controller.align(0.0, Reference(start), self._measurement())
+        self.reference = ActiveReference(cmd.trajectory, self.tick_count, cmd.run_id)
+        self._set_state(State.RUNNING, f"run {cmd.run_id} started", cmd.actor, wall, cmd.run_id)
+        self._event("run_started", wall, cmd.actor, self._controller_status(), cmd.run_id)
+        return {"run_id": cmd.run_id, "start_tick": self.tick_count, **self._controller_status()}
+
+    def _stop_run(self, cmd: c.StopRun, wall: float) -> dict[str, Any]:
+        state = self.supervisor.state
+        if state not in (State.RUNNING, State.LOWERING):
+            raise _Refused("state", f"nothing to stop in {state.name}")
+        self._end_run("stopped", cmd.reason, cmd.actor, wall)
+        self._set_state(State.HOLD, f"{cmd.reason} by {cmd.actor}", cmd.actor, wall)
+        return self._status()
+
+    def _set_controller(self, cmd: c.SetController, wall: float) -> dict[str, Any]:
+        controller = self._build(cmd.controller, cmd.gains)
+        old = self._controller_status()
+        if self.supervisor.state in (State.RUNNING, State.LOWERING) and self.reference is not None:
+            pos, vel, acc, _ = self.reference.sample(self.tick_count, self.dt)
+            controller.align(self._last_u, Reference(pos, vel, acc), self._measurement())
+        self.controller = controller
+        self._event("controller_switched", wall, cmd.actor, {"old": old, "new": self._controller_status()})
+        return self._controller_status()
+
+    def _set_gains(self, cmd: c.SetGains, wall: float) -> dict[str, Any]:
+        try:
+            gains = with_changes(self.controller.gains, cmd.changes)
+        except ParameterError as exc:
+            raise _Refused("invalid", str(exc)) from None
+        old = json_safe(self.controller.describe_gains())
+        self.controller.set_gains(gains)
+        new = json_safe(self.controller.describe_gains())
+        changed = {k: {"old": old[k], "new": new[k]} for k in cmd.changes}
+        self._event(
+            "gain_change",
+            wall,
+            cmd.actor,
+            {"controller": self.controller.name, "changes": changed, "seq": self.seq + 1},
+        )
+        return self._controller_status()
+
+    def _lower(self, cmd: c.Lower, wall: float) -> dict[str, Any]:
+        state = self.supervisor.state
+        if state not in (State.IDLE, State.HOLD, State.RUNNING):
+            raise _Refused("state", f"cannot lower from {state.name}")
+        if self._last_theta <= cmd.target_rad + LOWERING_DONE_BAND_RAD:
+            raise _Refused("state", "the arm is already at or below the lowering target")
+        self._end_run("stopped", "lowered", cmd.actor, wall)
+        span = (self._last_theta - cmd.target_rad) / cmd.rate_rad_s
+        path = Trajectory([Segment(0.0, span, self._last_theta, cmd.target_rad, "linear")], [], span)
+        self.controller.align(self._last_u, Reference(self._last_theta), self._measurement())
+        self.reference = ActiveReference(path, self.tick_count, None)
+        self._set_state(State.LOWERING, f"lowering by {cmd.actor}", cmd.actor, wall)
+        return {"target_deg": math.degrees(cmd.target_rad), "duration_s": span}
+
+    def _sim_payload(self, cmd: c.SimPayload, wall: float) -> dict[str, Any]:
+        if not isinstance(self.driver, SimulatorDriver):
+            raise _Refused("state", "payload changes are for the simulator only")
+        old_kg = self.driver.payload_kg
+        self.driver.change_payload(cmd.payload_kg, cmd.ramp_s)
+        self._event(
+            "payload_change", wall, cmd.actor, {"old_kg": old_kg, "new_kg": cmd.payload_kg, "ramp_s": cmd.ramp_s}
+        )
+        return {"payload_kg": cmd.payload_kg, "ramp_s": cmd.ramp_s}
+
+    def _measurement(self) -> Measurement:
+        return Measurement(self._last_theta, self._last_pressure, self.model_payload_kg)
+
+    def _event(self, kind: str, wall: float, actor: str, data: dict[str, Any], run_id: int | None = None) -> None:
+        self.emit(c.Event(kind, self.tick_count, wall, actor, run_id if run_id is not None else self._run_id(), data))
 
     def _build(self, name: str, gains: GainChanges) -> Controller:
         try:
@@ -353,3 +336,16 @@ class _Refused(Exception):
         super().__init__(message)
         self.code = code
         self.message = message
+
+
+_HANDLERS = {
+    c.EStop: ControlLoop._estop,
+    c.Shutdown: ControlLoop._shutdown,
+    c.Reset: ControlLoop._reset,
+    c.StartRun: ControlLoop._start_run,
+    c.StopRun: ControlLoop._stop_run,
+    c.SetController: ControlLoop._set_controller,
+    c.SetGains: ControlLoop._set_gains,
+    c.Lower: ControlLoop._lower,
+    c.SimPayload: ControlLoop._sim_payload,
+}

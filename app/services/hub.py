@@ -18,6 +18,7 @@ from app.control import commands as c
 from app.control.ring import INDEX
 from app.control.supervisor import State
 from app.schemas.telemetry import UNITS
+from app.simulation import json_safe
 
 QUEUE_MESSAGES = 64
 STATE_NAMES = {int(s): s.name for s in State}
@@ -112,7 +113,7 @@ class TelemetryHub:
             )
 
     def broadcast(self, payload: dict[str, Any]) -> None:
-        text = json.dumps(payload, default=str)
+        text = json.dumps(json_safe(payload), default=str, allow_nan=False)
         for sub in list(self._subscribers):
             self._post(sub, text)
 

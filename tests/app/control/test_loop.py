@@ -209,3 +209,16 @@ def test_simulated_payload_change(rig):
     rig.step(2500)
     assert rig.rows[-1][INDEX["payload_kg"]] == pytest.approx(27.0)
     assert rig.events("payload_change")[-1].data == {"old_kg": 0.0, "new_kg": 27.0, "ramp_s": 2.0}
+
+
+def test_what_leaves_the_loop_is_strict_json(rig):
+    import json
+
+    rig.send(c.StartRun(9, SHORT, "pid", {}, 11.0, "op"))
+    rig.send(c.SetGains({"integral_limit_v": 0.3}, "op"))
+    started = rig.events("run_started")[-1]
+    assert started.data["gains"]["integral_limit_v"] is None  # unbounded travels as null, not Infinity
+    assert rig.events("gain_change")[-1].data["changes"]["integral_limit_v"] == {"old": None, "new": 0.3}
+    for message in rig.messages:
+        payload = message.data if isinstance(message, c.Event) else message.applied
+        json.dumps(payload, allow_nan=False)

@@ -48,9 +48,20 @@ def encode(rows: np.ndarray) -> bytes:
     return zlib.compress(np.ascontiguousarray(rows[:, _COLUMNS], dtype="<f8").tobytes(), 1)
 
 
-def decode(chunk: m.TelemetryChunk) -> np.ndarray:
-    names = chunk.columns.split(",")
-    return np.frombuffer(zlib.decompress(chunk.data), dtype="<f8").reshape(chunk.count, len(names))
+def chunk(run_id: int, rows: np.ndarray) -> m.TelemetryChunk:
+    """Consecutive ring rows of one run as a stored chunk."""
+    return m.TelemetryChunk(
+        run_id=run_id,
+        first_tick=int(rows[0, INDEX["tick"]]),
+        count=len(rows),
+        columns=",".join(RECORDED),
+        data=encode(rows),
+    )
+
+
+def decode(stored: m.TelemetryChunk) -> np.ndarray:
+    names = stored.columns.split(",")
+    return np.frombuffer(zlib.decompress(stored.data), dtype="<f8").reshape(stored.count, len(names))
 
 
 def load_samples(session: Session, run_id: int) -> np.ndarray:
@@ -165,16 +176,7 @@ class Recorder:
         if self._buffers:
             with self._sessions.begin() as session:
                 for run_id, parts in self._buffers.items():
-                    rows = np.concatenate(parts)
-                    session.add(
-                        m.TelemetryChunk(
-                            run_id=run_id,
-                            first_tick=int(rows[0, INDEX["tick"]]),
-                            count=len(rows),
-                            columns=",".join(RECORDED),
-                            data=encode(rows),
-                        )
-                    )
+                    session.add(chunk(run_id, np.concatenate(parts)))
             self._buffers.clear()
         for run_id, (last_tick, status, reason) in list(self._finishing.items()):
             if self._last_tick >= last_tick:

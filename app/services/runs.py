@@ -22,7 +22,7 @@ from app.schemas.motion import TrajectorySpec, trajectory_from_record
 from app.schemas.telemetry import UNITS
 from app.services.control import ControlService, check_gains
 from app.services.errors import Invalid, NotFound
-from app.services.recorder import RECORDED, encode, load_samples, run_metrics
+from app.services.recorder import RECORDED, chunk, load_samples, run_metrics
 from pamcore.metrics import W_NU, W_OMEGA, combined_score
 from pamcore.plant import nominal_model
 from pamcore.statics import hold_pressure
@@ -267,15 +267,7 @@ class RunService:
         last = int(stored[-1, 0]) if len(stored) else -1
         rows = salvaged[(salvaged[:, INDEX["run_id"]] == run_id) & (salvaged[:, INDEX["tick"]] > last)]
         if len(rows):
-            session.add(
-                m.TelemetryChunk(
-                    run_id=run_id,
-                    first_tick=int(rows[0, INDEX["tick"]]),
-                    count=len(rows),
-                    columns=",".join(RECORDED),
-                    data=encode(rows),
-                )
-            )
+            session.add(chunk(run_id, rows))
         return len(rows)
 
 

@@ -15,7 +15,7 @@ from numba import njit
 
 from pamcore import layout as ix
 from pamcore.arm import ArmParams, friction_torque, gravity_torque, joint_geometry, stop_torque, total_inertia
-from pamcore.muscle import MuscleParams, air_volume, blended_force, muscle_force, muscle_state
+from pamcore.muscle import MuscleParams, blended_force, muscle_force, muscle_state
 from pamcore.params import bounded, check_bounds
 from pamcore.valve import ValveParams, valve_flows
 
@@ -170,12 +170,3 @@ class Plant:
 
     def step(self, state: PlantState, u: float, payload_kg: float, dt: float) -> PlantState:
         return PlantState(*rk4_step(state.theta, state.omega, state.pressure_abs, u, payload_kg, dt, self.packed))
-
-    def air_mass(self, state: PlantState) -> float:
-        """Air mass in the muscles and lines [kg] (ideal gas)."""
-        dl, _ = joint_geometry(state.theta, self.packed)
-        return (
-            state.pressure_abs
-            * air_volume(dl, self.packed)
-            / (self.params.valve.gas_constant * self.params.valve.temperature_k)
-        )

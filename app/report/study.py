@@ -5,7 +5,6 @@ The tests assert the same findings the report prints, from the same functions.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -282,7 +281,3 @@ class Study:
             )
         )
         return out
-
-
-def rms(values: np.ndarray) -> float:
-    return float(math.sqrt(float(np.mean(np.square(values)))))

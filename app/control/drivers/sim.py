@@ -1,49 +1,38 @@
-"""Drivers: the one interface between the control loop and a rig, simulated or real.
-
-A hardware driver implements the same four methods against its I/O (DAQ, fieldbus) and is registered
-in DRIVERS; a read that fails raises DriverFault and the loop goes to FAULT with the valve at centre.
-"""
+"""The built-in simulated rig: the pamcore plant, stepped once per tick, behind the driver contract."""
 
 from __future__ import annotations
 
 import math
-from typing import Any, Protocol
+from typing import Any
 
+from app.control.drivers import DriverConfig, Sample, register
 from pamcore.plant import PlantParams, default_plant
-from pamcore.rig import Sensors, SimulatedRig
-
-
-class DriverFault(RuntimeError):
-    """The driver lost the rig (I/O error, watchdog)."""
-
-
-class Driver(Protocol):
-    name: str
-    simulated: bool
-
-    def read(self) -> Sensors: ...
-
-    def write(self, u: float) -> None: ...
-
-    def close(self) -> None: ...
-
-    def info(self) -> dict[str, Any]: ...
+from pamcore.rig import SimulatedRig
 
 
 class SimulatorDriver:
-    """The pamcore plant, stepped once per tick: the arm hangs at rest when nothing commands it."""
+    """The arm hangs at rest when nothing commands it; every read is a fresh sample."""
 
     name = "sim"
     simulated = True
+    safe_output_v = 0.0
+    max_rate_hz = 2000.0
 
     def __init__(self, *, dt: float, rest_angle_rad: float, seed: int = 0, params: PlantParams | None = None) -> None:
         self.rig = SimulatedRig(params or default_plant(), theta=rest_angle_rad, payload_kg=0.0, dt=dt, seed=seed)
+        self._dt = dt
+        self._count = 0
 
-    def read(self) -> Sensors:
-        return self.rig.sense()
+    def read(self, deadline_s: float) -> Sample:
+        sensors = self.rig.sense()
+        self._count += 1
+        return Sample(sensors.theta, sensors.pressure_gauge, self._count, self._count * self._dt)
 
     def write(self, u: float) -> None:
         self.rig.apply(u)
+
+    def write_safe(self) -> None:
+        self.rig.apply(self.safe_output_v)
 
     def close(self) -> None:
         pass
@@ -63,12 +52,15 @@ class SimulatorDriver:
         return {
             "name": self.name,
             "simulated": True,
+            "address": "in-process",
+            "link": "up",
             "payload_kg": self.rig.payload_kg,
             "angle_deg": math.degrees(self.rig.theta),
         }
 
 
-def make_driver(name: str, *, dt: float, rest_angle_rad: float, seed: int = 0) -> SimulatorDriver:
-    if name == "sim":
-        return SimulatorDriver(dt=dt, rest_angle_rad=rest_angle_rad, seed=seed)
-    raise ValueError(f"unknown driver {name!r}; this build has: sim")
+def _make(config: DriverConfig) -> SimulatorDriver:
+    return SimulatorDriver(dt=config.dt, rest_angle_rad=config.rest_angle_rad, seed=config.seed)
+
+
+register("sim", _make)

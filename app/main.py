@@ -23,12 +23,17 @@ from app.api.deps import Services
 from app.auth import Tokens
 from app.control.client import ControlClient, ControlUnavailable
 from app.control.process import LoopConfig
+from app.control.ring import TelemetryRing
+from app.control.supervisor import Limits
 from app.db.engine import make_engine, migrate, session_factory
+from app.services.audit import AuditLog
 from app.services.control import ControlService
 from app.services.errors import Conflict, Invalid, NotFound
+from app.services.health import Health
 from app.services.hub import TelemetryHub
+from app.services.presence import PresenceWatch
 from app.services.recorder import Recorder
-from app.services.runs import RunService, previous_ring
+from app.services.runs import RunService, note_ring, previous_ring
 from app.services.telemetry import TelemetryPump
 from app.services.users import PresetService, UserService
 from app.settings import Settings
@@ -37,6 +42,34 @@ from app.view3d import ArmView
 
 log = logging.getLogger("pamlab")
 STATIC = Path(__file__).resolve().parents[1] / "static"
+HEARTBEAT_PERIOD_S = 0.02
+
+
+async def _beat(client: ControlClient) -> None:
+    """The heartbeat comes from the event loop that serves the API: when the API is wedged, it stops."""
+    while True:
+        client.beat()
+        await asyncio.sleep(HEARTBEAT_PERIOD_S)
+
+
+def loop_config(settings: Settings) -> LoopConfig:
+    dt = 1.0 / settings.control_rate_hz
+    return LoopConfig(
+        rate_hz=settings.control_rate_hz,
+        driver=settings.driver,
+        seed=settings.sim_seed,
+        rest_angle_deg=settings.rest_angle_deg,
+        plant=settings.sim_plant,
+        realtime=settings.realtime,
+        limits=Limits(
+            tick_s=dt,
+            heartbeat_timeout_s=settings.heartbeat_timeout_s,
+            following_error_deg=settings.following_error_deg,
+            following_error_s=settings.following_error_s,
+            max_speed_deg_s=settings.max_speed_deg_s,
+            stale_reads=settings.stale_reads,
+        ),
+    )
 
 
 class BodyLimit:
@@ -111,32 +144,35 @@ def create_app(settings: Settings) -> FastAPI:
         if generated:
             print(f"pamlab: created user 'admin' with password {generated} (shown once)", file=sys.stderr, flush=True)
         dt = 1.0 / settings.control_rate_hz
-        client = ControlClient(
-            LoopConfig(
-                rate_hz=settings.control_rate_hz,
-                driver=settings.driver,
-                seed=settings.sim_seed,
-                rest_angle_deg=settings.rest_angle_deg,
-                realtime=settings.realtime,
-            )
-        )
+        client = ControlClient(loop_config(settings))
         pump = TelemetryPump(client.reader(), settings.control_rate_hz)
-        control = ControlService(client, pump, sessions, settings.rest_angle_deg, settings.viser_port)
+        audit = AuditLog(sessions)
+        control = ControlService(client, pump, sessions, settings.rest_angle_deg, settings.viser_port, audit)
         runs = RunService(sessions, control, dt)
+        runs.presence = PresenceWatch(settings.presence_timeout_s, control.current_run, control.hold)
         aborted = runs.mark_interrupted(previous_ring(sessions, client.ring.name))
         if aborted:
             log.warning("marked interrupted runs as aborted: %s", aborted)
         recorder = Recorder(sessions, dt, settings.telemetry_flush_s)
         hub = TelemetryHub(asyncio.get_running_loop(), pump.health)
-        for listener in (control.on_message, recorder.on_message, hub.on_message):
+        for listener in (control.on_message, recorder.on_message, hub.on_message, runs.on_message):
             client.add_listener(listener)
+
+        def follow_ring(reader: TelemetryRing, _old: TelemetryRing | None) -> None:
+            pump.switch_ring(reader)
+            note_ring(sessions, reader.name)
+
+        client.on_new_ring(follow_ring)
         pump.add_sink(recorder.on_rows)
         pump.add_sink(hub.on_rows)
         recorder.start()
         pump.start()
         view: ArmView | None = None
+        background: list[asyncio.Task[None]] = [asyncio.create_task(_beat(client))]
         try:
-            client.start()
+            # in a worker thread: the event loop keeps beating the heartbeat while the process warms up
+            await asyncio.to_thread(client.start)
+            background.append(asyncio.create_task(runs.presence.run()))
             if settings.viser_port:
                 view = ArmView(settings.host, settings.viser_port, lambda: pump.latest)
                 view.start()
@@ -148,6 +184,7 @@ def create_app(settings: Settings) -> FastAPI:
                 control,
                 runs,
                 hub,
+                Health(client, pump, recorder, audit, hub),
             )
             # keep full collections short: they hold the GIL, and with it the heartbeat thread
             gc.collect()
@@ -157,9 +194,12 @@ def create_app(settings: Settings) -> FastAPI:
         finally:
             if view is not None:
                 view.stop()
-            client.stop()
+            await asyncio.to_thread(client.stop)
+            for task in background:
+                task.cancel()
             pump.stop()
             recorder.stop()
+            audit.stop()
             engine.dispose()
 
     app = FastAPI(

@@ -153,9 +153,18 @@ def lift_hold_return(
     return Trajectory(segments, phases, t5)
 
 
-def steps(*, initial_deg: float, steps_deg: list[tuple[float, float]], duration_s: float) -> Trajectory:
-    """Step changes of theta_d: [(time_s, angle_deg), ...] after an initial angle."""
+def steps(
+    *, initial_deg: float, steps_deg: list[tuple[float, float]], duration_s: float, ramp_s: float = 0.0
+) -> Trajectory:
+    """Changes of theta_d at [(time_s, angle_deg), ...] after an initial angle.
+
+    ramp_s 0: ideal steps (for analysis offline; the rig refuses them); > 0: each change is a linear
+    ramp of that duration starting at its time, as the rig runs them.
+    """
     _check_finite("initial_deg", initial_deg)
+    _check_finite("ramp_s", ramp_s)
+    if ramp_s < 0:
+        raise ParameterError("ramp_s", "must be >= 0")
     current = math.radians(initial_deg)
     segments = [Segment(0.0, 0.0, current, current, "step")]
     phases = []
@@ -163,10 +172,12 @@ def steps(*, initial_deg: float, steps_deg: list[tuple[float, float]], duration_
     for k, (t, angle_deg) in enumerate(steps_deg):
         _check_finite(f"steps[{k}].time_s", t)
         _check_finite(f"steps[{k}].angle_deg", angle_deg)
-        if t <= last_t or t >= duration_s:
+        if t <= last_t or t + ramp_s > duration_s:
             raise ParameterError(f"steps[{k}].time_s", "step times must rise inside the run")
+        if t < segments[-1].end_s:
+            raise ParameterError(f"steps[{k}].time_s", f"starts before the previous {ramp_s} s ramp ends")
         target = math.radians(angle_deg)
-        segments.append(Segment(t, t, current, target, "step"))
+        segments.append(Segment(t, t + ramp_s, current, target, "linear" if ramp_s > 0 else "step"))
         phases.append(Phase(f"level_{k}", last_t, t))
         current, last_t = target, t
     phases.append(Phase(f"level_{len(steps_deg)}", last_t, duration_s))

@@ -11,6 +11,7 @@ from fastapi.security import OAuth2PasswordBearer
 
 from app.auth import Principal, TokenError, Tokens, role_at_least
 from app.services.control import ControlService
+from app.services.health import Health
 from app.services.hub import TelemetryHub
 from app.services.runs import RunService
 from app.services.users import PresetService, UserService
@@ -28,6 +29,7 @@ class Services:
     control: ControlService
     runs: RunService
     hub: TelemetryHub
+    health: Health
 
 
 def services(request: Request) -> Services:
@@ -68,3 +70,24 @@ def require(role: str) -> Callable[[Principal], Principal]:
 Viewer = Annotated[Principal, Depends(require("viewer"))]
 Operator = Annotated[Principal, Depends(require("operator"))]
 Admin = Annotated[Principal, Depends(require("admin"))]
+
+
+async def _services_now(request: Request) -> Services:
+    return request.app.state.services
+
+
+async def claimed_user(
+    svc: Annotated[Services, Depends(_services_now)], token: Annotated[str, Depends(oauth2)]
+) -> Principal:
+    """The signed-in user from the token's signature and role claim alone: no database, no worker thread
+    (the e-stop must not wait for either)."""
+    try:
+        return svc.tokens.verify(token)
+    except TokenError:
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED, "invalid or expired token", headers={"WWW-Authenticate": "Bearer"}
+        ) from None
+
+
+ClaimedViewer = Annotated[Principal, Depends(claimed_user)]
+AsyncServicesDep = Annotated[Services, Depends(_services_now)]

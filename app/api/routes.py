@@ -6,9 +6,10 @@ from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
+from fastapi.responses import JSONResponse
 from fastapi.security import OAuth2PasswordRequestForm
 
-from app.api.deps import Admin, Operator, ServicesDep, Viewer
+from app.api.deps import Admin, AsyncServicesDep, ClaimedViewer, Operator, ServicesDep, Viewer
 from app.schemas import api as s
 from app.services.runs import RunQuery, preview
 from app.services.users import SignInThrottled, audit_log
@@ -20,9 +21,10 @@ def _ack(ack: object) -> s.AckOut:
     return s.AckOut(seq=ack.seq, tick=ack.tick, applied=ack.applied)  # type: ignore[attr-defined]
 
 
-@router.get("/health")
-def health(svc: ServicesDep) -> dict[str, object]:
-    return {"ok": svc.control.client.alive, "control_alive": svc.control.client.alive}
+@router.get("/health", responses={503: {"description": "a part the service needs is down"}})
+def health(svc: ServicesDep) -> JSONResponse:
+    report = svc.health.report()
+    return JSONResponse(report, status_code=200 if report["ok"] else 503)
 
 
 @router.post("/auth/token")
@@ -131,8 +133,8 @@ def stop_run(svc: ServicesDep, user: Operator, run_id: int) -> s.AckOut:
 
 
 @router.post("/estop")
-def estop(svc: ServicesDep, user: Viewer) -> s.AckOut:
-    return _ack(svc.control.estop(user))
+async def estop(svc: AsyncServicesDep, user: ClaimedViewer) -> s.AckOut:
+    return _ack(await svc.control.estop(user))
 
 
 @router.post("/reset")

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import asyncio
 import json
+import uuid
 from contextlib import suppress
 
-from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect, status
+from fastapi import APIRouter, HTTPException, WebSocket, status
 
 from app.api.deps import Services, principal_from_token
 
@@ -42,8 +43,14 @@ async def telemetry(websocket: WebSocket, token: str = "", rate_hz: float = 50.0
         return
     await websocket.accept()
     sub = svc.hub.subscribe(rate_hz)
+    session_id = uuid.uuid4().hex
+    presence = svc.runs.presence
+    if presence is not None:
+        presence.connect(session_id)
     await websocket.send_text(
-        json.dumps({"type": "hello", "user": user.username, "role": user.role, "rate_hz": rate_hz})
+        json.dumps(
+            {"type": "hello", "user": user.username, "role": user.role, "rate_hz": rate_hz, "session_id": session_id}
+        )
     )
 
     async def pump() -> None:
@@ -51,16 +58,29 @@ async def telemetry(websocket: WebSocket, token: str = "", rate_hz: float = 50.0
             await websocket.send_text(await sub.queue.get())
             sub.sent += 1
 
-    sender = asyncio.create_task(pump())
-    try:
+    async def receive() -> None:
         while True:
             message = await websocket.receive_text()
             with suppress(ValueError, TypeError, KeyError):
                 wanted = float(json.loads(message)["rate_hz"])
                 if MIN_RATE_HZ <= wanted <= MAX_RATE_HZ:
                     sub.rate_hz = wanted
-    except WebSocketDisconnect:
-        pass
+
+    tasks = [asyncio.create_task(pump()), asyncio.create_task(receive()), asyncio.create_task(sub.too_slow.wait())]
+    try:
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     finally:
-        sender.cancel()
+        for task in tasks:
+            task.cancel()
+        for task in tasks:
+            with suppress(BaseException):
+                await task  # collect the disconnect (or the cancel) so nothing is left unretrieved
         svc.hub.unsubscribe(sub)
+        if presence is not None:
+            presence.disconnect(session_id)
+    if sub.too_slow.is_set():
+        # a client that reads nothing: its socket may not even take a close frame, so don't wait long
+        with suppress(Exception):
+            await asyncio.wait_for(
+                websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="too slow: backlog full"), 1.0
+            )

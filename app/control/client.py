@@ -1,136 +1,331 @@
 """ControlClient: the one way the web process reaches the control process.
 
-It spawns the process, beats the heartbeat, sends commands and waits for their acknowledgements, and
-hands every event to the listeners (the recorder, the WebSocket hub).
+It spawns the process, sends commands and waits for their acknowledgements, and hands every event to
+the listeners (the recorder, the WebSocket hub, the control service). The heartbeat it carries is
+beaten by the web process's event loop (see app.main), so a wedged API stops it.
+
+The control process's death is its concern too: a watcher thread sees it at once (the process's
+sentinel), fails every command in flight, tells the listeners (a "control_lost" event, with the last
+tick), and starts a fresh control process that begins latched in HOLD and never moves until an
+operator resets and starts. Each process has its own queues and shared memory: a process killed in
+the middle of a queue operation can leave that queue unusable.
 """
 
 from __future__ import annotations
 
 import contextlib
 import itertools
+import logging
 import multiprocessing as mp
+import multiprocessing.connection
 import os
 import queue
 import threading
 import time
 import uuid
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
+from dataclasses import dataclass, field
 from typing import Any
 
 from app.control import commands as c
-from app.control.process import LoopConfig, run
-from app.control.ring import Heartbeat, TelemetryRing
+from app.control.process import Generation, LoopConfig, run
+from app.control.ring import INDEX, Heartbeat, TelemetryRing
+from app.control.supervisor import State, Trip
 
-HEARTBEAT_PERIOD_S = 0.005
+log = logging.getLogger("pamlab.control.client")
+COMMAND_QUEUE = 64  # commands waiting for the loop; a full queue answers 503 at once
+ESTOP_QUEUE = 1024
+RESTARTS_PER_MINUTE = 5
 
 
 class ControlUnavailable(RuntimeError):
-    """The control process is not running or did not answer in time."""
+    """The control process is not running, is busy beyond its queue, or did not answer in time."""
+
+    def __init__(self, message: str, envelope_id: int | None = None) -> None:
+        super().__init__(message)
+        self.envelope_id = envelope_id  # set when the command was sent but not acknowledged in time
+
+
+Listener = Callable[[c.Event | c.Ack], None]
+
+
+@dataclass
+class _Process:
+    """One control process and what it alone uses."""
+
+    process: Any
+    commands: Any
+    estops: Any
+    out: Any
+    ring: TelemetryRing
+    heartbeat: Heartbeat
+    reader: threading.Thread | None = None
+    ready: threading.Event = field(default_factory=threading.Event)
+
+
+@dataclass
+class ThreadHealth:
+    alive: bool
+    listener_failures: int
 
 
 class ControlClient:
     def __init__(self, config: LoopConfig) -> None:
         self.config = config
+        self._ctx = mp.get_context("spawn")
         self._ids = itertools.count(1)
         self._pending: dict[int, Future[c.Ack]] = {}
         self._lock = threading.Lock()
-        self._listeners: list[Callable[[c.Event | c.Ack], None]] = []
+        self._listeners: list[Listener] = []
+        self._ring_listeners: list[Callable[[TelemetryRing, TelemetryRing | None], None]] = []
         self._stop = threading.Event()
+        self._closing = False  # set by stop(): a process that exits from here on is not restarted
         self.ready_info: dict[str, Any] = {}
-        self.process: Any = None
-        token = uuid.uuid4().hex[:12]
-        self.ring = TelemetryRing(f"pamlab-{token}-ring", slots=int(config.rate_hz * 16), create=True)
-        self.heartbeat = Heartbeat(f"pamlab-{token}-hb", create=True)
+        self.down_reason: str | None = "not started"
+        self.restarts = 0
+        self._restart_times: deque[float] = deque()
+        self.listener_failures = 0
+        self._current = self._new_process(Generation())
+        self._watcher: threading.Thread | None = None
 
-    def add_listener(self, listener: Callable[[c.Event | c.Ack], None]) -> None:
+    # -- set-up ---------------------------------------------------------------------------------------
+    def add_listener(self, listener: Listener) -> None:
         self._listeners.append(listener)
 
-    def start(self, timeout_s: float = 120.0) -> None:
-        self.heartbeat.beat(time.monotonic())
-        ctx = mp.get_context("spawn")
-        self._commands = ctx.Queue()
-        self._out = ctx.Queue()
-        ready = threading.Event()
-        self._threads = [
-            threading.Thread(target=self._beat, name="pamlab-heartbeat", daemon=True),
-            threading.Thread(target=self._read_out, args=(ready,), name="pamlab-acks", daemon=True),
-        ]
-        for thread in self._threads:
-            thread.start()
+    def on_new_ring(self, callback: Callable[[TelemetryRing, TelemetryRing | None], None]) -> None:
+        """callback(new reader, old ring or None): a restarted control process writes to a new ring."""
+        self._ring_listeners.append(callback)
+
+    @property
+    def ring(self) -> TelemetryRing:
+        return self._current.ring
+
+    @property
+    def heartbeat(self) -> Heartbeat:
+        return self._current.heartbeat
+
+    @property
+    def process(self) -> Any:
+        return self._current.process
+
+    def _new_process(self, generation: Generation) -> _Process:
+        token = uuid.uuid4().hex[:12]
+        ring = TelemetryRing(f"pamlab-{token}-ring", slots=int(self.config.rate_hz * 16), create=True)
+        heartbeat = Heartbeat(f"pamlab-{token}-hb", create=True)
+        heartbeat.beat(time.monotonic())
+        commands = self._ctx.Queue(COMMAND_QUEUE)
+        estops = self._ctx.Queue(ESTOP_QUEUE)
+        out = self._ctx.Queue()
         # daemonic: should the web process exit without stopping it, the loop does not outlive it
-        self.process = ctx.Process(
+        process = self._ctx.Process(
             daemon=True,
             target=run,
             name="pamlab-control",
-            args=(self.config, self._commands, self._out, self.ring.name, self.heartbeat.name, os.getpid()),
+            args=(self.config, commands, estops, out, ring.name, heartbeat.name, os.getpid(), generation),
         )
-        self.process.start()
+        return _Process(process, commands, estops, out, ring, heartbeat)
+
+    def start(self, timeout_s: float = 120.0) -> None:
+        self._launch(self._current, timeout_s)
+        self._watcher = threading.Thread(target=self._watch, name="pamlab-control-watch", daemon=True)
+        self._watcher.start()
+
+    def _launch(self, proc: _Process, timeout_s: float) -> None:
+        proc.reader = threading.Thread(target=self._read_out, args=(proc,), name="pamlab-acks", daemon=True)
+        proc.reader.start()
+        proc.process.start()
         deadline = time.monotonic() + timeout_s
-        while not ready.wait(0.05):
-            if not self.process.is_alive():
-                raise ControlUnavailable(f"the control process exited with code {self.process.exitcode}")
+        while not proc.ready.wait(0.05):
+            proc.heartbeat.beat(time.monotonic())  # the event loop may not be beating yet
+            if not proc.process.is_alive():
+                raise ControlUnavailable(f"the control process exited with code {proc.process.exitcode}")
             if time.monotonic() > deadline:
                 raise ControlUnavailable("the control process did not start")
+        self.down_reason = None
 
-    def _beat(self) -> None:
-        while not self._stop.is_set():
-            self.heartbeat.beat(time.monotonic())
-            time.sleep(HEARTBEAT_PERIOD_S)
+    def beat(self) -> None:
+        self._current.heartbeat.beat(time.monotonic())
 
-    def _read_out(self, ready: threading.Event) -> None:
+    # -- messages from the control process ---------------------------------------------------------------
+    def _read_out(self, proc: _Process) -> None:
         while not self._stop.is_set():
             try:
-                message = self._out.get(timeout=0.1)
+                message = proc.out.get(timeout=0.1)
             except queue.Empty:
+                if not proc.process.is_alive() and proc.process.exitcode is not None and proc is not self._current:
+                    return
                 continue
             except (EOFError, OSError):
                 return
+            except Exception:
+                log.exception("unreadable message from the control process")
+                continue
             if isinstance(message, c.Ack):
                 with self._lock:
                     future = self._pending.pop(message.id, None)
-                if future is not None:
+                if future is not None and not future.done():
                     future.set_result(message)
             elif message.kind == "ready":
                 self.ready_info = message.data
-                ready.set()
-            for listener in self._listeners:
-                listener(message)
+                proc.ready.set()
+            self._deliver(message)
 
-    def send(self, command: c.Command, timeout_s: float = 2.0) -> c.Ack:
-        """Send a command and wait for the tick that applied (or refused) it."""
-        if self.process is None or not self.process.is_alive():
-            raise ControlUnavailable("the control process is not running")
+    def _deliver(self, message: c.Event | c.Ack) -> None:
+        for listener in list(self._listeners):
+            try:
+                listener(message)
+            except Exception:  # one failing listener must not silence the others, nor this thread
+                self.listener_failures += 1
+                log.exception("listener %r failed on %s", listener, type(message).__name__)
+
+    # -- the control process's death ----------------------------------------------------------------------
+    def _watch(self) -> None:
+        while not self._stop.is_set():
+            proc = self._current
+            multiprocessing.connection.wait([proc.process.sentinel], timeout=0.2)
+            if self._closing or proc.process.is_alive():
+                continue
+            self._on_death(proc)
+            if self.down_reason is not None:
+                return  # not restarted: stays down, and says why
+
+    def _on_death(self, proc: _Process) -> None:
+        code = proc.process.exitcode
+        reason = f"the control process died (exit code {code})"
+        self.down_reason = reason
+        log.error("%s", reason)
+        with self._lock:
+            pending, self._pending = self._pending, {}
+        for future in pending.values():
+            if not future.done():
+                future.set_exception(ControlUnavailable(reason))
+        last = proc.ring.latest()
+        last_tick = int(last[INDEX["tick"]]) if last is not None else -1
+        last_seq = int(last[INDEX["seq"]]) if last is not None else 0
+        run_id = int(last[INDEX["run_id"]]) if last is not None and last[INDEX["run_id"]] > 0 else None
+        self._deliver(
+            c.Event(
+                "control_lost",
+                last_tick + 1,
+                time.time(),
+                "system",
+                run_id,
+                {"reason": reason, "exit_code": code, "last_tick": last_tick},
+            )
+        )
+        if run_id is not None:
+            self._deliver(
+                c.Event(
+                    "run_ended", last_tick + 1, time.time(), "system", run_id, {"status": "aborted", "reason": reason}
+                )
+            )
+        now = time.monotonic()
+        while self._restart_times and now - self._restart_times[0] > 60.0:
+            self._restart_times.popleft()
+        if len(self._restart_times) >= RESTARTS_PER_MINUTE:
+            self.down_reason = f"{reason}; {RESTARTS_PER_MINUTE} restarts within a minute: not restarting again"
+            log.error("%s", self.down_reason)
+            return
+        self._restart_times.append(now)
+        initial = Trip(State.HOLD, f"restarted after {reason}: reset, then lower or start")
+        fresh = self._new_process(Generation(last_tick + 1, last_seq, initial))
+        old = self._current
+        self._current = fresh
+        for callback in self._ring_listeners:
+            try:
+                callback(TelemetryRing(fresh.ring.name), old.ring)
+            except Exception:
+                log.exception("ring switch failed")
+        try:
+            self._launch(fresh, 120.0)
+        except ControlUnavailable as exc:
+            self.down_reason = f"{reason}; the restart failed: {exc}"
+            log.error("%s", self.down_reason)
+            return
+        self.restarts += 1
+        self._deliver(
+            c.Event(
+                "control_restarted",
+                last_tick + 1,
+                time.time(),
+                "system",
+                None,
+                {"reason": reason, "restarts": self.restarts, "state": State.HOLD.name},
+            )
+        )
+        _release(old)
+
+    # -- commands ---------------------------------------------------------------------------------------
+    def submit(self, command: c.Command) -> tuple[int, Future[c.Ack]]:
+        """Queue a command without waiting; e-stops go on their own lane, ahead of everything else."""
+        proc = self._current
+        if self.down_reason is not None or not proc.process.is_alive():
+            raise ControlUnavailable(self.down_reason or "the control process is not running")
         envelope = c.Envelope(next(self._ids), command)
         future: Future[c.Ack] = Future()
         with self._lock:
             self._pending[envelope.id] = future
-        self._commands.put(envelope)
+        lane = proc.estops if isinstance(command, c.EStop) else proc.commands
+        try:
+            lane.put_nowait(envelope)
+        except queue.Full:
+            with self._lock:
+                self._pending.pop(envelope.id, None)
+            raise ControlUnavailable("the control process is busy: its command queue is full") from None
+        return envelope.id, future
+
+    def send(self, command: c.Command, timeout_s: float = 2.0) -> c.Ack:
+        """Send a command and wait for the tick that applied (or refused) it."""
+        envelope_id, future = self.submit(command)
         try:
             return future.result(timeout_s)
         except TimeoutError:
-            with self._lock:
-                self._pending.pop(envelope.id, None)
-            raise ControlUnavailable("the control process did not acknowledge in time") from None
+            self.forget(envelope_id)
+            raise ControlUnavailable("the control process did not acknowledge in time", envelope_id) from None
+
+    def forget(self, envelope_id: int) -> None:
+        with self._lock:
+            self._pending.pop(envelope_id, None)
 
     def reader(self) -> TelemetryRing:
         """A separate view of the ring for one reading thread."""
-        return TelemetryRing(self.ring.name)
+        return TelemetryRing(self._current.ring.name)
 
     @property
     def alive(self) -> bool:
-        return self.process is not None and self.process.is_alive()
+        return self.down_reason is None and self._current.process.is_alive()
+
+    def threads(self) -> dict[str, ThreadHealth]:
+        reader = self._current.reader
+        watcher = self._watcher
+        return {
+            "ack_reader": ThreadHealth(reader is not None and reader.is_alive(), self.listener_failures),
+            "control_watch": ThreadHealth(watcher is not None and watcher.is_alive(), 0),
+        }
 
     def stop(self) -> None:
-        if self.alive:
+        self._closing = True
+        proc = self._current
+        if proc.process.is_alive():
             with contextlib.suppress(ControlUnavailable):
                 self.send(c.Shutdown(), timeout_s=2.0)
-            self.process.join(5.0)
-            if self.process.is_alive():
-                self.process.terminate()
-                self.process.join(2.0)
+            proc.process.join(5.0)
+            if proc.process.is_alive():
+                proc.process.terminate()  # SIGTERM: the loop leaves through its safe exit
+                proc.process.join(2.0)
         self._stop.set()
-        for thread in self._threads:
-            thread.join(1.0)
-        self.ring.close()
-        self.heartbeat.close()
+        if self._watcher is not None:
+            self._watcher.join(1.0)
+        if proc.reader is not None:
+            proc.reader.join(1.0)
+        proc.ring.close()
+        proc.heartbeat.close()
+
+
+def _release(proc: _Process) -> None:
+    """The shared memory of a dead control process (which could not unlink it itself)."""
+    for segment in (proc.ring, proc.heartbeat):
+        with contextlib.suppress(Exception):
+            segment.close(unlink=True)

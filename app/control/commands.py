@@ -63,11 +63,19 @@ class SimPayload:
 
 
 @dataclass(frozen=True)
+class Hold:
+    """Hold the arm where it is (the web process's own supervision: operator presence lost)."""
+
+    reason: str
+    actor: str = "system"
+
+
+@dataclass(frozen=True)
 class Shutdown:
     actor: str = "system"
 
 
-Command = StartRun | StopRun | SetController | SetGains | EStop | Reset | Lower | SimPayload | Shutdown
+Command = StartRun | StopRun | SetController | SetGains | EStop | Reset | Lower | SimPayload | Hold | Shutdown
 
 
 @dataclass(frozen=True)
@@ -85,7 +93,7 @@ class Ack:
     seq: int  # control-process sequence number of the last applied command
     tick: int
     error: str | None = None
-    code: str | None = None  # "state": not allowed in this state; "invalid": the values were refused
+    code: str | None = None  # "state": not allowed now; "invalid": values refused; "error": the loop failed
     applied: dict[str, Any] = field(default_factory=dict)
 
 

@@ -1,10 +1,16 @@
 """One control tick: commands -> driver.read -> supervisor -> controller -> supervisor -> driver.write.
 
 Pure with respect to time: the process that runs it passes the clock in, so tests drive it tick by tick.
+
+Every way out of a tick leaves the valve at a supervised output: an exception anywhere in the tick
+writes the driver's safe output at once and latches FAULT with the exception's text. Every change of
+state, whatever asks for it (a command, the supervisor, an exception), goes through _set_state, which
+records it as an event.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -13,18 +19,21 @@ from typing import Any
 import numpy as np
 
 from app.control import commands as c
-from app.control.drivers import Driver, DriverFault, SimulatorDriver
+from app.control.drivers import Driver, DriverFault, PayloadDriver, Sample, StaleRead
 from app.control.ring import FIELDS, INDEX
-from app.control.supervisor import LATCHED, Limits, State, Supervisor
+from app.control.supervisor import LATCHED, MOVING, RECOVERY_MARGIN_RAD, Limits, State, Supervisor, Trip
 from app.simulation import json_safe
 from pamcore.controllers import Controller, Measurement, Reference, make_controller
 from pamcore.controllers.gains import GainChanges, with_changes
 from pamcore.params import ParameterError
 from pamcore.trajectory import Segment, Trajectory
 
+log = logging.getLogger("pamlab.control")
+
 LOWERING_DONE_BAND_RAD = math.radians(2.0)
 START_BAND_RAD = math.radians(3.0)  # a run starts only with the arm this close to its first angle
 LOWERING_GRACE_S = 5.0
+READ_DEADLINE_FRACTION = 0.5  # of the period: a read later than this is stale
 
 
 @dataclass
@@ -47,21 +56,37 @@ class ControlLoop:
         emit: Callable[[c.Ack | c.Event], None],
         limits: Limits | None = None,
         controller: str = "ff+fuzzy",
+        *,
+        first_tick: int = 0,
+        first_seq: int = 0,
+        initial: Trip | None = None,
     ) -> None:
         self.driver = driver
         self.dt = dt
-        self.emit = emit
+        self._emit = emit
         self.supervisor = Supervisor(limits or Limits(tick_s=dt))
         self.controller: Controller = make_controller(controller)
-        self.tick_count = 0
-        self.seq = 0
+        self.tick_count = first_tick
+        self.seq = first_seq
         self.reference: ActiveReference | None = None
         self.model_payload_kg = 0.0
         self.shutdown = False
+        self._payload_driver = driver if isinstance(driver, PayloadDriver) else None
         self._row = np.zeros(len(FIELDS))
         self._last_u = 0.0
         self._last_theta = math.nan
         self._last_pressure = math.nan
+        self._last_sample: Sample | None = None
+        self._read_deadline_s = READ_DEADLINE_FRACTION * dt
+        if initial is not None:
+            self._set_state(initial.state, initial.reason, "control", 0.0)
+
+    def emit(self, message: c.Ack | c.Event) -> None:
+        # a message that cannot leave must not take the tick (and the valve) with it
+        try:
+            self._emit(message)
+        except Exception:
+            log.exception("could not send %s", type(message).__name__)
 
     # -- commands -------------------------------------------------------------------------------------
     def handle(self, envelope: c.Envelope, wall: float) -> None:
@@ -71,6 +96,10 @@ class ControlLoop:
         except _Refused as refusal:
             self.emit(c.Ack(envelope.id, False, self.seq, self.tick_count, refusal.message, refusal.code))
             return
+        except Exception as exc:
+            # answered, then the tick's own handler latches FAULT with the safe output
+            self.emit(c.Ack(envelope.id, False, self.seq, self.tick_count, _describe(exc), "error"))
+            raise
         self.seq += 1
         self.emit(c.Ack(envelope.id, True, self.seq, self.tick_count, applied=applied))
 
@@ -85,6 +114,13 @@ class ControlLoop:
         self._set_state(State.ESTOP, f"e-stop by {cmd.actor}", cmd.actor, wall)
         return self._status()
 
+    def _hold(self, cmd: c.Hold, wall: float) -> dict[str, Any]:
+        if self.supervisor.state not in MOVING:
+            raise _Refused("state", f"nothing to hold in {self.supervisor.state.name}")
+        self._end_run("stopped", cmd.reason, cmd.actor, wall)
+        self._set_state(State.HOLD, cmd.reason, cmd.actor, wall)
+        return self._status()
+
     def _shutdown(self, cmd: c.Shutdown, wall: float) -> dict[str, Any]:
         self._end_run("stopped", "control process shut down", cmd.actor, wall)
         self.shutdown = True
@@ -96,7 +132,7 @@ class ControlLoop:
             raise _Refused("state", f"nothing to reset in {state.name}")
         reason = self.supervisor.check_reading(self._last_theta, self._last_pressure)
         if reason:
-            raise _Refused("state", f"cannot reset: {reason}")
+            raise _Refused("state", f"cannot reset: {reason}; lower the arm into range first")
         self._set_state(State.IDLE, f"reset by {cmd.actor}", cmd.actor, wall)
         return self._status()
 
@@ -112,8 +148,8 @@ class ControlLoop:
                 f"starts at {math.degrees(start):.1f} deg: lower or move it there first",
             )
         controller = self._build(cmd.controller, cmd.gains)
-        if isinstance(self.driver, SimulatorDriver):
-            self.driver.attach_payload(cmd.payload_kg)
+        if self._payload_driver is not None:
+            self._payload_driver.attach_payload(cmd.payload_kg)
         self.model_payload_kg = cmd.payload_kg
         self.controller = controller
         controller.align(0.0, Reference(start), self._measurement())
@@ -124,7 +160,7 @@ class ControlLoop:
 
     def _stop_run(self, cmd: c.StopRun, wall: float) -> dict[str, Any]:
         state = self.supervisor.state
-        if state not in (State.RUNNING, State.LOWERING):
+        if state not in MOVING:
             raise _Refused("state", f"nothing to stop in {state.name}")
         self._end_run("stopped", cmd.reason, cmd.actor, wall)
         self._set_state(State.HOLD, f"{cmd.reason} by {cmd.actor}", cmd.actor, wall)
@@ -133,7 +169,7 @@ class ControlLoop:
     def _set_controller(self, cmd: c.SetController, wall: float) -> dict[str, Any]:
         controller = self._build(cmd.controller, cmd.gains)
         old = self._controller_status()
-        if self.supervisor.state in (State.RUNNING, State.LOWERING) and self.reference is not None:
+        if self.supervisor.state in MOVING and self.reference is not None:
             pos, vel, acc, _ = self.reference.sample(self.tick_count, self.dt)
             controller.align(self._last_u, Reference(pos, vel, acc), self._measurement())
         self.controller = controller
@@ -158,24 +194,40 @@ class ControlLoop:
         return self._controller_status()
 
     def _lower(self, cmd: c.Lower, wall: float) -> dict[str, Any]:
+        """Bring the arm down at a limited rate, also from HOLD with the arm out of range (recovery)."""
         state = self.supervisor.state
         if state not in (State.IDLE, State.HOLD, State.RUNNING):
-            raise _Refused("state", f"cannot lower from {state.name}")
-        if self._last_theta <= cmd.target_rad + LOWERING_DONE_BAND_RAD:
+            raise _Refused("state", f"cannot lower from {state.name}: reset first")
+        theta, pressure = self._last_theta, self._last_pressure
+        if not (math.isfinite(theta) and math.isfinite(pressure)):
+            raise _Refused("state", "cannot lower: the sensor readings are not finite")
+        if not (math.isfinite(cmd.target_rad) and math.isfinite(cmd.rate_rad_s) and cmd.rate_rad_s > 0):
+            raise _Refused("invalid", "lowering target and rate must be finite, the rate positive")
+        if cmd.rate_rad_s > self.supervisor.limits.max_rate_rad_s:
+            raise _Refused("invalid", "lowering rate over the rig's rate limit")
+        if theta <= cmd.target_rad + LOWERING_DONE_BAND_RAD:
             raise _Refused("state", "the arm is already at or below the lowering target")
+        ceiling = theta + RECOVERY_MARGIN_RAD
+        sensor_fault = self.supervisor.check_reading(theta, pressure, ceiling)
+        if sensor_fault:
+            raise _Refused("state", f"cannot lower: {sensor_fault}")
+        out_of_range = self.supervisor.check_reading(theta, pressure) is not None
         self._end_run("stopped", "lowered", cmd.actor, wall)
-        span = (self._last_theta - cmd.target_rad) / cmd.rate_rad_s
-        path = Trajectory([Segment(0.0, span, self._last_theta, cmd.target_rad, "linear")], [], span)
-        self.controller.align(self._last_u, Reference(self._last_theta), self._measurement())
+        span = (theta - cmd.target_rad) / cmd.rate_rad_s
+        path = Trajectory([Segment(0.0, span, theta, cmd.target_rad, "linear")], [], span)
+        self.controller.align(self._last_u, Reference(theta), self._measurement())
         self.reference = ActiveReference(path, self.tick_count, None)
-        self._set_state(State.LOWERING, f"lowering by {cmd.actor}", cmd.actor, wall)
-        return {"target_deg": math.degrees(cmd.target_rad), "duration_s": span}
+        why = "recovery lowering of an arm out of range" if out_of_range else "lowering"
+        self._set_state(State.LOWERING, f"{why} by {cmd.actor}", cmd.actor, wall)
+        if out_of_range:
+            self.supervisor.recovery_ceiling_rad = ceiling
+        return {"target_deg": math.degrees(cmd.target_rad), "duration_s": span, "recovery": out_of_range}
 
     def _sim_payload(self, cmd: c.SimPayload, wall: float) -> dict[str, Any]:
-        if not isinstance(self.driver, SimulatorDriver):
-            raise _Refused("state", "payload changes are for the simulator only")
-        old_kg = self.driver.payload_kg
-        self.driver.change_payload(cmd.payload_kg, cmd.ramp_s)
+        if self._payload_driver is None:
+            raise _Refused("state", "payload changes are for a simulated rig only")
+        old_kg = self._payload_driver.payload_kg
+        self._payload_driver.change_payload(cmd.payload_kg, cmd.ramp_s)
         self._event(
             "payload_change", wall, cmd.actor, {"old_kg": old_kg, "new_kg": cmd.payload_kg, "ramp_s": cmd.ramp_s}
         )
@@ -206,33 +258,59 @@ class ControlLoop:
         commands: list[c.Envelope],
         web_alive: bool = True,
     ) -> np.ndarray:
-        for envelope in commands:
-            self.handle(envelope, wall)
         try:
-            sensors = self.driver.read()
-        except DriverFault as exc:
-            self._fault(str(exc), wall)
-            theta = pressure = math.nan
-        else:
-            theta, pressure = sensors.theta, sensors.pressure_gauge
-        self._last_theta, self._last_pressure = theta, pressure
-        if self.supervisor.state not in LATCHED:
-            reason = self.supervisor.check(theta, pressure, heartbeat, overran, web_alive)
-            if reason:
-                self._end_run("stopped", reason, "supervisor", wall)
-                self._set_state(State.HOLD, reason, "supervisor", wall)
+            self._tick(t, wall, heartbeat, commands, web_alive, overran)
+        except Exception as exc:
+            self._fail(exc, wall)
+        row = self._row
+        row[INDEX["tick"]] = self.tick_count
+        row[INDEX["t"]] = t
+        row[INDEX["wall"]] = wall
+        row[INDEX["state"]] = int(self.supervisor.state)
+        row[INDEX["seq"]] = self.seq
+        row[INDEX["period_error"]] = period_error
+        row[INDEX["exec_time"]] = exec_time
+        row[INDEX["overrun"]] = 1.0 if overran else 0.0
+        self.tick_count += 1
+        return row
 
+    def _tick(
+        self, t: float, wall: float, heartbeat: float, commands: list[c.Envelope], web_alive: bool, overran: bool
+    ) -> None:
         row = self._row
         row[:] = math.nan
         row[INDEX["u_ff"]] = row[INDEX["u_fb"]] = 0.0
-        u = 0.0
-        if self.supervisor.state in (State.RUNNING, State.LOWERING) and self.reference is not None:
+        row[INDEX["run_id"]] = 0
+        row[INDEX["u"]] = self.driver.safe_output_v
+        for envelope in commands:
+            try:
+                self.handle(envelope, wall)
+            except Exception as exc:
+                self._fail(exc, wall)  # the other commands of this tick are still answered
+        theta, pressure = self._read(wall)
+        row[INDEX["theta"]] = theta
+        row[INDEX["pressure"]] = pressure
+        row[INDEX["payload_kg"]] = self._payload_kg()
+        self.supervisor.beat(heartbeat)
+        self.supervisor.observe(theta)
+
+        reference = None
+        finished = False
+        if self.supervisor.state in MOVING and self.reference is not None:
             pos, vel, acc, finished = self.reference.sample(self.tick_count, self.dt)
-            command = self.controller.update(
-                t, self.dt, Reference(pos, vel, acc), Measurement(theta, pressure, self.model_payload_kg)
+            reference = Reference(self.supervisor.limit_reference(pos), vel, acc)
+        if self.supervisor.state not in LATCHED:
+            trip = self.supervisor.check(
+                theta, pressure, overran, web_alive, reference.theta if reference is not None else None
             )
-            u = command.u
-            row[INDEX["theta_d"]], row[INDEX["omega_d"]] = pos, vel
+            if trip:
+                self._end_run("stopped", trip.reason, "supervisor", wall)
+                self._set_state(trip.state, trip.reason, "supervisor", wall)
+
+        u = self.driver.safe_output_v
+        if self.supervisor.state in MOVING and self.reference is not None and reference is not None:
+            command = self.controller.update(t, self.dt, reference, Measurement(theta, pressure, self.model_payload_kg))
+            row[INDEX["theta_d"]], row[INDEX["omega_d"]] = reference.theta, reference.omega
             row[INDEX["pressure_d"]] = command.pressure_desired_gauge
             row[INDEX["u_ff"]], row[INDEX["u_fb"]] = command.feedforward, command.feedback
             row[INDEX["p_term"]], row[INDEX["i_term"]], row[INDEX["d_term"]] = (
@@ -241,33 +319,83 @@ class ControlLoop:
                 command.d_term,
             )
             row[INDEX["run_id"]] = self.reference.run_id or 0
+            if math.isfinite(command.u):
+                u = self.supervisor.output(command.u)
+            else:
+                self._end_run("stopped", "non-finite controller output", "supervisor", wall)
+                self._set_state(State.HOLD, "non-finite controller output", "supervisor", wall)
+                u = self.driver.safe_output_v
         else:
             finished = False
-        u = self.supervisor.limit(u)
         try:
             self.driver.write(u)
         except DriverFault as exc:
-            self._fault(str(exc), wall)
+            self._fault(f"driver write failed: {exc}", wall)
+            self._write_safe()
+            u = self.driver.safe_output_v
         self._last_u = u
-        row[INDEX["tick"]] = self.tick_count
-        row[INDEX["t"]] = t
-        row[INDEX["wall"]] = wall
-        row[INDEX["state"]] = int(self.supervisor.state)
-        if math.isnan(row[INDEX["run_id"]]):
-            row[INDEX["run_id"]] = 0
-        row[INDEX["seq"]] = self.seq
-        row[INDEX["theta"]] = theta
-        row[INDEX["pressure"]] = pressure
         row[INDEX["u"]] = u
-        payload = self.driver.payload_kg if isinstance(self.driver, SimulatorDriver) else self.model_payload_kg
-        row[INDEX["payload_kg"]] = payload
-        row[INDEX["period_error"]] = period_error
-        row[INDEX["exec_time"]] = exec_time
-        row[INDEX["overrun"]] = 1.0 if overran else 0.0
         if finished:
             self._finish_reference(theta, row[INDEX["theta_d"]], wall)
-        self.tick_count += 1
-        return row
+
+    def _read(self, wall: float) -> tuple[float, float]:
+        """This tick's angle and pressure; a stale tick keeps the last sample and counts toward FAULT."""
+        try:
+            sample = self.driver.read(self._read_deadline_s)
+        except StaleRead:
+            sample = None
+        except DriverFault as exc:
+            self._fault(f"driver read failed: {exc}", wall)
+            self._last_theta = self._last_pressure = math.nan
+            return math.nan, math.nan
+        last = self._last_sample
+        if sample is not None and last is not None:
+            repeated = (
+                sample.counter == last.counter
+                if sample.counter >= 0
+                else (sample.theta == last.theta and sample.pressure_gauge == last.pressure_gauge)
+            )
+            if repeated:
+                sample = None
+        trip = self.supervisor.stale(sample is None)
+        if trip and self.supervisor.state != State.FAULT:
+            self._fault(trip.reason, wall)
+        if sample is None:
+            return self._last_theta, self._last_pressure
+        self._last_sample = sample
+        self._last_theta, self._last_pressure = sample.theta, sample.pressure_gauge
+        return sample.theta, sample.pressure_gauge
+
+    def _payload_kg(self) -> float:
+        return self._payload_driver.payload_kg if self._payload_driver is not None else self.model_payload_kg
+
+    def _fail(self, exc: BaseException, wall: float) -> None:
+        """Whatever went wrong inside the tick: safe output at once, then FAULT with the reason recorded."""
+        self._write_safe()
+        self._last_u = self.driver.safe_output_v
+        self._row[INDEX["u"]] = self._last_u
+        reason = f"exception in the control tick: {_describe(exc)}"
+        log.error("%s", reason, exc_info=exc)
+        try:
+            self._fault(reason, wall, actor="control")
+        except Exception:
+            self.supervisor.trip(State.FAULT, reason)  # the record failed; the state must not
+
+    def _write_safe(self) -> None:
+        try:
+            self.driver.write_safe()
+        except Exception:
+            log.exception("the driver's safe output failed")
+
+    def close(self, reason: str, wall: float, *, fault: bool = True) -> None:
+        """The process's last act: end any run, record why, and leave the valve at its safe output."""
+        self._write_safe()
+        try:
+            self._end_run("aborted", reason, "control", wall)
+            if fault:
+                self._set_state(State.FAULT, reason, "control", wall)
+        finally:
+            self._write_safe()
 
     def _finish_reference(self, theta: float, target: float, wall: float) -> None:
         ref = self.reference
@@ -296,19 +424,22 @@ class ControlLoop:
             )
         self.reference = None
 
-    def _fault(self, reason: str, wall: float) -> None:
-        self._end_run("failed", reason, "driver", wall)
-        self._set_state(State.FAULT, reason, "driver", wall)
+    def _fault(self, reason: str, wall: float, actor: str = "driver") -> None:
+        self._end_run("failed", reason, actor, wall)
+        self._set_state(State.FAULT, reason, actor, wall)
 
     def _set_state(self, state: State, reason: str, actor: str, wall: float, run_id: int | None = None) -> None:
+        """The one way the state changes: applied, then recorded as a state event."""
         old = self.supervisor.state
         if state in LATCHED:
             if not self.supervisor.trip(state, reason):
                 return
+            self.reference = None
         else:
-            self.supervisor.state = state
-            self.supervisor.reason = reason
-        if old != state:
+            self.supervisor.enter(state, reason)
+        if old != state or state in LATCHED:
+            level = logging.WARNING if state in LATCHED else logging.INFO
+            log.log(level, "state %s -> %s: %s (%s)", old.name, state.name, reason, actor)
             self.emit(
                 c.Event(
                     "state",
@@ -331,6 +462,10 @@ class ControlLoop:
         return {"state": self.supervisor.state.name, "reason": self.supervisor.reason}
 
 
+def _describe(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"
+
+
 class _Refused(Exception):
     def __init__(self, code: str, message: str) -> None:
         super().__init__(message)
@@ -340,6 +475,7 @@ class _Refused(Exception):
 
 _HANDLERS = {
     c.EStop: ControlLoop._estop,
+    c.Hold: ControlLoop._hold,
     c.Shutdown: ControlLoop._shutdown,
     c.Reset: ControlLoop._reset,
     c.StartRun: ControlLoop._start_run,

@@ -3,30 +3,40 @@
 Timing: the loop sleeps to each deadline (with the kernel's timer slack cut to 1 us where allowed) and
 measures every tick: period error (start minus deadline), execution time, overruns. If it falls a whole
 period behind it does not try to catch up; it skips to the next deadline and counts an overrun.
+
+Safety: the rig's driver is opened once, and its first command is the safe output; the warm-up runs on
+a private simulator that touches no rig. SIGTERM and SIGINT end the loop at the next tick, and whatever
+ends the process — a signal, an exception outside a tick, the web process gone — its last act is the
+driver's safe output.
 """
 
 from __future__ import annotations
 
 import ctypes
 import gc
+import logging
 import math
 import os
 import queue
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
 from multiprocessing.queues import Queue
+from types import FrameType
 from typing import Any
 
 from app.control import commands as c
-from app.control.drivers import make_driver
+from app.control.drivers import DriverConfig, make_driver
+from app.control.drivers.sim import SimulatorDriver
 from app.control.loop import ControlLoop
 from app.control.ring import Heartbeat, TelemetryRing
-from app.control.supervisor import Limits, State
+from app.control.supervisor import Limits, State, Trip
 
 PR_SET_TIMERSLACK = 29
 MAX_COMMANDS_PER_TICK = 16
 GC_PERIOD_S = 1.0
+log = logging.getLogger("pamlab.control")
 
 
 @dataclass(frozen=True)
@@ -35,9 +45,21 @@ class LoopConfig:
     driver: str = "sim"
     seed: int = 0
     rest_angle_deg: float = 10.0
+    plant: str = "paper-sim"
     orphan_grace_s: float = 5.0  # after the web process is gone: hold this long, then exit
     realtime: bool = True  # ask for SCHED_FIFO where the process may have it; falls back quietly
     limits: Limits = field(default_factory=Limits)
+    driver_options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Generation:
+    """Where a (re)started control process picks up: ticks and sequence numbers keep rising across
+    restarts, and a restart after a crash begins latched in HOLD."""
+
+    first_tick: int = 0
+    first_seq: int = 0
+    initial: Trip | None = None
 
 
 def _tune_scheduling(realtime: bool) -> dict[str, Any]:
@@ -56,14 +78,15 @@ def _tune_scheduling(realtime: bool) -> dict[str, Any]:
     return notes
 
 
-def _warm_up(period: float, config: LoopConfig) -> None:
-    """Exercise every path of a tick once on a throwaway loop and rig: the first call of a compiled
-    kernel or a lazily imported module costs milliseconds, which must not land in a real tick."""
+def warm_up(period: float, config: LoopConfig) -> None:
+    """Exercise every path of a tick on a private simulator and a throwaway loop: the first call of a
+    compiled kernel or a lazily imported module costs milliseconds, which must not land in a real tick.
+    Nothing here touches the rig's driver."""
     from pamcore.controllers import CONTROLLERS
     from pamcore.trajectory import lift_hold_return
 
     rest = math.radians(config.rest_angle_deg)
-    rig = make_driver(config.driver, dt=period, rest_angle_rad=rest, seed=1)
+    rig = SimulatorDriver(dt=period, rest_angle_rad=rest, seed=1)
     loop = ControlLoop(rig, period, lambda _message: None, config.limits)
     script: list[c.Command] = [
         c.StartRun(0, lift_hold_return(rest_deg=config.rest_angle_deg), "ff+fuzzy", {}, 10.0, "warm-up")
@@ -72,73 +95,132 @@ def _warm_up(period: float, config: LoopConfig) -> None:
     script += [
         c.SetGains({"k_m": 0.6}, "warm-up"),
         c.SimPayload(11.0, 0.5, "warm-up"),
+        c.Hold("warm-up"),
+        c.Reset("warm-up"),
+        c.StartRun(0, lift_hold_return(rest_deg=config.rest_angle_deg), "ff+pid", {}, 10.0, "warm-up"),
         c.StopRun("warm-up"),
         c.Lower(rest, math.radians(5.0), "warm-up"),
         c.EStop("warm-up"),
         c.Reset("warm-up"),
     ]
     for k, command in enumerate(script):
-        for _ in range(20):
+        for i in range(20):
             loop.tick(
                 t=0.0,
                 wall=0.0,
-                heartbeat=float(k),
+                heartbeat=float(k * 20 + i),
                 period_error=0.0,
                 exec_time=0.0,
                 overran=False,
-                commands=[c.Envelope(k, command)] if _ == 0 else [],
+                commands=[c.Envelope(k, command)] if i == 0 else [],
             )
 
 
-def run(config: LoopConfig, commands: Queue, out: Queue, ring_name: str, heartbeat_name: str, parent_pid: int) -> None:
+class _Signals:
+    """SIGTERM / SIGINT: finish this tick, then leave through the safe exit."""
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum: int, _frame: FrameType | None) -> None:
+        self.received = signal.Signals(signum).name
+
+
+def _drain(lane: Queue, limit: int) -> list[c.Envelope]:
+    out: list[c.Envelope] = []
+    for _ in range(limit):
+        try:
+            out.append(lane.get_nowait())
+        except queue.Empty:
+            break
+    return out
+
+
+def run(
+    config: LoopConfig,
+    commands: Queue,
+    estops: Queue,
+    out: Queue,
+    ring_name: str,
+    heartbeat_name: str,
+    parent_pid: int,
+    generation: Generation = Generation(),
+) -> None:
     """Entry point of the spawned process."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    # its own process group: a Ctrl-C meant for the web process reaches it only as the web's Shutdown
+    os.setpgid(0, 0)
+    signals = _Signals()
     notes = _tune_scheduling(config.realtime)
     ring = TelemetryRing(ring_name)
     heartbeat = Heartbeat(heartbeat_name)
     period = 1.0 / config.rate_hz
-    driver = make_driver(config.driver, dt=period, rest_angle_rad=math.radians(config.rest_angle_deg), seed=config.seed)
-    loop = ControlLoop(driver, period, out.put_nowait, config.limits)
-    _warm_up(period, config)
-    # A full collection walks every object numpy, scipy and numba brought in: a hundred milliseconds and
-    # more, at a moment of the allocator's choosing. Freeze what exists now and collect only the young
-    # generation, between ticks, on a schedule.
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-    next_gc = time.monotonic() + GC_PERIOD_S
-    out.put_nowait(
-        c.Event(
-            "ready",
-            0,
-            time.time(),
-            "control",
-            None,
-            {
-                "pid": os.getpid(),
-                **notes,
-                "driver": driver.info(),
-                "controller": loop.controller.name,
-                "gains": loop.controller.describe_gains(),
-            },
-        )
+    warm_up(period, config)
+    driver = make_driver(
+        config.driver,
+        DriverConfig(
+            dt=period,
+            rest_angle_rad=math.radians(config.rest_angle_deg),
+            seed=config.seed,
+            plant=config.plant,
+            options=config.driver_options,
+        ),
     )
-    start = time.monotonic()
-    deadline = start
-    exec_time = 0.0
-    orphaned_at: float | None = None
+    driver.write_safe()
+    loop = ControlLoop(
+        driver,
+        period,
+        out.put_nowait,
+        config.limits,
+        first_tick=generation.first_tick,
+        first_seq=generation.first_seq,
+        initial=generation.initial,
+    )
+    normal_exit = "shut down by the web process"
+    exit_reason = normal_exit
     try:
+        # A full collection walks every object numpy, scipy and numba brought in: a hundred milliseconds
+        # and more, at a moment of the allocator's choosing. Freeze what exists now and collect only the
+        # young generation, between ticks, on a schedule.
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        next_gc = time.monotonic() + GC_PERIOD_S
+        loop.emit(
+            c.Event(
+                "ready",
+                loop.tick_count,
+                time.time(),
+                "control",
+                None,
+                {
+                    "pid": os.getpid(),
+                    **notes,
+                    "driver": driver.info(),
+                    "controller": loop.controller.name,
+                    "gains": loop.controller.describe_gains(),
+                    "state": loop.supervisor.state.name,
+                    "first_tick": generation.first_tick,
+                },
+            )
+        )
+        start = time.monotonic()
+        deadline = start
+        exec_time = 0.0
+        orphaned_at: float | None = None
         while not loop.shutdown:
+            if signals.received:
+                exit_reason = f"control process ended by {signals.received}"
+                break
             now = time.monotonic()
             period_error = now - deadline
             overran = period_error > period
             if overran:
                 deadline = now  # fell a period behind: start again from here, do not burst
-            pending = []
-            for _ in range(MAX_COMMANDS_PER_TICK):
-                try:
-                    pending.append(commands.get_nowait())
-                except queue.Empty:
-                    break
+            # e-stops have their own lane and go first: nothing queued ahead of them delays one
+            pending = _drain(estops, MAX_COMMANDS_PER_TICK) + _drain(commands, MAX_COMMANDS_PER_TICK)
             begin = time.monotonic()
             # the parent's death shows at once (re-parenting); the heartbeat catches a web process that hangs
             web_alive = os.getppid() == parent_pid
@@ -157,6 +239,7 @@ def run(config: LoopConfig, commands: Queue, out: Queue, ring_name: str, heartbe
             if not web_alive:
                 orphaned_at = orphaned_at or now
                 if now - orphaned_at > config.orphan_grace_s and loop.supervisor.state != State.RUNNING:
+                    exit_reason = "the web process is gone"
                     break
             deadline += period
             if now >= next_gc:
@@ -165,10 +248,16 @@ def run(config: LoopConfig, commands: Queue, out: Queue, ring_name: str, heartbe
             delay = deadline - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
+    except BaseException as exc:
+        exit_reason = f"control process failed outside a tick: {type(exc).__name__}: {exc}"
+        raise
     finally:
-        driver.close()
-        out.put_nowait(c.Event("exited", loop.tick_count, time.time(), "control", None, {}))
-        out.cancel_join_thread()  # a dead reader must not keep this process from exiting
-        ring.close(unlink=True)
-        heartbeat.close(unlink=True)
-        sys.stdout.flush()
+        loop.close(exit_reason, time.time(), fault=exit_reason != normal_exit)
+        try:
+            driver.close()
+        finally:
+            out.put_nowait(c.Event("exited", loop.tick_count, time.time(), "control", None, {"reason": exit_reason}))
+            out.cancel_join_thread()  # a dead reader must not keep this process from exiting
+            ring.close(unlink=True)
+            heartbeat.close(unlink=True)
+            sys.stdout.flush()

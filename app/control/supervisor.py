@@ -2,12 +2,15 @@
 
 Safe state is HOLD: the valve at its closed centre, so the muscles keep their air and the arm stays
 where it is. Every fault ends in a latched HOLD (or ESTOP / FAULT), cleared only by an operator reset.
+The supervisor only decides: it returns a Trip, and the loop's one state-change function applies and
+records it, so no transition goes unrecorded.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 from pamcore.params import bounded, check_bounds
@@ -23,23 +26,37 @@ class State(IntEnum):
 
 
 LATCHED = (State.HOLD, State.ESTOP, State.FAULT)
+MOVING = (State.RUNNING, State.LOWERING)
 # a later trip may only escalate: HOLD < FAULT < ESTOP
 _SEVERITY = {State.HOLD: 1, State.FAULT: 2, State.ESTOP: 3}
+RECOVERY_MARGIN_RAD = math.radians(2.0)  # a recovery lowering may not rise more than this above its start
 
 
 @dataclass(frozen=True, kw_only=True)
 class Limits:
     angle_min_deg: float = bounded(-3.0, "deg", -20.0, 10.0, "below this the angle reading is a fault")
-    angle_max_deg: float = bounded(108.0, "deg", 90.0, 130.0, "above this the angle reading is a fault")
+    angle_max_deg: float = bounded(108.0, "deg", 90.0, 130.0, "above this the arm is out of range: HOLD")
     pressure_min_pa: float = bounded(-30e3, "Pa", -101e3, 0.0, "gauge; lower readings are a sensor fault")
     pressure_max_pa: float = bounded(0.9e6, "Pa", 1e5, 2e6, "gauge; over-pressure trips to HOLD")
-    heartbeat_timeout_s: float = bounded(0.25, "s", 0.005, 5.0, "web process alive but silent this long: HOLD")
-    tick_s: float = bounded(1e-3, "s", 1e-4, 0.1, "loop period, to count the heartbeat's silence in ticks")
+    heartbeat_timeout_s: float = bounded(1.0, "s", 0.05, 10.0, "web process alive but silent this long: HOLD")
+    tick_s: float = bounded(1e-3, "s", 1e-4, 0.1, "loop period, to count silences in ticks")
     consecutive_overruns: float = bounded(25, "-", 1, 1000, "this many late ticks in a row: HOLD")
     lowering_vent_limit_v: float = bounded(1.5, "V", 0.1, 5.0, "largest valve offset while lowering")
+    following_error_deg: float = bounded(40.0, "deg", 1.0, 90.0, "|theta_d - theta| above this ...")
+    following_error_s: float = bounded(2.0, "s", 0.01, 10.0, "... for longer than this: HOLD")
+    max_speed_deg_s: float = bounded(90.0, "deg/s", 5.0, 500.0, "|measured rate| above this: HOLD")
+    speed_window_s: float = bounded(0.05, "s", 0.002, 0.5, "the measured rate is the angle's change over this")
+    stale_reads: float = bounded(10, "-", 1, 1000, "this many stale driver reads in a row: FAULT")
+    max_rate_rad_s: float = bounded(math.radians(30.0), "rad/s", 0.01, 2.0, "reference rate, enforced per tick")
 
     def __post_init__(self) -> None:
         check_bounds(self)
+
+
+@dataclass(frozen=True)
+class Trip:
+    state: State
+    reason: str
 
 
 @dataclass
@@ -48,60 +65,122 @@ class Supervisor:
     state: State = State.IDLE
     reason: str = ""
     overruns_in_a_row: int = 0
+    stale_in_a_row: int = 0
+    recovery_ceiling_rad: float | None = None  # set while lowering an arm that is out of range
+    speed: float | None = None  # measured joint speed [rad/s], None until the window has filled
     _last_beat: float = math.nan
     _silent_ticks: int = 0
+    _following_ticks: int = 0
+    _angles: deque[float] = field(default_factory=deque)
+    _last_reference: float | None = None
 
     def trip(self, state: State, reason: str) -> bool:
-        """Enter a latched state; returns whether the state changed."""
+        """Enter a latched state; returns whether the state changed. Only the loop's state change calls it."""
         if self.state in LATCHED and _SEVERITY[self.state] >= _SEVERITY[state]:
             return False
         self.state = state
         self.reason = reason
         return True
 
-    def check(
-        self, theta: float, pressure: float, heartbeat: float, overran: bool, web_alive: bool = True
-    ) -> str | None:
-        """The reason to hold, if any, for this tick's inputs.
+    def enter(self, state: State, reason: str) -> None:
+        """Enter an unlatched state (the loop's state change calls it)."""
+        self.state = state
+        self.reason = reason
+        self._following_ticks = 0
+        self._last_reference = None
+        if state != State.LOWERING:
+            self.recovery_ceiling_rad = None
 
-        The heartbeat's silence is counted in ticks the loop ran, not in wall time: when the whole
-        machine stalls (a virtual machine descheduled by its host) the web process could not beat either,
-        and that is not its fault. The web process's death shows at once through web_alive.
-        """
-        self.overruns_in_a_row = self.overruns_in_a_row + 1 if overran else 0
+    def beat(self, heartbeat: float) -> None:
+        """Count the heartbeat's silence in ticks the loop ran, not in wall time: when the whole machine
+        stalls the web process could not beat either, and that is not its fault."""
         if heartbeat != self._last_beat:
             self._last_beat = heartbeat
             self._silent_ticks = 0
         else:
             self._silent_ticks += 1
-        lim = self.limits
-        if not web_alive:
-            return "web process gone"
-        reading = self.check_reading(theta, pressure)
-        if reading:
-            return reading
-        if self._silent_ticks * lim.tick_s > lim.heartbeat_timeout_s:
-            return f"web process heartbeat lost ({self._silent_ticks} ticks)"
-        if self.overruns_in_a_row >= lim.consecutive_overruns:
-            return f"{self.overruns_in_a_row} loop overruns in a row"
+
+    def stale(self, is_stale: bool) -> Trip | None:
+        self.stale_in_a_row = self.stale_in_a_row + 1 if is_stale else 0
+        if self.stale_in_a_row >= self.limits.stale_reads:
+            return Trip(State.FAULT, f"sensor stale: {self.stale_in_a_row} reads in a row without a fresh sample")
         return None
 
-    def check_reading(self, theta: float, pressure: float) -> str | None:
-        """The reason the sensor readings are not to be trusted, if any."""
+    def check(
+        self, theta: float, pressure: float, overran: bool, web_alive: bool = True, theta_d: float | None = None
+    ) -> Trip | None:
+        """The trip this tick's inputs call for, if any. The web process's death shows at once."""
+        lim = self.limits
+        self.overruns_in_a_row = self.overruns_in_a_row + 1 if overran else 0
+        speed = self.speed
+        if not web_alive:
+            return Trip(State.HOLD, "web process gone")
+        reading = self.check_reading(theta, pressure, self.recovery_ceiling_rad)
+        if reading:
+            return Trip(State.HOLD, reading)
+        if self._silent_ticks * lim.tick_s > lim.heartbeat_timeout_s:
+            return Trip(State.HOLD, f"web process heartbeat lost ({self._silent_ticks * lim.tick_s:.2f} s)")
+        if self.overruns_in_a_row >= lim.consecutive_overruns:
+            return Trip(State.HOLD, f"{self.overruns_in_a_row} loop overruns in a row")
+        if speed is not None and abs(speed) > math.radians(lim.max_speed_deg_s):
+            return Trip(
+                State.HOLD, f"over-speed: {math.degrees(abs(speed)):.0f} deg/s above {lim.max_speed_deg_s:.0f} deg/s"
+            )
+        if theta_d is not None and self.state == State.RUNNING:
+            error = abs(theta_d - theta)
+            self._following_ticks = self._following_ticks + 1 if error > math.radians(lim.following_error_deg) else 0
+            if self._following_ticks * lim.tick_s > lim.following_error_s:
+                return Trip(
+                    State.HOLD,
+                    f"following error {math.degrees(error):.1f} deg above {lim.following_error_deg:.0f} deg "
+                    f"for {lim.following_error_s:.2f} s",
+                )
+        return None
+
+    def observe(self, theta: float) -> None:
+        """Every tick, whatever the state: the measured speed is the angle's change over the window."""
+        window = max(1, round(self.limits.speed_window_s / self.limits.tick_s))
+        angles = self._angles
+        if not math.isfinite(theta):
+            angles.clear()
+            self.speed = None
+            return
+        angles.append(theta)
+        if len(angles) <= window:
+            self.speed = None
+            return
+        angles.popleft()
+        self.speed = (theta - angles[0]) / (window * self.limits.tick_s)
+
+    def check_reading(self, theta: float, pressure: float, ceiling_rad: float | None = None) -> str | None:
+        """The reason the sensor readings are not to be trusted or the arm is out of range, if any.
+
+        NaN fails every comparison, so finiteness is tested first and explicitly."""
         lim = self.limits
         if not (math.isfinite(theta) and math.isfinite(pressure)):
             return "non-finite sensor value"
-        if not math.radians(lim.angle_min_deg) <= theta <= math.radians(lim.angle_max_deg):
+        high = math.radians(lim.angle_max_deg)
+        if ceiling_rad is not None:
+            high = max(high, ceiling_rad)
+        if not math.radians(lim.angle_min_deg) <= theta <= high:
             return f"angle {math.degrees(theta):.1f} deg outside {lim.angle_min_deg}..{lim.angle_max_deg}"
         if not lim.pressure_min_pa <= pressure <= lim.pressure_max_pa:
-            low, high = lim.pressure_min_pa / 1e3, lim.pressure_max_pa / 1e3
-            return f"pressure {pressure / 1e3:.0f} kPa outside {low:.0f}..{high:.0f} kPa"
+            low, top = lim.pressure_min_pa / 1e3, lim.pressure_max_pa / 1e3
+            return f"pressure {pressure / 1e3:.0f} kPa outside {low:.0f}..{top:.0f} kPa"
         return None
 
-    def limit(self, u: float) -> float:
-        """The command the driver may apply in the current state."""
-        if self.state in (State.RUNNING, State.LOWERING) and not math.isfinite(u):
-            self.trip(State.HOLD, "non-finite controller output")
+    def limit_reference(self, theta_d: float) -> float:
+        """The second line behind the trajectory check: the reference handed to the controller never
+        moves faster than the rate limit, whatever trajectory produced it."""
+        last = self._last_reference
+        if last is not None:
+            step = self.limits.max_rate_rad_s * self.limits.tick_s
+            theta_d = min(max(theta_d, last - step), last + step)
+        self._last_reference = theta_d
+        return theta_d
+
+    def output(self, u: float) -> float:
+        """The command the driver may apply in the current state (u must be finite: the loop checks)."""
         if self.state == State.RUNNING:
             return min(max(u, -5.0), 5.0)
         if self.state == State.LOWERING:

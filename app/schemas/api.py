@@ -59,6 +59,11 @@ class RunCreate(_In):
     payload_kg: Payload
     controller: ControllerName
     gains: GainValues = Field(default_factory=dict)
+    presence_session: Annotated[str, Field(pattern=r"^[0-9a-f]{32}$")] | None = Field(
+        None,
+        description="operator presence: the session id a WebSocket's hello gave; with that connection gone for "
+        "longer than the presence timeout the arm holds. Omitted: the run declares it needs no presence watch.",
+    )
 
 
 class EventOut(BaseModel):

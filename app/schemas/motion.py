@@ -8,16 +8,18 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, model_validator
 
 from pamcore import trajectory as tr
+from pamcore.motion import MotionLimitError, MotionLimits, check_motion
 
 JOINT_MIN_DEG = 0.0
 JOINT_MAX_DEG = 100.0
 PAYLOAD_MAX_KG = 50.0
-# the default rig follows about 14 deg/s with 45 kg (the paper's ramps); much steeper references only build error
-MAX_RATE_DEG_S = 20.0
+RIG_LIMITS = MotionLimits()
+MAX_RATE_DEG_S = math.degrees(RIG_LIMITS.max_rate_rad_s)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Angle = Annotated[float, Field(ge=JOINT_MIN_DEG, le=JOINT_MAX_DEG, allow_inf_nan=False)]
-Duration = Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)]
+# below the floor a duration is a step in disguise (1e-300 s vanishes when added to a time)
+Duration = Annotated[float, Field(ge=RIG_LIMITS.min_segment_s, le=600.0, allow_inf_nan=False)]
 Payload = Annotated[float, Field(ge=0.0, le=PAYLOAD_MAX_KG, allow_inf_nan=False)]
 
 
@@ -26,9 +28,10 @@ class _Spec(BaseModel):
 
 
 def _check_rate(trajectory: tr.Trajectory) -> tr.Trajectory:
-    rate = math.degrees(trajectory.peak_rate())
-    if rate > MAX_RATE_DEG_S:
-        raise ValueError(f"peak rate {rate:.1f} deg/s is faster than the rig can follow ({MAX_RATE_DEG_S} deg/s)")
+    try:
+        check_motion(trajectory, RIG_LIMITS)
+    except MotionLimitError as exc:
+        raise ValueError(str(exc)) from None
     return trajectory
 
 
@@ -71,10 +74,11 @@ class StepsSpec(_Spec):
     initial_angle_deg: Angle = 10.0
     steps: list[StepPoint] = Field(min_length=1, max_length=100)
     duration_s: Duration
+    ramp_s: Duration = Field(1.0, description="each step is a linear ramp of this duration, within the rate limit")
 
     @model_validator(mode="after")
     def _feasible(self) -> StepsSpec:
-        self.to_pamcore()
+        _check_rate(self.to_pamcore())
         return self
 
     def to_pamcore(self) -> tr.Trajectory:
@@ -82,6 +86,7 @@ class StepsSpec(_Spec):
             initial_deg=self.initial_angle_deg,
             steps_deg=[(s.time_s, s.angle_deg) for s in self.steps],
             duration_s=self.duration_s,
+            ramp_s=self.ramp_s,
         )
 
 

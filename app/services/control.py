@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+import logging
 import math
 import threading
 from dataclasses import dataclass, field
@@ -11,15 +13,18 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.auth import Principal
 from app.control import commands as c
-from app.control.client import ControlClient
+from app.control.client import ControlClient, ControlUnavailable
 from app.control.ring import INDEX
 from app.control.supervisor import State
-from app.db import models as m
+from app.services.audit import AuditLog
 from app.services.errors import Conflict, Invalid
 from app.services.telemetry import TelemetryPump
 from pamcore.controllers.gains import GainChanges, with_changes
 from pamcore.controllers.registry import controller_class, gains_schema
 from pamcore.params import ParameterError
+
+log = logging.getLogger("pamlab.control")
+ESTOP_TIMEOUT_S = 2.0
 
 
 def check_gains(controller: str, gains: GainChanges, field_prefix: str = "gains") -> None:
@@ -51,11 +56,13 @@ class ControlService:
         sessions: sessionmaker[Session],
         rest_angle_deg: float,
         viser_port: int = 0,
+        audit: AuditLog | None = None,
     ) -> None:
         self.viser_port = viser_port
         self.client = client
         self.pump = pump
         self.sessions = sessions
+        self.audit = audit or AuditLog(sessions)
         self.rest_angle_deg = rest_angle_deg
         self.controller = ControllerView()
         self.state_reason = ""
@@ -68,6 +75,18 @@ class ControlService:
                 applied = message.applied
             elif message.kind == "state":
                 self.state_reason = str(message.data.get("reason", ""))
+                log.log(
+                    logging.WARNING if message.data.get("new") in ("HOLD", "ESTOP", "FAULT") else logging.INFO,
+                    "state %s -> %s: %s (%s)",
+                    message.data.get("old"),
+                    message.data.get("new"),
+                    self.state_reason,
+                    message.actor,
+                )
+                return
+            elif message.kind in ("control_lost", "control_restarted"):
+                self.state_reason = str(message.data.get("reason", ""))
+                log.error("%s: %s", message.kind, self.state_reason)
                 return
             elif message.kind in ("ready", "run_started"):
                 applied = {"controller": message.data.get("controller"), "gains": message.data.get("gains")}
@@ -98,10 +117,8 @@ class ControlService:
         self._audit(user, action, request, "invalid", str(error))
 
     def _audit(self, user: Principal, action: str, request: dict[str, Any], outcome: str, detail: str | None) -> None:
-        with self.sessions.begin() as session:
-            session.add(
-                m.AuditEntry(actor=user.username, action=action, request=request, outcome=outcome, detail=detail)
-            )
+        log.info("%s by %s: %s%s", action, user.username, outcome, f" ({detail})" if detail else "")
+        self.audit.now(user.username, action, request, outcome, detail)
 
     def set_controller(self, user: Principal, controller: str, gains: GainChanges) -> c.Ack:
         request = {"controller": controller, "gains": gains}
@@ -128,8 +145,24 @@ class ControlService:
             self.audit_invalid(user, action, request, exc)
             raise
 
-    def estop(self, user: Principal) -> c.Ack:
-        return self.command(user, "estop", {}, c.EStop(user.username))
+    async def estop(self, user: Principal) -> c.Ack:
+        """E-stop on its own lane: no database before it reaches the loop, no worker thread to wait for;
+        the audit row follows."""
+        try:
+            _, future = self.client.submit(c.EStop(user.username))
+            ack = await asyncio.wait_for(asyncio.wrap_future(future), ESTOP_TIMEOUT_S)
+        except (ControlUnavailable, TimeoutError) as exc:
+            detail = str(exc) or "the control process did not acknowledge in time"
+            self.audit.later(user.username, "estop", {}, "error", detail)
+            log.error("estop by %s failed: %s", user.username, detail)
+            raise ControlUnavailable(detail) from None
+        self.audit.later(user.username, "estop", {}, "applied", f"seq {ack.seq} at tick {ack.tick}")
+        log.warning("estop by %s applied at tick %s", user.username, ack.tick)
+        return ack
+
+    def hold(self, reason: str) -> c.Ack:
+        """The web process's own supervision (operator presence) asks the loop to hold."""
+        return self.client.send(c.Hold(reason))
 
     def reset(self, user: Principal) -> c.Ack:
         return self.command(user, "reset", {}, c.Reset(user.username))
@@ -152,12 +185,14 @@ class ControlService:
 
     # -- status ---------------------------------------------------------------------------------------
     def state(self) -> State:
+        if not self.client.alive:
+            return State.FAULT  # not the last state the dead process reported
         row = self.pump.latest
         return State(int(row[INDEX["state"]])) if row is not None else State.IDLE
 
     def current_run(self) -> int | None:
         row = self.pump.latest
-        if row is None or row[INDEX["run_id"]] <= 0:
+        if row is None or not self.client.alive or row[INDEX["run_id"]] <= 0:
             return None
         return int(row[INDEX["run_id"]])
 
@@ -171,9 +206,10 @@ class ControlService:
                 return None
             return float(row[INDEX[name]]) * scale
 
+        down = self.client.down_reason
         return {
             "state": self.state().name,
-            "reason": self.state_reason,
+            "reason": down if down is not None else self.state_reason,
             "controller": view.name,
             "gains": view.gains,
             "seq": int(row[INDEX["seq"]]) if row is not None else view.seq,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,6 +22,7 @@ from app.schemas.telemetry import UNITS
 from app.simulation import json_safe
 
 QUEUE_MESSAGES = 64
+SLOW_CLIENT_S = 3.0  # a client whose backlog stays full this long is closed
 STATE_NAMES = {int(s): s.name for s in State}
 
 
@@ -48,6 +50,8 @@ class Subscriber:
     next_t: float = -math.inf
     dropped: int = 0
     sent: int = 0
+    full_since: float | None = None
+    too_slow: asyncio.Event = field(default_factory=asyncio.Event)
 
 
 class TelemetryHub:
@@ -56,6 +60,7 @@ class TelemetryHub:
         self._subscribers: set[Subscriber] = set()
         self._health = health
         self._next_health = 0.0
+        self.slow_clients_closed = 0
 
     def subscribe(self, rate_hz: float) -> Subscriber:
         sub = Subscriber(rate_hz)
@@ -120,9 +125,16 @@ class TelemetryHub:
     def _post(self, sub: Subscriber, text: str) -> None:
         self._loop.call_soon_threadsafe(self._deliver, sub, text)
 
-    @staticmethod
-    def _deliver(sub: Subscriber, text: str) -> None:
+    def _deliver(self, sub: Subscriber, text: str) -> None:
         if sub.queue.full():
             sub.queue.get_nowait()
             sub.dropped += 1
+            now = time.monotonic()
+            if sub.full_since is None:
+                sub.full_since = now
+            elif now - sub.full_since > SLOW_CLIENT_S and not sub.too_slow.is_set():
+                self.slow_clients_closed += 1
+                sub.too_slow.set()
+        else:
+            sub.full_since = None
         sub.queue.put_nowait(text)

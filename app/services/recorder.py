@@ -41,6 +41,8 @@ RECORDED_EVENTS = (
     "state",
     "ready",
     "exited",
+    "control_lost",
+    "control_restarted",
 )
 
 
@@ -100,6 +102,11 @@ class Recorder:
         self._last_tick = -1
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="pamlab-recorder", daemon=True)
+        self.failures = 0
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
 
     # called from the pump and the ack reader: never block them
     def on_rows(self, rows: np.ndarray) -> None:
@@ -127,9 +134,14 @@ class Recorder:
                 if stopping:
                     break
             except Exception:  # a recorder that dies loses data: log and keep going
+                self.failures += 1
                 log.exception("recorder failed on a message")
             if time.monotonic() >= next_flush or stopping:
-                self._flush_and_finish()
+                try:
+                    self._flush_and_finish()
+                except Exception:  # the buffers stay: the next flush tries again
+                    self.failures += 1
+                    log.exception("recorder flush failed")
                 next_flush = time.monotonic() + self._flush_s
         self._flush_and_finish()
 

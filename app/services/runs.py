@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import threading
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
@@ -15,6 +16,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.auth import Principal
 from app.control import commands as c
+from app.control.client import ControlUnavailable
 from app.control.ring import INDEX, TelemetryRing
 from app.db import models as m
 from app.schemas.api import RunCreate
@@ -22,8 +24,10 @@ from app.schemas.motion import TrajectorySpec, trajectory_from_record
 from app.schemas.telemetry import UNITS
 from app.services.control import ControlService, check_gains
 from app.services.errors import Invalid, NotFound
+from app.services.presence import PresenceWatch
 from app.services.recorder import RECORDED, chunk, load_samples, run_metrics
 from pamcore.metrics import W_NU, W_OMEGA, combined_score
+from pamcore.motion import peak_rates, sampled_peak_rate
 from pamcore.plant import nominal_model
 from pamcore.statics import hold_pressure
 
@@ -47,6 +51,9 @@ class RunService:
         self.sessions = sessions
         self.control = control
         self.dt = dt
+        self._unconfirmed: dict[int, int] = {}  # envelope id of a start not acknowledged in time -> run id
+        self._lock = threading.Lock()
+        self.presence: PresenceWatch | None = None
 
     def create(self, user: Principal, spec: RunCreate) -> dict[str, Any]:
         request = spec.model_dump(mode="json")
@@ -70,6 +77,8 @@ class RunService:
             session.add(run)
             session.flush()
             run_id = run.id
+        if spec.presence_session is not None and self.presence is not None:
+            self.presence.watch(run_id, spec.presence_session)
         try:
             self.control.command(
                 user,
@@ -77,11 +86,41 @@ class RunService:
                 {**request, "run_id": run_id},
                 c.StartRun(run_id, trajectory, spec.controller, spec.gains, spec.payload_kg, user.username),
             )
-        except Exception:
-            with self.sessions.begin() as session:
-                session.delete(session.get(m.Run, run_id))
+        except ControlUnavailable as exc:
+            # the control process may still start it: keep the run, and settle it by what the loop says
+            if exc.envelope_id is not None:
+                with self._lock:
+                    self._unconfirmed[exc.envelope_id] = run_id
+                self._set_status(run_id, "pending", f"start not acknowledged in time: {exc}")
+            else:
+                self._set_status(run_id, "failed", f"not started: {exc}")
+            raise
+        except Exception as exc:
+            self._set_status(run_id, "failed", f"not started: {exc}")
             raise
         return self.get(run_id, with_events=False)
+
+    def on_message(self, message: c.Ack | c.Event) -> None:
+        """Settle runs whose start was not acknowledged in time (the ack reader's thread)."""
+        if isinstance(message, c.Ack):
+            with self._lock:
+                run_id = self._unconfirmed.pop(message.id, None)
+            if run_id is not None and not message.ok:
+                self._set_status(run_id, "failed", f"not started: {message.error}")
+        elif message.kind == "control_lost":
+            with self._lock:
+                lost, self._unconfirmed = list(self._unconfirmed.values()), {}
+            for run_id in lost:
+                self._set_status(run_id, "aborted", str(message.data.get("reason")))
+
+    def _set_status(self, run_id: int, status: str, reason: str) -> None:
+        with self.sessions.begin() as session:
+            run = session.get(m.Run, run_id)
+            if run is not None and run.status in ("pending", "running"):
+                run.status = status
+                run.status_reason = reason
+                if status != "pending":
+                    run.ended_at = datetime.now(UTC)
 
     @staticmethod
     def _check_holdable(spec: RunCreate) -> None:
@@ -271,6 +310,16 @@ class RunService:
         return len(rows)
 
 
+def note_ring(sessions: sessionmaker[Session], current: str) -> None:
+    """The ring a restarted control process writes to, for the recovery after a web-process crash."""
+    with sessions.begin() as session:
+        state = session.get(m.ServiceState, "telemetry_ring")
+        if state is None:
+            session.add(m.ServiceState(name="telemetry_ring", value=current))
+        else:
+            state.value = current
+
+
 def previous_ring(sessions: sessionmaker[Session], current: str) -> np.ndarray | None:
     """Rows still held by the ring of the service's previous start, and note this start's ring."""
     with sessions.begin() as session:
@@ -307,7 +356,7 @@ def preview(spec: TrajectorySpec, rate_hz: float) -> dict[str, Any]:
         "rate_deg_s": np.degrees(vel).tolist(),
         "phases": [{"name": p.name, "start_s": p.start_s, "end_s": p.end_s} for p in trajectory.phases],
         "duration_s": trajectory.duration_s,
-        "peak_rate_deg_s": math.degrees(trajectory.peak_rate()),
+        "peak_rate_deg_s": math.degrees(max(peak_rates(trajectory)[0], sampled_peak_rate(trajectory, 1.0 / rate_hz))),
     }
 
 

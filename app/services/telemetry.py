@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import deque
@@ -13,6 +14,7 @@ import numpy as np
 from app.control.ring import INDEX, Batch, TelemetryRing
 
 PUMP_PERIOD_S = 0.005
+log = logging.getLogger("pamlab.telemetry")
 HEALTH_WINDOW_TICKS = 5000
 
 
@@ -29,6 +31,8 @@ class TelemetryPump:
         self._seen = threading.Condition()
         self.dropped = 0
         self.total = 0
+        self.sink_failures = 0
+        self._ring_lock = threading.Lock()
 
     def add_sink(self, sink: Callable[[np.ndarray], None]) -> None:
         self._sinks.append(sink)
@@ -41,12 +45,30 @@ class TelemetryPump:
         self._thread.join(2.0)
         self.pump_once()
 
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def switch_ring(self, ring: TelemetryRing) -> None:
+        """Read what the old ring still holds, then follow the new one (a restarted control process)."""
+        with self._ring_lock:
+            self._pump_locked()
+            old, self._ring = self._ring, ring
+        old.close()
+
     def _run(self) -> None:
         while not self._stop.is_set():
-            self.pump_once()
+            try:
+                self.pump_once()
+            except Exception:  # the pump feeds the recorder: it must outlive any one bad batch
+                log.exception("telemetry pump failed")
             time.sleep(PUMP_PERIOD_S)
 
     def pump_once(self) -> Batch:
+        with self._ring_lock:
+            return self._pump_locked()
+
+    def _pump_locked(self) -> Batch:
         batch = self._ring.read_new()
         self.dropped += batch.dropped
         if batch.rows.size:
@@ -59,7 +81,11 @@ class TelemetryPump:
             while self._window_rows - len(self._window[0]) >= HEALTH_WINDOW_TICKS:
                 self._window_rows -= len(self._window.popleft())
             for sink in self._sinks:
-                sink(batch.rows)
+                try:
+                    sink(batch.rows)
+                except Exception:  # a failing sink is logged; the others still get the rows
+                    self.sink_failures += 1
+                    log.exception("telemetry sink %r failed", sink)
         return batch
 
     def wait_for_tick(self, tick: int, timeout_s: float = 0.1) -> bool:

@@ -101,7 +101,19 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
         ),
         (
             {"payload_kg": 23, "controller": "pid", "trajectory": {"kind": "lift-hold-return", "lift_s": 1}},
-            "faster than the rig",
+            "over the rig's limit of 30.0 deg/s",
+        ),
+        (  # a duration that vanishes when added to a time is no duration
+            {"payload_kg": 0, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return", "lift_s": 1e-300}},
+            "greater than or equal to 0.1",
+        ),
+        (  # a step is ramped, and 80 deg in the default 1 s ramp is over the rate limit
+            {
+                "payload_kg": 0,
+                "controller": "pid",
+                "trajectory": {"kind": "steps", "steps": [{"time_s": 1, "angle_deg": 90}], "duration_s": 5},
+            },
+            "peak rate 80.0 deg/s is over the rig's limit of 30.0 deg/s",
         ),
         (
             {"payload_kg": 50, "controller": "pid", "trajectory": {"kind": "lift-hold-return", "hold_angle_deg": 100}},

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from app.control import commands as c
-from app.control.drivers import DriverFault, SimulatorDriver
+from app.control.drivers import DriverFault, Sample
+from app.control.drivers.sim import SimulatorDriver
 from app.control.loop import ControlLoop
 from app.control.ring import INDEX
 from app.control.supervisor import State
@@ -117,7 +118,7 @@ def test_estop_mid_run_ends_the_run_and_closes_the_valve(rig):
 @pytest.mark.parametrize(
     "kwargs, reason",
     [
-        ({"beating": False, "n": 300}, "heartbeat"),
+        ({"beating": False, "n": 1100}, "heartbeat"),
         ({"web_alive": False}, "web process gone"),
         ({"overran": True, "n": 30}, "overruns"),
     ],
@@ -125,8 +126,9 @@ def test_estop_mid_run_ends_the_run_and_closes_the_valve(rig):
 def test_faults_latch_hold_and_keep_the_air_in(rig, kwargs, reason):
     rig.send(c.StartRun(3, SHORT, "ff+fuzzy", {}, 23.0, "op"))
     rig.step(2000)  # mid-lift
-    pressure_before = rig.driver.rig.pressure_abs
     rig.step(**{"n": 10, **kwargs})
+    assert rig.state == State.HOLD
+    pressure_before = rig.driver.rig.pressure_abs
     rig.step(500)
     assert rig.state == State.HOLD
     assert reason in rig.loop.supervisor.reason
@@ -136,15 +138,14 @@ def test_faults_latch_hold_and_keep_the_air_in(rig, kwargs, reason):
 
 
 def test_a_non_finite_sensor_value_holds(rig, monkeypatch):
-    from pamcore.rig import Sensors
-
-    monkeypatch.setattr(rig.driver, "read", lambda: Sensors(math.nan, 2e5))
+    count = iter(range(10**6))
+    monkeypatch.setattr(rig.driver, "read", lambda _deadline: Sample(math.nan, 2e5, next(count)))
     rig.step(3)
     assert rig.state == State.HOLD and "non-finite" in rig.loop.supervisor.reason
 
 
 def test_a_driver_fault_goes_to_fault(rig, monkeypatch):
-    def broken():
+    def broken(_deadline):
         raise DriverFault("DAQ timeout")
 
     monkeypatch.setattr(rig.driver, "read", broken)

@@ -1,0 +1,257 @@
+"""Fault injection, tick by tick: every fault ends in its named state, with the safe output on the
+driver, the state change recorded and the run ended."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.control import commands as c
+from app.control.drivers import DriverFault, Sample, StaleRead
+from app.control.drivers.sim import SimulatorDriver
+from app.control.loop import ControlLoop
+from app.control.ring import INDEX
+from app.control.supervisor import Limits, State
+from pamcore.trajectory import lift_hold_return
+
+DT = 1e-3
+LIFT = lift_hold_return(rest_s=0.5, lift_s=4.0, hold_s=1.0, return_s=4.0, final_rest_s=0.5)
+
+
+class SpyDriver(SimulatorDriver):
+    """The simulator, with every command it was given kept, and faults to order."""
+
+    def __init__(self) -> None:
+        super().__init__(dt=DT, rest_angle_rad=math.radians(10.0), seed=5)
+        self.commands: list[float] = []
+        self.safe_writes = 0
+        self.read_error: BaseException | None = None
+        self.write_error: BaseException | None = None
+        self.frozen: Sample | None = None
+        self.override: Any = None  # f(sample, tick) -> sample
+
+    def read(self, deadline_s: float) -> Sample:
+        if self.read_error is not None:
+            raise self.read_error
+        sample = super().read(deadline_s)
+        if self.frozen is not None:
+            return self.frozen
+        if self.override is not None:
+            return self.override(sample, len(self.commands))
+        return sample
+
+    def write(self, u: float) -> None:
+        if self.write_error is not None:
+            raise self.write_error
+        self.commands.append(u)
+        super().write(u)
+
+    def write_safe(self) -> None:
+        self.safe_writes += 1
+        self.commands.append(self.safe_output_v)
+        super().write_safe()
+
+
+class Bench:
+    def __init__(self, limits: Limits | None = None) -> None:
+        self.driver = SpyDriver()
+        self.messages: list[c.Ack | c.Event] = []
+        self.loop = ControlLoop(self.driver, DT, self.messages.append, limits)
+        self.rows: list[np.ndarray] = []
+        self.ids = 0
+
+    def step(self, n: int = 1, commands: list[c.Command] | None = None) -> np.ndarray:
+        envelopes = []
+        for cmd in commands or []:
+            self.ids += 1
+            envelopes.append(c.Envelope(self.ids, cmd))
+        for _ in range(n):
+            t = self.loop.tick_count * DT
+            row = self.loop.tick(
+                t=t, wall=t, heartbeat=t, period_error=0.0, exec_time=0.0, overran=False, commands=envelopes
+            )
+            self.rows.append(row.copy())
+            envelopes = []
+        return self.rows[-1]
+
+    def ack(self) -> c.Ack:
+        return [m for m in self.messages if isinstance(m, c.Ack)][-1]
+
+    def events(self, kind: str) -> list[c.Event]:
+        return [m for m in self.messages if isinstance(m, c.Event) and m.kind == kind]
+
+    @property
+    def state(self) -> State:
+        return self.loop.supervisor.state
+
+    def start(self, controller: str = "ff+pid", payload_kg: float = 23.0, ticks: int = 2000) -> None:
+        self.step(20)
+        self.step(commands=[c.StartRun(1, LIFT, controller, {}, payload_kg, "op")])
+        assert self.ack().ok
+        self.step(ticks)  # into the lift: the valve is working
+        assert abs(self.driver.commands[-1]) > 0.0
+
+    def assert_ended(self, state: State, reason: str, status: str) -> None:
+        assert self.state == state
+        assert reason in self.loop.supervisor.reason
+        change = self.events("state")[-1]
+        assert change.data["new"] == state.name and reason in change.data["reason"]
+        ended = self.events("run_ended")
+        assert [e.run_id for e in ended] == [1] and ended[0].data["status"] == status
+        # the valve is at its closed centre from the fault on, and stays there
+        assert self.driver.commands[-1] == 0.0
+        assert all(r[INDEX["u"]] == 0.0 and r[INDEX["state"]] == state for r in self.rows[-50:])
+
+
+def test_an_exception_in_the_controller_faults_with_the_safe_output():
+    bench = Bench()
+    bench.start()
+
+    def broken(*_args: Any) -> Any:
+        raise ZeroDivisionError("gain schedule divided by zero")
+
+    bench.loop.controller.update = broken  # type: ignore[method-assign]
+    bench.step()
+    assert bench.driver.safe_writes == 1  # written at once, in the failing tick
+    bench.step(100)
+    bench.assert_ended(State.FAULT, "ZeroDivisionError: gain schedule divided by zero", "failed")
+
+
+@pytest.mark.parametrize("error", [ValueError("garbled frame"), DriverFault("DAQ gone")])
+def test_an_exception_in_the_drivers_read_faults(error):
+    bench = Bench()
+    bench.start()
+    bench.driver.read_error = error
+    bench.step(100)
+    bench.assert_ended(State.FAULT, str(error), "failed")
+
+
+def test_an_exception_in_the_drivers_write_faults_and_writes_the_safe_output():
+    bench = Bench()
+    bench.start()
+    bench.driver.write_error = OSError("amplifier not answering")
+    bench.step()
+    bench.driver.write_error = None
+    assert bench.driver.safe_writes >= 1
+    bench.step(100)
+    bench.assert_ended(State.FAULT, "amplifier not answering", "failed")
+
+
+def test_a_nan_controller_output_holds_through_the_state_change():
+    bench = Bench()
+    bench.start()
+    real = bench.loop.controller.update
+
+    def nan_output(*args: Any) -> Any:
+        command = real(*args)
+        return type(command)(**{**command.__dict__, "u": math.nan})
+
+    bench.loop.controller.update = nan_output  # type: ignore[method-assign]
+    bench.step(100)
+    bench.assert_ended(State.HOLD, "non-finite controller output", "stopped")
+
+
+def test_a_nan_reading_holds_and_a_lower_then_is_refused_not_fatal():
+    bench = Bench()
+    bench.start()
+    bench.driver.override = lambda s, k: Sample(math.nan, s.pressure_gauge, s.counter)
+    bench.step(50)
+    bench.assert_ended(State.HOLD, "non-finite sensor value", "stopped")
+    bench.step(commands=[c.Lower(math.radians(10.0), math.radians(5.0), "op")])
+    ack = bench.ack()
+    assert not ack.ok and "not finite" in (ack.error or "")
+    bench.step(100)
+    assert bench.state == State.HOLD and bench.driver.commands[-1] == 0.0
+
+
+def test_following_error_holds():
+    bench = Bench(Limits(following_error_deg=10.0, following_error_s=0.5))
+    bench.start(ticks=600)
+    # the arm stops following: the encoder reports it stuck where it is
+    stuck = bench.rows[-1][INDEX["theta"]]
+    bench.driver.override = lambda s, k: Sample(stuck, s.pressure_gauge, s.counter)
+    bench.step(4000)
+    bench.assert_ended(State.HOLD, "following error", "stopped")
+    trip = next(e for e in bench.events("state") if e.data["new"] == "HOLD")
+    # the lift rises 17.5 deg/s from the stuck angle: 10 deg behind after 0.57 s, then 0.5 s more
+    assert (trip.tick - 20 - 600) * DT == pytest.approx(0.57 + 0.5, abs=0.15)
+
+
+def test_over_speed_holds():
+    bench = Bench()
+    bench.start()
+    base = bench.rows[-1][INDEX["theta"]]
+    # the encoder sees the arm falling at 150 deg/s
+    bench.driver.override = lambda s, k: Sample(
+        base - math.radians(150.0) * (k - 2020) * DT, s.pressure_gauge, s.counter
+    )
+    bench.step(200)
+    bench.assert_ended(State.HOLD, "over-speed", "stopped")
+
+
+def test_a_frozen_sensor_faults_after_the_stated_number_of_stale_reads():
+    bench = Bench(Limits(stale_reads=10))
+    bench.start()
+    bench.driver.frozen = Sample(math.radians(30.0), 2e5, 12345)  # the same sample, counter and all
+    bench.step(10)  # the first frozen sample is new; nine stale reads after it are a hiccup ...
+    assert bench.state == State.RUNNING
+    bench.step(1)
+    assert bench.state == State.FAULT  # ... the tenth is a fault
+    bench.step(100)
+    bench.assert_ended(State.FAULT, "sensor stale", "failed")
+
+
+def test_late_reads_count_as_stale():
+    bench = Bench(Limits(stale_reads=5))
+    bench.start()
+    bench.driver.read_error = StaleRead("no reply within 0.5 ms")
+    bench.step(100)
+    bench.assert_ended(State.FAULT, "sensor stale", "failed")
+
+
+def test_a_hold_command_ends_the_run_with_its_reason():
+    bench = Bench()
+    bench.start()
+    bench.step(commands=[c.Hold("operator presence lost: the panel's connection has been gone for 2.1 s")])
+    bench.step(100)
+    bench.assert_ended(State.HOLD, "operator presence lost", "stopped")
+
+
+def test_an_arm_past_its_range_is_recovered_by_a_lowering_from_hold():
+    bench = Bench()
+    bench.step(20)
+    bench.driver.rig.settle(math.radians(110.0), 0.0)  # past the 108 deg limit (a crafted trajectory did it)
+    bench.step(100)
+    assert bench.state == State.HOLD and "outside" in bench.loop.supervisor.reason
+    bench.step(commands=[c.Reset("op")])
+    assert not bench.ack().ok and "lower the arm" in (bench.ack().error or "")
+    bench.step(commands=[c.Lower(math.radians(10.0), math.radians(5.0), "op")])
+    ack = bench.ack()
+    assert ack.ok and ack.applied["recovery"] and bench.state == State.LOWERING
+    bench.step(5)
+    assert bench.state == State.LOWERING  # not re-tripped by the range it is leaving
+    for _ in range(40):
+        bench.step(1000)
+        if bench.state == State.IDLE:
+            break
+    assert bench.state == State.IDLE
+    assert math.degrees(bench.rows[-1][INDEX["theta"]]) == pytest.approx(10.0, abs=2.5)
+    angles = np.degrees([r[INDEX["theta"]] for r in bench.rows[-20000:]])
+    assert np.max(np.abs(np.diff(angles[::500]))) / 0.5 < 12.0  # about 5 deg/s, never a drop
+
+
+def test_the_reference_never_moves_faster_than_the_rate_limit():
+    from pamcore.trajectory import Segment, Trajectory
+
+    bench = Bench()
+    bench.step(20)
+    # a trajectory built around the checks: a jump of 40 deg in one tick
+    jump = Trajectory([Segment(0.5, 0.5, math.radians(10.0), math.radians(50.0), "step")], [], 3.0)
+    bench.step(commands=[c.StartRun(1, jump, "ff+pid", {}, 0.0, "op")])
+    bench.step(1500)
+    desired = np.array([r[INDEX["theta_d"]] for r in bench.rows if r[INDEX["run_id"]] == 1])
+    limit = bench.loop.supervisor.limits.max_rate_rad_s
+    assert np.max(np.abs(np.diff(desired))) / DT == pytest.approx(limit, rel=1e-6)

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Sets up pamlab and its test tools, starts a throwaway PostgreSQL (unless PAMLAB_TEST_POSTGRES_URL is
 # given), then runs the linters and the whole test suite against SQLite and PostgreSQL.
+# PAMLAB_TEST_LOAD=N runs N busy-looping CPU hogs beside the tests (a loaded rig PC); arguments go to
+# pytest, e.g. `PAMLAB_TEST_LOAD=2 bash scripts/test.sh -m timing`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -17,12 +19,22 @@ fi
 .venv/bin/mypy
 
 pgdir=""
+hogs=()
+cleanup() {
+  if [ "${#hogs[@]}" -gt 0 ]; then kill "${hogs[@]}" 2>/dev/null || true; fi
+  if [ -n "$pgdir" ]; then bash scripts/postgres.sh stop "$pgdir"; rm -rf "$pgdir"; fi
+}
+trap cleanup EXIT
 if [ -z "${PAMLAB_TEST_POSTGRES_URL:-}" ]; then
   pgdir=$(mktemp -d /tmp/pamlab-pg.XXXXXX)
   eval "$(bash scripts/postgres.sh start "$pgdir")"
-  trap 'bash scripts/postgres.sh stop "$pgdir"; rm -rf "$pgdir"' EXIT
 fi
 export PAMLAB_TEST_POSTGRES_URL
+for _ in $(seq 1 "${PAMLAB_TEST_LOAD:-0}"); do
+  (while :; do :; done) &
+  hogs+=("$!")
+done
+if [ "${#hogs[@]}" -gt 0 ]; then echo "running beside ${#hogs[@]} CPU hogs" >&2; fi
 
 set +e
 .venv/bin/python -m pytest -p no:cacheprovider "$@"

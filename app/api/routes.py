@@ -6,7 +6,7 @@ from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, StreamingResponse
 from fastapi.security import OAuth2PasswordRequestForm
 
 from app.api.deps import Admin, AsyncServicesDep, ClaimedViewer, Operator, ServicesDep, Viewer
@@ -117,14 +117,15 @@ def run_telemetry(
     run_id: int,
     format: Literal["json", "csv"] = "json",
     every: Annotated[int, Query(ge=1, le=10_000, description="keep every n-th 1-kHz sample")] = 1,
-) -> Response | dict[str, object]:
+) -> Response:
+    # streamed from a worker thread, piece by piece: a 60 000-sample export never holds the event loop
     if format == "csv":
-        return Response(
+        return StreamingResponse(
             svc.runs.telemetry_csv(run_id, every),
             media_type="text/csv",
             headers={"Content-Disposition": f'attachment; filename="run-{run_id}.csv"'},
         )
-    return svc.runs.telemetry_json(run_id, every)
+    return StreamingResponse(svc.runs.telemetry_json(run_id, every), media_type="application/json")
 
 
 @router.post("/runs/{run_id}/stop")

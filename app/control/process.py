@@ -36,7 +36,7 @@ from app.control.supervisor import Limits, State, Trip
 PR_SET_TIMERSLACK = 29
 MAX_COMMANDS_PER_TICK = 16
 GC_PERIOD_S = 1.0
-log = logging.getLogger("pamlab.control")
+log = logging.getLogger("pamlab.control.process")
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,9 @@ def warm_up(period: float, config: LoopConfig) -> None:
 
     rest = math.radians(config.rest_angle_deg)
     rig = SimulatorDriver(dt=period, rest_angle_rad=rest, seed=1)
+    quiet = logging.getLogger("pamlab.control")
+    level = quiet.level
+    quiet.setLevel(logging.CRITICAL)  # its state changes are rehearsals, not the rig's
     loop = ControlLoop(rig, period, lambda _message: None, config.limits)
     script: list[c.Command] = [
         c.StartRun(0, lift_hold_return(rest_deg=config.rest_angle_deg), "ff+fuzzy", {}, 10.0, "warm-up")
@@ -114,6 +117,7 @@ def warm_up(period: float, config: LoopConfig) -> None:
                 overran=False,
                 commands=[c.Envelope(k, command)] if i == 0 else [],
             )
+    quiet.setLevel(level)
 
 
 class _Signals:

@@ -149,6 +149,7 @@ class StatusOut(BaseModel):
     loop_health: dict[str, Any]
     driver: dict[str, Any]
     control_alive: bool
+    control_pid: int | None = None
     current_run: int | None
     angle_deg: float | None
     pressure_kpa: float | None

@@ -23,7 +23,7 @@ from pamcore.controllers.gains import GainChanges, with_changes
 from pamcore.controllers.registry import controller_class, gains_schema
 from pamcore.params import ParameterError
 
-log = logging.getLogger("pamlab.control")
+log = logging.getLogger("pamlab.service")
 ESTOP_TIMEOUT_S = 2.0
 
 
@@ -216,6 +216,7 @@ class ControlService:
             "loop_health": self.pump.health(),
             "driver": self.client.ready_info.get("driver", {}),
             "control_alive": self.client.alive,
+            "control_pid": self.client.ready_info.get("pid") if self.client.alive else None,
             "current_run": self.current_run(),
             "angle_deg": value("theta", 180.0 / math.pi),
             "pressure_kpa": value("pressure", 1e-3),

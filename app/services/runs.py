@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
@@ -87,16 +89,17 @@ class RunService:
                 c.StartRun(run_id, trajectory, spec.controller, spec.gains, spec.payload_kg, user.username),
             )
         except ControlUnavailable as exc:
-            # the control process may still start it: keep the run, and settle it by what the loop says
-            if exc.envelope_id is not None:
-                with self._lock:
-                    self._unconfirmed[exc.envelope_id] = run_id
-                self._set_status(run_id, "pending", f"start not acknowledged in time: {exc}")
-            else:
-                self._set_status(run_id, "failed", f"not started: {exc}")
+            if exc.envelope_id is None:  # never reached the loop: nothing to keep
+                self._delete(run_id)
+                raise
+            # sent, but not acknowledged in time: the loop may still start it, so the run is kept
+            # and settled by what the loop says (its ack, its run_started, or its death)
+            with self._lock:
+                self._unconfirmed[exc.envelope_id] = run_id
+            self._set_status(run_id, "pending", f"start not acknowledged in time: {exc}")
             raise
-        except Exception as exc:
-            self._set_status(run_id, "failed", f"not started: {exc}")
+        except Exception:  # refused (wrong state, bad values): the audit keeps the refusal, not a run
+            self._delete(run_id)
             raise
         return self.get(run_id, with_events=False)
 
@@ -112,6 +115,12 @@ class RunService:
                 lost, self._unconfirmed = list(self._unconfirmed.values()), {}
             for run_id in lost:
                 self._set_status(run_id, "aborted", str(message.data.get("reason")))
+
+    def _delete(self, run_id: int) -> None:
+        with self.sessions.begin() as session:
+            run = session.get(m.Run, run_id)
+            if run is not None:
+                session.delete(run)
 
     def _set_status(self, run_id: int, status: str, reason: str) -> None:
         with self.sessions.begin() as session:
@@ -223,22 +232,15 @@ class RunService:
             columns.append(samples[:, col[source]] * scale)
         return names, np.column_stack(columns) if columns else np.empty((0, 0))
 
-    def telemetry_csv(self, run_id: int, every: int = 1) -> str:
+    def telemetry_csv(self, run_id: int, every: int = 1) -> Iterator[str]:
+        """The export as CSV text in pieces: a long run is never one long hold of the interpreter."""
         names, rows = self.telemetry(run_id, every)
-        buffer = io.StringIO()
-        writer = csv.writer(buffer)
-        writer.writerow(names)
-        for row in rows:
-            writer.writerow(["" if not math.isfinite(v) else f"{v:.7g}" for v in row])
-        return buffer.getvalue()
+        return _csv_pieces(names, rows)
 
-    def telemetry_json(self, run_id: int, every: int = 1) -> dict[str, Any]:
+    def telemetry_json(self, run_id: int, every: int = 1) -> Iterator[str]:
+        """The export as JSON text in pieces ({"run_id", "every", "columns": {name: [values]}})."""
         names, rows = self.telemetry(run_id, every)
-        return {
-            "run_id": run_id,
-            "every": every,
-            "columns": {name: _finite_list(rows[:, i]) for i, name in enumerate(names)},
-        }
+        return _json_pieces(run_id, every, names, rows)
 
     def compare(self, run_ids: list[int], every: int = 20) -> dict[str, Any]:
         """Runs overlaid on the start of their lift, with J of eq 18 over this selection."""
@@ -339,6 +341,37 @@ def previous_ring(sessions: sessionmaker[Session], current: str) -> np.ndarray |
         return ring.history()
     finally:
         ring.close()
+
+
+EXPORT_PIECE_ROWS = 5000
+
+
+def _csv_pieces(names: list[str], rows: np.ndarray) -> Iterator[str]:
+    buffer = io.StringIO()
+    csv.writer(buffer).writerow(names)
+    yield buffer.getvalue()
+    wall = names.index("wall_s") if "wall_s" in names else -1
+    for start in range(0, len(rows), EXPORT_PIECE_ROWS):
+        buffer = io.StringIO()
+        writer = csv.writer(buffer)
+        for row in rows[start : start + EXPORT_PIECE_ROWS]:
+            # wall time to the microsecond; the rest with the 10 significant digits a float64 sample carries
+            writer.writerow(
+                ["" if not math.isfinite(v) else (f"{v:.6f}" if k == wall else f"{v:.10g}") for k, v in enumerate(row)]
+            )
+        yield buffer.getvalue()
+
+
+def _json_pieces(run_id: int, every: int, names: list[str], rows: np.ndarray) -> Iterator[str]:
+    yield json.dumps({"run_id": run_id, "every": every})[:-1] + ', "columns": {'
+    for i, name in enumerate(names):
+        yield ("" if i == 0 else ", ") + json.dumps(name) + ": ["
+        column = rows[:, i] if rows.size else np.empty(0)
+        for start in range(0, len(column), EXPORT_PIECE_ROWS):
+            piece = json.dumps(_finite_list(column[start : start + EXPORT_PIECE_ROWS]), allow_nan=False)[1:-1]
+            yield ("" if start == 0 else ", ") + piece
+        yield "]"
+    yield "}}"
 
 
 def _finite_list(values: np.ndarray) -> list[float | None]:

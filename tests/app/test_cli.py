@@ -107,7 +107,7 @@ def test_simulate_steps_and_waypoints(capsys):
             ["simulate", "--controller", "pid", "--payload-kg", "23", "--hold-angle-deg", "130"],
             "hold_angle_deg",
         ),
-        (["simulate", "--controller", "pid", "--payload-kg", "23", "--lift-s", "0.5"], "faster than the rig"),
+        (["simulate", "--controller", "pid", "--payload-kg", "23", "--lift-s", "0.5"], "over the rig's limit"),
         (
             ["simulate", "--controller", "pid", "--payload-kg", "23", "--payload-change", "5:70:1"],
             "payload_kg",

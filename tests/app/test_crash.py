@@ -17,6 +17,7 @@ from tests.app.conftest import Server, start_server, stop_server
 RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
 
 
+@pytest.mark.timing
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
 def test_kill_9_of_the_web_process_holds_within_50_ms_and_keeps_the_run(server: Server, tmp_path):
     operator = server.client(server.token())

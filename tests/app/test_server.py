@@ -30,6 +30,7 @@ async def _watch(url: str, token: str, seconds: float) -> list[dict]:
     return messages
 
 
+@pytest.mark.timing
 def test_a_23_kg_run_end_to_end(server: Server):
     admin = server.client(server.token())
     operator = server.client(server.add_user(admin, "olga", "operator"))
@@ -190,6 +191,7 @@ def test_websocket_needs_a_token_and_our_origin(server: Server):
     assert asyncio.run(attempt(f"{ws_url}?token={token}", f"http://{host}")) == "hello"
 
 
+@pytest.mark.timing
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
 def test_a_client_that_does_not_read_delays_no_one(server: Server):
     token = server.token()

@@ -58,21 +58,26 @@ class ArmParams:
 
 
 @njit(cache=True)
+def tendon_vector(theta: float, p: np.ndarray) -> tuple[float, float, float, float]:
+    """The crank geometry of physics.md §4.2, written once: the tendon from the anchor A(theta) to the
+    guide G as (dx, dy), and the anchor's direction (sin, cos of theta + beta)."""
+    a, beta = p[ix.CRANK_A], p[ix.CRANK_BETA]
+    s, c = math.sin(theta + beta), math.cos(theta + beta)
+    return p[ix.GUIDE_E] - a * s, p[ix.GUIDE_H] + a * c, s, c
+
+
+@njit(cache=True)
 def tendon_length(theta: float, p: np.ndarray) -> float:
     """Distance from the crank anchor A(theta) to the guide G [m]."""
-    a, beta = p[ix.CRANK_A], p[ix.CRANK_BETA]
-    dx = p[ix.GUIDE_E] - a * math.sin(theta + beta)
-    dy = p[ix.GUIDE_H] + a * math.cos(theta + beta)
+    dx, dy, _, _ = tendon_vector(theta, p)
     return math.sqrt(dx * dx + dy * dy)
 
 
 @njit(cache=True)
 def joint_geometry(theta: float, p: np.ndarray) -> tuple[float, float]:
     """(muscle contraction dL [m], tendon moment arm r_perp = -dl/dtheta [m]) at joint angle theta."""
-    a, beta = p[ix.CRANK_A], p[ix.CRANK_BETA]
-    s, c = math.sin(theta + beta), math.cos(theta + beta)
-    dx = p[ix.GUIDE_E] - a * s
-    dy = p[ix.GUIDE_H] + a * c
+    dx, dy, s, c = tendon_vector(theta, p)
+    a = p[ix.CRANK_A]
     length = math.sqrt(dx * dx + dy * dy)
     return p[ix.TENDON_L0] - length, (dx * a * c + dy * a * s) / length
 
@@ -80,9 +85,7 @@ def joint_geometry(theta: float, p: np.ndarray) -> tuple[float, float]:
 @njit(cache=True)
 def tendon_angle(theta: float, p: np.ndarray) -> float:
     """theta_f [rad]: the tendon's angle to the upper link (the paper's tau = F r_eff cos(theta_f) n)."""
-    a, beta = p[ix.CRANK_A], p[ix.CRANK_BETA]
-    dx = p[ix.GUIDE_E] - a * math.sin(theta + beta)
-    dy = p[ix.GUIDE_H] + a * math.cos(theta + beta)
+    dx, dy, _, _ = tendon_vector(theta, p)
     return math.atan2(abs(dx), dy)
 
 

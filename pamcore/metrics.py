@@ -1,7 +1,9 @@
 """Run scores (DESIGN.md §6): nu (eq 15), omega with |kappa| (eq 16-17), J over a set (eq 18), and the
-engineer's figures: RMS and max error, lag, overshoot, settling, steady-state error, per phase.
+engineer's figures: RMS and max error, lag, start delay, overshoot, settling, steady-state error, per phase.
 
-Inputs are angles in rad sampled at a fixed step; figures named *_deg are in degrees.
+Inputs are angles in rad sampled at a fixed step; figures named *_deg are in degrees. A rig is scored on
+what its sensor reads, so offline runs are scored on the measured angle too (with CURVATURE_CUTOFF_HZ);
+the true angle of a simulation is a separate figure.
 """
 
 from __future__ import annotations
@@ -17,6 +19,10 @@ from pamcore.trajectory import Phase
 SETTLING_BAND_DEG = 2.0
 STEADY_WINDOW_S = 1.0
 MAX_LAG_S = 3.0
+MIN_LAG_S = -1.0  # an arm ahead of its reference has a negative lag, not a lag of zero
+START_RISE_DEG = 1.0
+START_BASELINE_S = 0.2
+CURVATURE_CUTOFF_HZ = 5.0  # zero-phase low-pass of a measured angle before its curvature
 W_NU = 0.25
 W_OMEGA = 0.75
 
@@ -41,10 +47,12 @@ class Scores:
 class RunMetrics:
     overall: Scores
     phases: dict[str, Scores]
+    start_delay_s: float = math.nan  # from the start of the lift until theta is START_RISE_DEG up
 
     def as_dict(self) -> dict[str, object]:
         """Overall figures at the top level (lag_s is the lift's, as in the paper), phases nested."""
         out: dict[str, object] = dict(self.overall.as_dict())
+        out["start_delay_s"] = self.start_delay_s
         out["phases"] = {name: s.as_dict() for name, s in self.phases.items()}
         return out
 
@@ -64,21 +72,38 @@ def total_curvature(t: np.ndarray, theta: np.ndarray) -> float:
 
 
 def lag(t: np.ndarray, theta_d: np.ndarray, theta: np.ndarray, start_s: float, end_s: float) -> float:
-    """The delay tau in [0, 3 s] that best aligns theta(t) with theta_d(t - tau) over [start, end)."""
+    """The shift tau in [-1, 3] s that best aligns theta(t) with theta_d(t - tau) over [start, end).
+
+    Negative: the arm is ahead of its reference. The search is clipped where the run has no samples.
+    """
     dt = float(t[1] - t[0])
     i0 = int(round(start_s / dt))
     i1 = min(int(round(end_s / dt)), t.size)
     if i1 - i0 < 2:
         return math.nan
-    max_shift = min(int(MAX_LAG_S / dt), i0)
+    max_shift = min(int(round(MAX_LAG_S / dt)), i0)
+    min_shift = -min(int(round(-MIN_LAG_S / dt)), t.size - i1)
 
     def cost(shift: int) -> float:
         return float(np.mean((theta[i0:i1] - theta_d[i0 - shift : i1 - shift]) ** 2))
 
     coarse = max(1, int(round(0.01 / dt)))
-    best = min(range(0, max_shift + 1, coarse), key=cost)
-    fine = range(max(0, best - coarse), min(max_shift, best + coarse) + 1)
+    best = min(range(min_shift, max_shift + 1, coarse), key=cost)
+    fine = range(max(min_shift, best - coarse), min(max_shift, best + coarse) + 1)
     return min(fine, key=cost) * dt
+
+
+def start_delay(t: np.ndarray, theta: np.ndarray, start_s: float, rise_deg: float = START_RISE_DEG) -> float:
+    """Time [s] from start_s until theta first rises rise_deg above its value at start_s (the paper's
+    Fig 10 "about 1 s of delay"). The value at start_s is the mean of the START_BASELINE_S before it, so
+    that one noisy sensor sample does not set it. nan if theta never rises that far."""
+    dt = float(t[1] - t[0])
+    i0 = int(round(start_s / dt))
+    if not 0 <= i0 < t.size:
+        return math.nan
+    base = float(np.mean(theta[max(0, i0 - int(round(START_BASELINE_S / dt))) : i0 + 1]))
+    above = np.nonzero(theta[i0:] > base + math.radians(rise_deg))[0]
+    return float(above[0] * dt) if above.size else math.nan
 
 
 def _scores(
@@ -157,7 +182,10 @@ def _score(
             t[i0:i1], theta_d[i0:i1], theta[i0:i1], theta_for_curvature[i0:i1], ph_lag, ref_low, ref_high
         )
     overall_lag = per_phase["lift"].lag_s if "lift" in per_phase else lag(t, theta_d, theta, 0.0, float(t[-1]))
-    return RunMetrics(_scores(t, theta_d, theta, theta_for_curvature, overall_lag, ref_low, ref_high), per_phase)
+    lift = [ph for ph in phases if ph.name == "lift"]
+    delay = start_delay(t, theta, lift[0].start_s) if lift else math.nan
+    overall = _scores(t, theta_d, theta, theta_for_curvature, overall_lag, ref_low, ref_high)
+    return RunMetrics(overall, per_phase, delay)
 
 
 def combined_score(nu: np.ndarray, omega: np.ndarray, w_nu: float = W_NU, w_omega: float = W_OMEGA) -> np.ndarray:
@@ -178,10 +206,21 @@ class BatchScores:
     phase_rms_error_deg: dict[str, np.ndarray]
 
 
-def score_batch(t: np.ndarray, theta_d: np.ndarray, theta: np.ndarray, phases: tuple[Phase, ...] = ()) -> BatchScores:
-    """nu, omega, RMS and max error of each row of theta (runs x ticks), vectorised."""
+def score_batch(
+    t: np.ndarray,
+    theta_d: np.ndarray,
+    theta: np.ndarray,
+    phases: tuple[Phase, ...] = (),
+    curvature_cutoff_hz: float | None = None,
+) -> BatchScores:
+    """nu, omega, RMS and max error of each row of theta (runs x ticks), vectorised; with
+    curvature_cutoff_hz, omega of each row is computed on the smoothed angle, as score() does."""
     error = theta_d[None, :] - theta
-    d1 = np.gradient(theta, t, axis=1, edge_order=2)
+    curved = theta
+    if curvature_cutoff_hz is not None and theta.shape[1] >= 16:
+        b, a = butter(2, curvature_cutoff_hz, fs=1.0 / float(t[1] - t[0]))
+        curved = filtfilt(b, a, theta, axis=1)
+    d1 = np.gradient(curved, t, axis=1, edge_order=2)
     d2 = np.gradient(d1, t, axis=1, edge_order=2)
     dt = float(t[1] - t[0])
     phase_rms = {}

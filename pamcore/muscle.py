@@ -105,13 +105,30 @@ def muscle_state(dl: float, p: np.ndarray) -> tuple[float, float, float, float, 
 
 
 @njit(cache=True)
+def branch_scales(extending: float, p: np.ndarray) -> tuple[float, float]:
+    """The contraction/extension blend, written once: the scales on the bladder bracket and on F_L + F_T.
+
+    `extending` 0 is eq 4 (1, 1); 1 is eq 7 (0.3, 0.8 by default); between, a linear blend.
+    """
+    return 1.0 + extending * (p[ix.EXT_BRACKET] - 1.0), 1.0 + extending * (p[ix.EXT_ELASTIC] - 1.0)
+
+
+@njit(cache=True)
 def blended_force(
     p_gauge: float, ideal: float, bracket: float, elastic: float, extending: float, p: np.ndarray
 ) -> float:
     """Eq 4 blended into eq 7 by `extending` (0..1), before the slack clamp [N]."""
-    bracket_scale = 1.0 + extending * (p[ix.EXT_BRACKET] - 1.0)
-    elastic_scale = 1.0 + extending * (p[ix.EXT_ELASTIC] - 1.0)
+    bracket_scale, elastic_scale = branch_scales(extending, p)
     return p_gauge * (ideal + bracket_scale * bracket) + elastic_scale * elastic
+
+
+@njit(cache=True)
+def pressure_from_terms(
+    force: float, ideal: float, bracket: float, elastic: float, extending: float, p: np.ndarray
+) -> float:
+    """Eq 12 (corrected: it divides by the bracket), the exact inverse of blended_force [Pa gauge]."""
+    bracket_scale, elastic_scale = branch_scales(extending, p)
+    return (force - elastic_scale * elastic) / (ideal + bracket_scale * bracket)
 
 
 @njit(cache=True)
@@ -131,9 +148,7 @@ def muscle_force(p_gauge: float, dl: float, extending: float, p: np.ndarray) -> 
 def pressure_for_force(force: float, dl: float, extending: float, p: np.ndarray) -> float:
     """Eq 12 (corrected): gauge pressure [Pa] at which one muscle pulls `force` [N]."""
     ideal, bracket, elastic = force_terms(dl, p)
-    bracket_scale = 1.0 + extending * (p[ix.EXT_BRACKET] - 1.0)
-    elastic_scale = 1.0 + extending * (p[ix.EXT_ELASTIC] - 1.0)
-    return (force - elastic_scale * elastic) / (ideal + bracket_scale * bracket)
+    return pressure_from_terms(force, ideal, bracket, elastic, extending, p)
 
 
 @njit(cache=True)

@@ -15,7 +15,7 @@ from numba import njit
 
 from pamcore import layout as ix
 from pamcore.arm import ArmParams, friction_torque, gravity_torque, joint_geometry, stop_torque, total_inertia
-from pamcore.muscle import MuscleParams, blended_force, muscle_force, muscle_state
+from pamcore.muscle import MuscleParams, blended_force, muscle_state, pressure_from_terms
 from pamcore.params import bounded, check_bounds
 from pamcore.valve import ValveParams, valve_flows
 
@@ -75,7 +75,7 @@ def nominal_model() -> PlantParams:
 
 
 def default_plant() -> PlantParams:
-    """The default simulated plant: the model with the deliberate mismatch of physics.md §2.1."""
+    """The default simulated plant: the model with the deliberate mismatch of physics.md §2.1 (`paper-sim`)."""
     return replace(
         nominal_model(),
         muscle_force_scale=0.95,
@@ -83,6 +83,24 @@ def default_plant() -> PlantParams:
         inertia_scale=1.05,
         low_pressure_deficit_pa=90e3,
     )
+
+
+def rig_like_plant() -> PlantParams:
+    """`paper-sim` with the larger low-pressure force deficit the paper blames for its experimental
+    differences (physics.md §2.3: p_lo = 150 kPa below the same 0.275 MPa)."""
+    return replace(default_plant(), low_pressure_deficit_pa=150e3)
+
+
+# physics.md §2.3: the simulation figures (5-7) run on paper-sim, the experimental ones (10-16) on rig-like
+PLANT_PRESETS = {"paper-sim": default_plant, "rig-like": rig_like_plant}
+DEFAULT_PRESET = "paper-sim"
+
+
+def plant_preset(name: str) -> PlantParams:
+    try:
+        return PLANT_PRESETS[name]()
+    except KeyError:
+        raise KeyError(f"unknown plant {name!r}; choose one of {sorted(PLANT_PRESETS)}") from None
 
 
 @njit(cache=True)
@@ -97,17 +115,65 @@ def effective_pressure(p_gauge: float, p: np.ndarray) -> float:
 
 
 @njit(cache=True)
+def pressure_for_effective(p_effective: float, p: np.ndarray) -> float:
+    """Inverse of effective_pressure [Pa gauge], in closed form.
+
+    Below the threshold P_eff = x - d (1 - x/T)^2 is a parabola rising in x; its smaller root, written
+    as 2c / (-b + sqrt(b^2 - 4ac)) so that it stays exact as d goes to zero.
+    """
+    deficit = p[ix.P_LOW_DEFICIT]
+    threshold = p[ix.P_LOW_THRESHOLD]
+    if deficit <= 0.0 or p_effective >= threshold:
+        return p_effective
+    a = deficit / (threshold * threshold)
+    b = -(2.0 * deficit / threshold + 1.0)
+    c = deficit + p_effective
+    return 2.0 * c / (-b + math.sqrt(b * b - 4.0 * a * c))
+
+
+@njit(cache=True)
 def extension_weight(omega: float, p: np.ndarray) -> float:
     """0 while the muscle shortens (theta rising, eq 4), 1 while it lengthens (eq 7), smooth between."""
     return 0.5 * (1.0 - math.tanh(omega / p[ix.HYSTERESIS_RATE]))
 
 
 @njit(cache=True)
+def group_torque(
+    p_gauge: float,
+    extending: float,
+    moment_arm: float,
+    ideal: float,
+    bracket: float,
+    elastic: float,
+    p: np.ndarray,
+) -> float:
+    """Torque of the muscle group [N m] from its force terms at one contraction: the low-pressure deficit,
+    the eq 4/7 blend, the slack clamp, the force scale, tau = n F r_perp. The plant and its inverse use it."""
+    force = max(blended_force(effective_pressure(p_gauge, p), ideal, bracket, elastic, extending, p), 0.0)
+    return p[ix.N_PAM] * p[ix.FORCE_SCALE] * force * moment_arm
+
+
+@njit(cache=True)
+def pressure_for_group_torque(
+    torque: float,
+    extending: float,
+    moment_arm: float,
+    ideal: float,
+    bracket: float,
+    elastic: float,
+    p: np.ndarray,
+) -> float:
+    """Inverse of group_torque (where the tendon is taut) [Pa gauge]: eq 11, eq 12, the deficit undone."""
+    force = torque / (p[ix.N_PAM] * p[ix.FORCE_SCALE] * moment_arm)
+    return pressure_for_effective(pressure_from_terms(force, ideal, bracket, elastic, extending, p), p)
+
+
+@njit(cache=True)
 def joint_torque(theta: float, omega: float, p_gauge: float, p: np.ndarray) -> float:
     """Torque of the muscle group about the joint [N m]."""
     dl, moment_arm = joint_geometry(theta, p)
-    force = muscle_force(effective_pressure(p_gauge, p), dl, extension_weight(omega, p), p)
-    return p[ix.N_PAM] * p[ix.FORCE_SCALE] * force * moment_arm
+    ideal, bracket, elastic, _, _ = muscle_state(dl, p)
+    return group_torque(p_gauge, extension_weight(omega, p), moment_arm, ideal, bracket, elastic, p)
 
 
 @njit(cache=True)
@@ -117,9 +183,8 @@ def derivative(
     """Right-hand side of the plant ODE for a held valve command u [V]."""
     dl, moment_arm = joint_geometry(theta, p)
     ideal, bracket, elastic, volume, dv_dl = muscle_state(dl, p)
-    p_eff = effective_pressure(pressure - p[ix.P_ATM], p)
-    force = max(blended_force(p_eff, ideal, bracket, elastic, extension_weight(omega, p), p), 0.0)
-    torque = p[ix.N_PAM] * p[ix.FORCE_SCALE] * force * moment_arm
+    extending = extension_weight(omega, p)
+    torque = group_torque(pressure - p[ix.P_ATM], extending, moment_arm, ideal, bracket, elastic, p)
     net = torque - gravity_torque(theta, payload_kg, p) - friction_torque(omega, p) + stop_torque(theta, omega, p)
     alpha = net / total_inertia(payload_kg, p)
     # dL/dtheta = -r_perp: the muscle shortens as the joint flexes

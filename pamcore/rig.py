@@ -6,14 +6,13 @@ payload changeable while it runs (a person getting in or out) and time passed in
 
 from __future__ import annotations
 
-import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
+from pamcore import sensing
 from pamcore.plant import PlantParams, rk4_step
-from pamcore.sim import initial_state, sense_angle
+from pamcore.sim import initial_state
 
 
 @dataclass(frozen=True)
@@ -28,12 +27,9 @@ class SimulatedRig:
         self.packed = params.pack()
         self.dt = dt
         self._rng = np.random.default_rng(seed)
-        self._delay = deque([0.0] * round(params.valve_delay_s / dt), maxlen=round(params.valve_delay_s / dt) + 1)
-        self._sensor_sigma = (
-            math.radians(params.angle_noise_deg),
-            math.radians(params.angle_quantum_deg),
-            params.pressure_noise_pa,
-        )
+        self._delay_line = np.zeros(sensing.delay_steps(params, dt) + 1)
+        self._tick = 0
+        self._sensors = sensing.sensor_vector(params)
         self.payload_kg = payload_kg
         self._payload_from = payload_kg
         self._payload_to = payload_kg
@@ -58,14 +54,13 @@ class SimulatedRig:
 
     def sense(self) -> Sensors:
         noise = self._rng.standard_normal(2)
-        sigma_theta, quantum, sigma_p = self._sensor_sigma
-        theta = sense_angle(self.theta, noise[0], sigma_theta, quantum)
-        return Sensors(theta, self.pressure_abs - self.params.valve.atmosphere_pa + sigma_p * noise[1])
+        theta, pressure = sensing.sense(self.theta, self.pressure_abs, noise[0], noise[1], self._sensors)
+        return Sensors(float(theta), float(pressure))
 
     def apply(self, u: float) -> None:
         """Queue command u [V] through the transport delay and advance the plant by one tick."""
-        self._delay.append(u)
-        u_valve = self._delay.popleft() if len(self._delay) == self._delay.maxlen else 0.0
+        u_valve = sensing.delayed_command(self._delay_line, self._tick, u)
+        self._tick += 1
         self.theta, self.omega, self.pressure_abs = rk4_step(
             self.theta, self.omega, self.pressure_abs, u_valve, self.payload_kg, self.dt, self.packed
         )

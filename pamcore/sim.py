@@ -17,6 +17,7 @@ from pamcore.controllers import kernel as k
 from pamcore.controllers.base import Controller
 from pamcore.controllers.gains import Gains, pack
 from pamcore.plant import PlantParams, default_plant, extension_weight, rk4_step
+from pamcore.sensing import delay_steps, delayed_command, sense, sensor_vector
 from pamcore.statics import hold_pressure
 from pamcore.trajectory import PayloadSchedule, Trajectory
 
@@ -50,14 +51,6 @@ CHANNELS = (
 
 
 @njit(cache=True)
-def sense_angle(theta: float, noise: float, sigma: float, quantum: float) -> float:
-    value = theta + sigma * noise
-    if quantum > 0.0:
-        value = np.round(value / quantum) * quantum
-    return value
-
-
-@njit(cache=True)
 def _run(
     plant: np.ndarray,
     model: np.ndarray,
@@ -70,21 +63,20 @@ def _run(
     payload_model: np.ndarray,
     noise: np.ndarray,
     sensors: np.ndarray,
-    delay_steps: int,
+    delay_ticks: int,
     dt: float,
     x0: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """Simulate len(theta_d) ticks into out[CHANNELS, ticks]. sensors = (sigma_theta, quantum, sigma_p)."""
+    """Simulate len(theta_d) ticks into out[CHANNELS, ticks]; sensors as pamcore.sensing.sensor_vector."""
     n = theta_d.shape[0]
     state = np.zeros(k.S_SIZE)
     terms = np.zeros(k.T_SIZE)
-    queue = np.zeros(delay_steps + 1)
+    queue = np.zeros(delay_ticks + 1)
     theta, omega, pressure = x0[0], x0[1], x0[2]
     p_atm = plant[ix.P_ATM]
     for i in range(n):
-        theta_m = sense_angle(theta, noise[i, 0], sensors[0], sensors[1])
-        p_m = pressure - p_atm + sensors[2] * noise[i, 1]
+        theta_m, p_m = sense(theta, pressure, noise[i, 0], noise[i, 1], sensors)
         u = k.update(
             kind,
             gains,
@@ -99,8 +91,7 @@ def _run(
             payload_model[i],
             terms,
         )
-        queue[i % (delay_steps + 1)] = u
-        u_valve = queue[(i + 1) % (delay_steps + 1)] if i >= delay_steps else 0.0
+        u_valve = delayed_command(queue, i, u)
         out[C_THETA_D, i] = theta_d[i]
         out[C_THETA, i] = theta
         out[C_THETA_M, i] = theta_m
@@ -129,10 +120,11 @@ def _run_batch(
     payload_index: np.ndarray,
     noise: np.ndarray,
     sensors: np.ndarray,
-    delay_steps: int,
+    delay_ticks: int,
     dt: float,
     x0_rows: np.ndarray,
     theta_out: np.ndarray,
+    theta_measured_out: np.ndarray,
     u_out: np.ndarray,
 ) -> None:
     runs = gain_rows.shape[0]
@@ -152,12 +144,13 @@ def _run_batch(
             payload_model_rows[j],
             noise,
             sensors,
-            delay_steps,
+            delay_ticks,
             dt,
             x0_rows[j],
             out,
         )
         theta_out[r, :] = out[C_THETA]
+        theta_measured_out[r, :] = out[C_THETA_M]
         u_out[r, :] = out[C_U]
 
 
@@ -187,6 +180,7 @@ class BatchResult:
     t: np.ndarray
     theta_desired: np.ndarray
     theta: np.ndarray  # (runs, ticks), true angle
+    theta_measured: np.ndarray  # (runs, ticks), what the angle sensor read (the signal a rig is scored on)
     u: np.ndarray  # (runs, ticks)
     payload_kg: np.ndarray  # (runs,) initial payload of each run
     trajectory: Trajectory
@@ -195,14 +189,6 @@ class BatchResult:
 
 def _noise(seed: int, ticks: int) -> np.ndarray:
     return np.random.default_rng(seed).standard_normal((ticks, 2))
-
-
-def _sensors(plant: PlantParams) -> np.ndarray:
-    return np.array([np.radians(plant.angle_noise_deg), np.radians(plant.angle_quantum_deg), plant.pressure_noise_pa])
-
-
-def _delay_steps(plant: PlantParams, dt: float) -> int:
-    return round(plant.valve_delay_s / dt)
 
 
 def initial_state(plant: PlantParams, theta: float, payload_kg: float) -> np.ndarray:
@@ -249,8 +235,8 @@ def simulate(
         payload_trace,
         np.full(ticks, assumed),
         _noise(seed, ticks),
-        _sensors(plant),
-        _delay_steps(plant, dt),
+        sensor_vector(plant),
+        delay_steps(plant, dt),
         dt,
         initial_state(plant, trajectory.start_rad, schedule.initial_kg),
         out,
@@ -288,6 +274,7 @@ def simulate_batch(
     payload_index = np.tile(np.arange(len(payloads)), len(gain_sets))
     runs = gain_rows.shape[0]
     theta_out = np.empty((runs, ticks))
+    theta_measured_out = np.empty((runs, ticks))
     u_out = np.empty((runs, ticks))
     _run_batch(
         plant.pack(),
@@ -301,17 +288,19 @@ def simulate_batch(
         model_rows,
         payload_index,
         _noise(seed, ticks),
-        _sensors(plant),
-        _delay_steps(plant, dt),
+        sensor_vector(plant),
+        delay_steps(plant, dt),
         dt,
         x0_rows,
         theta_out,
+        theta_measured_out,
         u_out,
     )
     return BatchResult(
         t=t,
         theta_desired=theta_d,
         theta=theta_out,
+        theta_measured=theta_measured_out,
         u=u_out,
         payload_kg=payloads[payload_index],
         trajectory=trajectory,

@@ -7,12 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
 
 from pamcore import layout as ix
 from pamcore.arm import gravity_torque, joint_geometry, tendon_angle
-from pamcore.muscle import air_volume, muscle_force, pressure_for_force, shape
-from pamcore.plant import PlantParams, effective_pressure
+from pamcore.muscle import air_volume, muscle_state, shape
+from pamcore.plant import PlantParams, group_torque, pressure_for_group_torque
 from pamcore.valve import valve_flows
 
 
@@ -34,24 +33,22 @@ def hold_pressure(params: PlantParams, theta: float, payload_kg: float, extendin
     """Gauge pressure [Pa] at which the muscles balance gravity at theta: on the contraction branch
     (extending = 0, physics.md's figures), or with the branches blended as the plant does at rest (0.5).
 
-    With no low-pressure deficit this is eq 12 directly; otherwise the deficit is inverted numerically.
+    The same inverse of the whole muscle model that the feedforward applies (force scale and deficit included).
     """
     p = params.pack()
     dl, moment_arm = joint_geometry(theta, p)
-    force = gravity_torque(theta, payload_kg, p) / (p[ix.N_PAM] * p[ix.FORCE_SCALE] * moment_arm)
-    effective = pressure_for_force(force, dl, extending, p)
-    if p[ix.P_LOW_DEFICIT] == 0.0 or effective >= p[ix.P_LOW_THRESHOLD]:
-        return float(effective)
-    return float(brentq(lambda pg: effective_pressure(pg, p) - effective, 0.0, p[ix.P_LOW_THRESHOLD]))
+    ideal, bracket, elastic, _, _ = muscle_state(dl, p)
+    torque = gravity_torque(theta, payload_kg, p)
+    return float(pressure_for_group_torque(torque, extending, moment_arm, ideal, bracket, elastic, p))
 
 
 def max_payload(params: PlantParams, theta: float) -> float:
     """Largest tip payload [kg] held at theta with the supply pressure in the muscles."""
     p = params.pack()
     dl, moment_arm = joint_geometry(theta, p)
+    ideal, bracket, elastic, _, _ = muscle_state(dl, p)
     supply_gauge = p[ix.P_SUPPLY_ABS] - p[ix.P_ATM]
-    force = muscle_force(effective_pressure(supply_gauge, p), dl, 0.0, p)
-    torque = p[ix.N_PAM] * p[ix.FORCE_SCALE] * force * moment_arm
+    torque = group_torque(supply_gauge, 0.0, moment_arm, ideal, bracket, elastic, p)
     sin_theta = math.sin(theta)
     if sin_theta <= 1e-9:
         return math.inf

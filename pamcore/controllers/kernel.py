@@ -14,6 +14,7 @@ from numba import njit
 from pamcore import layout as ix
 from pamcore.arm import joint_geometry, required_torque
 from pamcore.muscle import muscle_state
+from pamcore.plant import pressure_for_group_torque
 from pamcore.valve import COMMAND_LIMIT_V, command_for_mass_flow
 
 # kinds
@@ -76,6 +77,11 @@ RULES = np.array(
     dtype=np.int64,
 )
 MF_HALF_WIDTH = 1.0 / 3.0
+# DESIGN.md §5: the output universe (not printed in the paper) is the input one scaled by 2.5, centres
+# and widths alike, so the defuzzified output spans +-2.5 before h multiplies it. With +-1 the
+# controller could never command more than h volts (a tenth of the valve's opening) and the paper's
+# Fig 5 optimum (g1 0.45, h 0.65) cannot appear. One constant, for fuzzy and ff+fuzzy alike.
+FUZZY_OUTPUT_SPAN = 2.5
 UNION_GRID_POINTS = 2401
 
 
@@ -117,12 +123,14 @@ def active_sets(x: float) -> tuple[int, float, float]:
 
 @njit(cache=True)
 def output_centre(index: int) -> float:
-    return -1.0 + index * MF_HALF_WIDTH
+    """Centre of output set `index` (0..6 = NB..PB) on the +-FUZZY_OUTPUT_SPAN universe."""
+    return FUZZY_OUTPUT_SPAN * (-1.0 + index * MF_HALF_WIDTH)
 
 
 @njit(cache=True)
 def fuzzy_inference(e_norm: float, rate_norm: float, method: int) -> float:
-    """Centre of gravity of Table 1 fired with min premises (eq 10), on the normalised universe."""
+    """Centre of gravity of Table 1 fired with min premises (eq 10): inputs on the normalised universe
+    (+-1), output on +-FUZZY_OUTPUT_SPAN."""
     if method == DEFUZZ_MAX_UNION:
         return max_union_centroid(output_strengths(e_norm, rate_norm))
     ie, me_l, me_r = active_sets(e_norm)
@@ -134,7 +142,7 @@ def fuzzy_inference(e_norm: float, rate_norm: float, method: int) -> float:
         for b in range(2):
             w = min(mu_e, mr_l if b == 0 else mr_r)
             if w > 0.0:
-                area = w * (2.0 - w)  # a triangle of half-width 1/3 clipped at w, up to a common factor
+                area = w * (2.0 - w)  # an output triangle clipped at w, up to a common factor (equal widths)
                 numerator += area * output_centre(RULES[ir + b, ie + a])
                 denominator += area
     return numerator / denominator if denominator > 0.0 else 0.0
@@ -157,9 +165,10 @@ def output_strengths(e_norm: float, rate_norm: float) -> np.ndarray:
 
 @njit(cache=True)
 def max_union_centroid(weights: np.ndarray) -> float:
-    """Centroid of max_k min(w_k, mu_k(y)) over y in [-4/3, 4/3], by the trapezoid rule."""
-    lo = -1.0 - MF_HALF_WIDTH
-    step = 2.0 * (1.0 + MF_HALF_WIDTH) / (UNION_GRID_POINTS - 1)
+    """Centroid of max_k min(w_k, mu_k(y)) over the output universe (+-4/3 of the span), by the trapezoid rule."""
+    half_width = FUZZY_OUTPUT_SPAN * MF_HALF_WIDTH
+    lo = -FUZZY_OUTPUT_SPAN - half_width
+    step = 2.0 * (FUZZY_OUTPUT_SPAN + half_width) / (UNION_GRID_POINTS - 1)
     num = 0.0
     den = 0.0
     for k in range(UNION_GRID_POINTS):
@@ -167,7 +176,7 @@ def max_union_centroid(weights: np.ndarray) -> float:
         mu = 0.0
         for j in range(7):
             if weights[j] > 0.0:
-                tri = 1.0 - abs(y - output_centre(j)) / MF_HALF_WIDTH
+                tri = 1.0 - abs(y - output_centre(j)) / half_width
                 mu = max(mu, min(weights[j], tri))
         end = 0.5 if k == 0 or k == UNION_GRID_POINTS - 1 else 1.0
         num += end * mu * y
@@ -191,12 +200,12 @@ def feedforward(
     """
     torque = required_torque(theta_d, omega_d, alpha_d, payload_kg, model)
     dl, moment_arm = joint_geometry(theta_d, model)
-    force = torque / (model[ix.N_PAM] * moment_arm)  # eq 11 per muscle: F_d = tau_d / (r_eff cos theta_f)
-    extending = 1.0 if omega_d < 0.0 else 0.0
     ideal, bracket, elastic, volume, dv_dl = muscle_state(dl, model)
-    bracket_scale = 1.0 + extending * (model[ix.EXT_BRACKET] - 1.0)
-    elastic_scale = 1.0 + extending * (model[ix.EXT_ELASTIC] - 1.0)
-    p_desired = (force - elastic_scale * elastic) / (ideal + bracket_scale * bracket)  # eq 12, corrected
+    # eq 12 on the branch of the motion's sign (eq 7 while lowering), through the whole muscle model the
+    # controller was given: its force scale and low-pressure deficit too, so a model that differs from
+    # the nominal one (robust tuning, a payload estimate) is applied as it is, not in part
+    extending = 1.0 if omega_d < 0.0 else 0.0
+    p_desired = pressure_for_group_torque(torque, extending, moment_arm, ideal, bracket, elastic, model)
     supply_gauge = model[ix.P_SUPPLY_ABS] - model[ix.P_ATM]
     p_desired = min(max(p_desired, 0.0), supply_gauge)
     p_dot = -k_m * (pressure_gauge - p_desired)

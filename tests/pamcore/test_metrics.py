@@ -57,3 +57,41 @@ def test_per_phase_scores_on_a_synthetic_run():
     assert m.overall.undershoot_deg == pytest.approx(1.0, abs=1e-9)
     assert m.phases["hold"].settling_time_s == pytest.approx(0.5 - 2.0 / 14.0, abs=2e-3)
     assert m.overall.rms_error_deg > 0
+
+
+def test_lag_of_an_arm_ahead_of_its_reference_is_negative():
+    ref = np.clip((T - 2.0) * 0.2, 0, 1.0)
+    early = np.clip((T - 1.4) * 0.2, 0, 1.0)
+    assert lag(T, ref, early, 2.0, 7.0) == pytest.approx(-0.6, abs=1.5e-3)
+
+
+def test_start_delay_is_the_time_to_rise_one_degree():
+    from pamcore.metrics import start_delay
+
+    # at rest at 10 deg until 5.7 s, then rising at 2 deg/s: 1 deg above the value at 5 s after 0.7 + 0.5 s
+    theta = np.radians(10.0 + np.clip(T - 5.7, 0, None) * 2.0)
+    assert start_delay(T, theta, 5.0) == pytest.approx(1.2, abs=1.5e-3)
+    assert np.isnan(start_delay(T, np.full_like(T, 0.2), 5.0))
+
+
+def test_score_reports_the_start_delay_of_the_lift():
+    traj = lift_hold_return()
+    t = np.arange(0, traj.duration_s, DT)
+    ref, _, _ = traj.sample(t)
+    actual, _, _ = traj.sample(t - 0.5)
+    # the ramp rises 14 deg/s, so 1 deg takes 1/14 s after the half second of delay
+    assert score(t, ref, actual, traj.phases).start_delay_s == pytest.approx(0.5 + 1 / 14, abs=1.5e-3)
+
+
+def test_batch_scores_smooth_a_noisy_measured_angle_like_single_scores():
+    from pamcore.metrics import CURVATURE_CUTOFF_HZ, score_batch
+
+    rng = np.random.default_rng(3)
+    traj = lift_hold_return()
+    t = np.arange(0, traj.duration_s, DT)
+    ref, _, _ = traj.sample(t)
+    measured = np.round((ref + rng.normal(0, math.radians(0.1), t.size)) / math.radians(0.15)) * math.radians(0.15)
+    single = score(t, ref, measured, curvature_cutoff_hz=CURVATURE_CUTOFF_HZ).overall.omega
+    batch = score_batch(t, ref, measured[None, :], curvature_cutoff_hz=CURVATURE_CUTOFF_HZ).omega[0]
+    assert batch == pytest.approx(single, rel=1e-9)
+    assert score(t, ref, measured).overall.omega > 20 * single  # raw sensor steps make the curvature noise

@@ -89,3 +89,31 @@ def test_leak_fraction_bleeds_a_closed_valve(model):
     leaky = dataclasses.replace(model, valve=dataclasses.replace(model.valve, leak_fraction=0.005))
     inflow, outflow = valve_flows(0.0, 3e5, leaky.pack())
     assert inflow > 0 and outflow > 0
+
+
+@pytest.mark.parametrize("name", ["paper-sim", "rig-like"])
+def test_inverse_of_the_low_pressure_deficit_matches_a_root_finder(name):
+    from scipy.optimize import brentq
+
+    from pamcore.plant import plant_preset, pressure_for_effective
+
+    p = plant_preset(name).pack()
+    for target in (-20e3, 0.0, 30e3, 120e3, 0.27e6, 0.4e6):
+        expected = brentq(lambda x, y=target: effective_pressure(x, p) - y, -1e5, 1e6, xtol=1e-6)
+        assert pressure_for_effective(target, p) == pytest.approx(expected, abs=1e-3)
+
+
+def test_presets_differ_only_in_the_low_pressure_deficit():
+    from pamcore.plant import PLANT_PRESETS, plant_preset
+
+    assert sorted(PLANT_PRESETS) == ["paper-sim", "rig-like"]
+    paper, rig = plant_preset("paper-sim"), plant_preset("rig-like")
+    assert paper.low_pressure_deficit_pa == 90e3 and rig.low_pressure_deficit_pa == 150e3
+    assert dataclasses.replace(rig, low_pressure_deficit_pa=90e3) == paper
+    # the rig-like muscle pulls nothing below 77.4 kPa (paper-sim: 57 kPa), the root of P = p_lo (1 - P/T)^2
+    p = rig.pack()
+    pressures = np.linspace(0, 150e3, 15001)
+    zero = pressures[np.argmin([abs(effective_pressure(x, p)) for x in pressures])]
+    assert zero == pytest.approx(77.43e3, abs=0.1e3)
+    with pytest.raises(KeyError, match="rig-like"):
+        plant_preset("rig")

@@ -39,3 +39,21 @@ def test_payload_ramp(plant):
         rig.apply(0.0)
     assert rig.payload_kg == pytest.approx(27.0)
     assert rig.theta < math.radians(45)  # the air spring gave way under the person
+
+
+def test_stepwise_rig_matches_the_batch_simulator_with_sensor_noise(plant):
+    # one sensor and delay pipeline: with the same seed the rig reads the same noisy, quantised angles
+    traj = lift_hold_return(rest_s=0.5, lift_s=2.0, hold_s=0.5, return_s=2.0, final_rest_s=0.5)
+    batch = simulate(make_controller("ff+fuzzy"), traj, 11.0, plant=plant, seed=5)
+    rig = SimulatedRig(plant, theta=traj.start_rad, payload_kg=11.0, dt=1e-3, seed=5)
+    controller = make_controller("ff+fuzzy")
+    pos, vel, acc = traj.sample(batch.t)
+    measured = []
+    for i in range(batch.t.size):
+        s = rig.sense()
+        measured.append(s.theta)
+        cmd = controller.update(
+            batch.t[i], 1e-3, Reference(pos[i], vel[i], acc[i]), Measurement(s.theta, s.pressure_gauge, 11.0)
+        )
+        rig.apply(cmd.u)
+    assert np.array_equal(np.array(measured), batch.theta_measured)

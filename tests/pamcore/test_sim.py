@@ -64,3 +64,11 @@ def test_payload_change_reaches_the_plant_but_not_the_model():
     assert r.payload_kg[6000] == 0.0 and r.payload_kg[9000] == 27.0
     sagged = np.degrees(r.theta_desired - r.theta)[8000:9500].max()
     assert sagged > 3.0
+
+
+def test_delay_line_returns_the_command_of_delay_ticks_ago():
+    from pamcore.sensing import delayed_command
+
+    queue = np.zeros(4)  # a delay of 3 ticks
+    out = [delayed_command(queue, i, float(i + 1)) for i in range(8)]
+    assert out == [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0]

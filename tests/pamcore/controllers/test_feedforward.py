@@ -70,3 +70,22 @@ def test_feedforward_alone_has_no_feedback_part():
     cmd = c.update(0.0, 1e-3, Reference(math.radians(50)), Measurement(math.radians(30), 2e5, 23.0))
     assert cmd.feedback == 0.0
     assert cmd.u == cmd.feedforward
+
+
+@pytest.mark.parametrize("theta_deg, payload", [(15.0, 0.0), (20.0, 11.0), (70.0, 45.0)])
+def test_feedforward_applies_the_whole_model_it_is_given(theta_deg, payload):
+    # A non-nominal model (weaker muscle, large low-pressure deficit): the desired pressure at rest must be
+    # the one at which that model's own forward torque (the plant equations, contraction branch) holds the
+    # payload, not the nominal one's.
+    from pamcore.arm import gravity_torque
+    from pamcore.plant import joint_torque, nominal_model, rig_like_plant
+
+    theta = math.radians(theta_deg)
+    odd = rig_like_plant()
+    packed = odd.pack()
+    _, p_desired = feedforward(0.5, packed, theta, 0.0, 0.0, 1e5, payload)
+    # omega = 1 rad/s puts the plant's hysteresis blend on the contraction branch (weight 1e-22)
+    holding = gravity_torque(theta, payload, packed)
+    assert joint_torque(theta, 1.0, p_desired, packed) == pytest.approx(holding, rel=1e-9)
+    _, p_nominal = feedforward(0.5, nominal_model().pack(), theta, 0.0, 0.0, 1e5, payload)
+    assert p_desired > p_nominal * 1.04  # the force scale alone is 1/0.95; below 0.275 MPa the deficit adds

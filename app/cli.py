@@ -29,6 +29,7 @@ from app.schemas.motion import (
 from app.simulation import json_safe, run_simulation, write_csv
 from pamcore.controllers.registry import CONTROLLERS
 from pamcore.params import ParameterError
+from pamcore.plant import DEFAULT_PRESET, PLANT_PRESETS
 
 
 class UsageError(Exception):
@@ -162,16 +163,22 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         raise UsageError(f"trajectory: {_validation_text(exc)}") from None
     try:
         schedule = payload_schedule(args.payload_kg, args.payload_change or [])
-        outcome = run_simulation(args.controller, dict(args.gain or []), spec.to_pamcore(), schedule, args.seed)
+        outcome = run_simulation(
+            args.controller, dict(args.gain or []), spec.to_pamcore(), schedule, args.seed, args.plant
+        )
     except ParameterError as exc:
         raise UsageError(f"{exc.field}: {exc.reason}") from None
     if args.out:
         write_csv(outcome.result, Path(args.out))
+    true = outcome.true_metrics
     report: dict[str, Any] = {
         "controller": args.controller,
+        "plant": outcome.plant,
         "payload_kg": args.payload_kg,
         "gains": outcome.gains,
+        "scored_on": "measured angle",
         **outcome.metrics.as_dict(),
+        "true_angle": {**true.overall.as_dict(), "start_delay_s": true.start_delay_s},
     }
     if args.out:
         report["csv"] = str(args.out)
@@ -181,7 +188,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
 def cmd_reproduce(args: argparse.Namespace) -> None:
     from app.report.reproduce import write_report
 
-    path = write_report(Path(args.out), quick=args.quick)
+    path = write_report(Path(args.out), quick=args.quick, sim_plant=args.sim_plant, rig_plant=args.rig_plant)
     print(f"report written to {path}")
 
 
@@ -270,6 +277,12 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("--duration-s", type=_finite, default=20.0, help="length of a steps run")
     si.add_argument("--payload-change", type=_payload_change, action="append", metavar="T:M:RAMP_S")
     si.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    si.add_argument(
+        "--plant",
+        choices=sorted(PLANT_PRESETS),
+        default=DEFAULT_PRESET,
+        help="the simulated plant: the paper's simulation (paper-sim) or one with the rig's low-pressure deficit",
+    )
     si.add_argument("--out", help="write every signal at 1 kHz to this CSV file")
     si.add_argument("--json", action="store_true")
     si.set_defaults(handler=cmd_simulate)
@@ -277,6 +290,18 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("reproduce", help="rerun the paper's study and write a report")
     rp.add_argument("--out", required=True, help="folder for report.md, figures and figures.json")
     rp.add_argument("--quick", action="store_true", help="coarser sweeps (for tests)")
+    rp.add_argument(
+        "--sim-plant",
+        choices=sorted(PLANT_PRESETS),
+        default="paper-sim",
+        help="plant of the paper's simulation figures (5-7)",
+    )
+    rp.add_argument(
+        "--rig-plant",
+        choices=sorted(PLANT_PRESETS),
+        default="rig-like",
+        help="plant standing in for the rig in the experimental figures (8-16)",
+    )
     rp.set_defaults(handler=cmd_reproduce)
 
     sv = sub.add_parser("serve", help="the service: web process, control process, database")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -19,6 +21,9 @@ class Settings(BaseSettings):
     control_rate_hz: float = Field(1000.0, ge=50.0, le=2000.0)
     driver: str = "sim"
     sim_seed: int = 0
+    sim_plant: Literal["paper-sim", "rig-like"] = Field(
+        "paper-sim", description="plant preset of the simulator driver (physics.md §2.3)"
+    )
     rest_angle_deg: float = Field(10.0, ge=0.0, le=30.0)
     realtime: bool = Field(True, description="SCHED_FIFO for the control loop where permitted")
     allowed_origins: list[str] = Field(default_factory=list, description="extra Origins allowed on the WebSocket")

@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 
 from pamcore.controllers import make_controller
-from pamcore.metrics import RunMetrics, score
+from pamcore.metrics import CURVATURE_CUTOFF_HZ, RunMetrics, score
+from pamcore.plant import DEFAULT_PRESET, plant_preset
 from pamcore.sim import SimulationResult, simulate
 from pamcore.trajectory import PayloadSchedule, Trajectory
 
@@ -34,8 +35,10 @@ CSV_COLUMNS = (
 @dataclass(frozen=True)
 class SimulationOutcome:
     result: SimulationResult
-    metrics: RunMetrics
+    metrics: RunMetrics  # on the measured angle, as a recorded run on the rig is scored
+    true_metrics: RunMetrics  # on the true angle, which only a simulation has
     gains: dict[str, float]
+    plant: str
 
 
 def run_simulation(
@@ -44,11 +47,14 @@ def run_simulation(
     trajectory: Trajectory,
     payload: PayloadSchedule,
     seed: int = 0,
+    plant: str = DEFAULT_PRESET,
 ) -> SimulationOutcome:
     controller = make_controller(controller_name, gains)
-    result = simulate(controller, trajectory, payload, seed=seed)
-    metrics = score(result.t, result.theta_desired, result.theta, trajectory.phases)
-    return SimulationOutcome(result, metrics, controller.describe_gains())
+    result = simulate(controller, trajectory, payload, plant=plant_preset(plant), seed=seed)
+    phases = trajectory.phases
+    metrics = score(result.t, result.theta_desired, result.theta_measured, phases, CURVATURE_CUTOFF_HZ)
+    true_metrics = score(result.t, result.theta_desired, result.theta, phases)
+    return SimulationOutcome(result, metrics, true_metrics, controller.describe_gains(), plant)
 
 
 def json_safe(value: Any) -> Any:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Any, Protocol
 
-from pamcore.plant import PlantParams, default_plant
+from pamcore.plant import PlantParams, default_plant, plant_preset
 from pamcore.rig import Sensors, SimulatedRig
 
 
@@ -68,7 +68,15 @@ class SimulatorDriver:
         }
 
 
-def make_driver(name: str, *, dt: float, rest_angle_rad: float, seed: int = 0) -> SimulatorDriver:
+def make_driver(
+    name: str, *, dt: float, rest_angle_rad: float, seed: int = 0, plant: str | None = None
+) -> SimulatorDriver:
+    """`plant`: the simulator's preset (paper-sim, rig-like); None reads PAMLAB_SIM_PLANT through Settings,
+    so the spawned control process picks it up from the environment it inherits."""
     if name == "sim":
-        return SimulatorDriver(dt=dt, rest_angle_rad=rest_angle_rad, seed=seed)
+        if plant is None:
+            from app.settings import Settings
+
+            plant = Settings().sim_plant
+        return SimulatorDriver(dt=dt, rest_angle_rad=rest_angle_rad, seed=seed, params=plant_preset(plant))
     raise ValueError(f"unknown driver {name!r}; this build has: sim")

@@ -122,23 +122,41 @@ def test_bad_arguments_exit_2_with_a_reason(capsys, args, needle):
     assert needle in capsys.readouterr().err
 
 
-def test_reproduce_writes_the_report(capsys, tmp_path):
-    run_cli(capsys, "reproduce", "--out", str(tmp_path), "--quick")
-    report = (tmp_path / "report.md").read_text()
-    assert "| Fig 16 |" in report and "0.663 MPa" in report
-    for name in (
-        "fig05_fuzzy_sweep.png",
-        "fig06_ff_fuzzy.png",
-        "fig07_ff_pid.png",
-        "fig10_pid.png",
-        "fig11_fuzzy.png",
-        "fig14_km_sweep.png",
-        "fig15_all_four.png",
-        "fig16_payload_step.png",
-    ):
-        assert (tmp_path / name).stat().st_size > 10_000
-    data = json.loads((tmp_path / "figures.json").read_text())
-    assert len(data["findings"]) >= 12
+def test_reproduce_passes_its_plants_to_the_report(capsys, tmp_path, monkeypatch):
+    # the report itself is tested in tests/app/report on the same study functions; here only the wiring
+    import app.report.reproduce as reproduce
+
+    seen = {}
+
+    def fake(out, quick, sim_plant, rig_plant):
+        seen.update(out=out, quick=quick, sim_plant=sim_plant, rig_plant=rig_plant)
+        return out / "report.md"
+
+    monkeypatch.setattr(reproduce, "write_report", fake)
+    out = run_cli(capsys, "reproduce", "--out", str(tmp_path), "--quick", "--rig-plant", "paper-sim")
+    assert seen == {"out": tmp_path, "quick": True, "sim_plant": "paper-sim", "rig_plant": "paper-sim"}
+    assert "report.md" in out
+    run_cli(capsys, "reproduce", "--out", str(tmp_path))
+    assert seen["sim_plant"] == "paper-sim" and seen["rig_plant"] == "rig-like" and not seen["quick"]
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "--out", str(tmp_path), "--rig-plant", "rig"])
+    assert exc.value.code == 2
+
+
+def test_simulate_on_the_rig_like_plant_scores_the_measured_angle(capsys):
+    args = ("simulate", "--controller", "ff+fuzzy", "--payload-kg", "23", "--gain", "k_m=0.5", "--json")
+    paper = json.loads(run_cli(capsys, *args))
+    rig = json.loads(run_cli(capsys, *args, "--plant", "rig-like"))
+    assert paper["plant"] == "paper-sim" and rig["plant"] == "rig-like"
+    assert paper["scored_on"] == "measured angle"
+    # the measured angle carries the sensor's 0.15-deg steps and 0.1-deg noise: close to the truth, not equal
+    assert paper["rms_error_deg"] != paper["true_angle"]["rms_error_deg"]
+    assert paper["rms_error_deg"] == pytest.approx(paper["true_angle"]["rms_error_deg"], abs=0.1)
+    assert math.isfinite(paper["start_delay_s"]) and -1.0 <= paper["lag_s"] <= 3.0
+    # the larger low-pressure deficit leaves the arm further from the rest angle at the end
+    assert abs(rig["phases"]["final_rest"]["steady_state_error_deg"]) > abs(
+        paper["phases"]["final_rest"]["steady_state_error_deg"]
+    )
 
 
 def test_user_add(capsys, tmp_path, monkeypatch):

@@ -171,6 +171,8 @@ def test_report_writes_markdown_plots_and_the_same_table_as_json(study, rows, tm
     assert data["plants"] == {"simulation_figures": SIM, "experimental_figures": RIG}
     assert text.count("| **no** |") == sum(c.verdict == NO for c in rows.values())
     assert "Plant: **paper-sim**." in text and "Plant: **rig-like**." in text
-    assert "0.663 MPa" in text and "{" not in text.split("## Every run")[0]  # no Python reprs in the text
+    assert "0.663 MPa" in text
+    for repr_mark in ("{'", "np.float", "array(", "Run(", "nan"):  # no Python reprs or missing numbers in the text
+        assert repr_mark not in text, repr_mark
     for name in ("fig05_fuzzy_sweep.png", "fig06_ff_fuzzy.png", "fig07_ff_pid.png", "fig14_km_sweep.png"):
         assert (tmp_path / name).stat().st_size > 10_000

@@ -21,11 +21,15 @@ class Settings(BaseSettings):
     control_rate_hz: float = Field(1000.0, ge=50.0, le=2000.0)
     driver: str = "sim"
     sim_seed: int = 0
-    sim_plant: Literal["paper-sim", "rig-like"] = Field(
-        "paper-sim", description="plant preset of the simulator driver (physics.md §2.3)"
-    )
     rest_angle_deg: float = Field(10.0, ge=0.0, le=30.0)
     realtime: bool = Field(True, description="SCHED_FIFO for the control loop where permitted")
     allowed_origins: list[str] = Field(default_factory=list, description="extra Origins allowed on the WebSocket")
     telemetry_flush_s: float = Field(0.1, gt=0.0, le=5.0)
+    sim_plant: Literal["paper-sim", "rig-like"] = Field("paper-sim", description="plant preset of the simulated rig")
+    heartbeat_timeout_s: float = Field(1.0, ge=0.05, le=10.0, description="web process silent this long: HOLD")
+    presence_timeout_s: float = Field(2.0, ge=0.1, le=60.0, description="panel connection gone this long: HOLD")
+    following_error_deg: float = Field(40.0, ge=1.0, le=90.0, description="|desired - angle| above this ...")
+    following_error_s: float = Field(2.0, ge=0.01, le=10.0, description="... for longer than this: HOLD")
+    max_speed_deg_s: float = Field(90.0, ge=5.0, le=500.0, description="measured joint speed above this: HOLD")
+    stale_reads: int = Field(10, ge=1, le=1000, description="stale driver reads in a row: FAULT")
     max_body_bytes: int = Field(64 * 1024, ge=1024)

@@ -1,23 +1,20 @@
-import math
-
 import pytest
 
-from app.control.drivers import make_driver
+from app.control.drivers import DriverConfig, make_driver
+from app.settings import Settings
 
 
-def test_sim_plant_preset_reaches_the_simulator_driver(monkeypatch):
-    monkeypatch.delenv("PAMLAB_SIM_PLANT", raising=False)
-    assert make_driver("sim", dt=1e-3, rest_angle_rad=0.2).rig.params.low_pressure_deficit_pa == 90e3
-    monkeypatch.setenv("PAMLAB_SIM_PLANT", "rig-like")
-    assert make_driver("sim", dt=1e-3, rest_angle_rad=0.2).rig.params.low_pressure_deficit_pa == 150e3
-    # an explicit plant wins over the environment
-    driver = make_driver("sim", dt=1e-3, rest_angle_rad=math.radians(10), plant="paper-sim")
-    assert driver.rig.params.low_pressure_deficit_pa == 90e3
+@pytest.mark.parametrize("plant, deficit_pa", [("paper-sim", 90e3), ("rig-like", 150e3)])
+def test_the_plant_preset_reaches_the_simulator_driver(plant, deficit_pa):
+    driver = make_driver("sim", DriverConfig(dt=1e-3, rest_angle_rad=0.2, plant=plant))
+    assert driver.rig.params.low_pressure_deficit_pa == deficit_pa
 
 
-def test_an_unknown_sim_plant_is_refused(monkeypatch):
+def test_pamlab_sim_plant_is_read_and_checked(monkeypatch):
     from pydantic import ValidationError
 
+    monkeypatch.setenv("PAMLAB_SIM_PLANT", "rig-like")
+    assert Settings().sim_plant == "rig-like"
     monkeypatch.setenv("PAMLAB_SIM_PLANT", "rig")
     with pytest.raises(ValidationError):
-        make_driver("sim", dt=1e-3, rest_angle_rad=0.2)
+        Settings()

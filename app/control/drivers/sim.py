@@ -1,0 +1,67 @@
+"""The built-in simulated rig: the pamcore plant, stepped once per tick, behind the driver contract."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from app.control.drivers import DriverConfig, Sample, register
+from pamcore.plant import PlantParams, default_plant, plant_preset
+from pamcore.rig import SimulatedRig
+
+
+class SimulatorDriver:
+    """The arm hangs at rest when nothing commands it; every read is a fresh sample."""
+
+    name = "sim"
+    simulated = True
+    safe_output_v = 0.0
+    max_rate_hz = 2000.0
+
+    def __init__(self, *, dt: float, rest_angle_rad: float, seed: int = 0, params: PlantParams | None = None) -> None:
+        self.rig = SimulatedRig(params or default_plant(), theta=rest_angle_rad, payload_kg=0.0, dt=dt, seed=seed)
+        self._dt = dt
+        self._count = 0
+
+    def read(self, deadline_s: float) -> Sample:
+        sensors = self.rig.sense()
+        self._count += 1
+        return Sample(sensors.theta, sensors.pressure_gauge, self._count, self._count * self._dt)
+
+    def write(self, u: float) -> None:
+        self.rig.apply(u)
+
+    def write_safe(self) -> None:
+        self.rig.apply(self.safe_output_v)
+
+    def close(self) -> None:
+        pass
+
+    @property
+    def payload_kg(self) -> float:
+        return self.rig.payload_kg
+
+    def change_payload(self, payload_kg: float, ramp_s: float) -> None:
+        self.rig.change_payload(payload_kg, ramp_s)
+
+    def attach_payload(self, payload_kg: float) -> None:
+        """Before a run: the person was strapped in while the arm was supported, so it starts at rest."""
+        self.rig.settle(self.rig.theta, payload_kg)
+
+    def info(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "simulated": True,
+            "address": "in-process",
+            "link": "up",
+            "payload_kg": self.rig.payload_kg,
+            "angle_deg": math.degrees(self.rig.theta),
+        }
+
+
+def _make(config: DriverConfig) -> SimulatorDriver:
+    params = plant_preset(config.plant)  # paper-sim or rig-like (physics.md §2.3), from PAMLAB_SIM_PLANT
+    return SimulatorDriver(dt=config.dt, rest_angle_rad=config.rest_angle_rad, seed=config.seed, params=params)
+
+
+register("sim", _make)

@@ -105,13 +105,18 @@ def fig5(s: Study, out: Path) -> str:
         fig.colorbar(cs, ax=ax, label=f"log10 {label}")
         for m, style, text in marks:
             g1, h = g.best(m)
-            ax.plot(h, g1, style, ms=9, mec="w", label=f"{text} (g1 {g1:g}, h {h:g})")
+            ax.plot(h, g1, style, ms=9, mec="w", clip_on=False, label=f"{text} (g1 {g1:g}, h {h:g})")
         ax.plot(0.65, 0.45, "wx", ms=10, mew=2, label="paper's J optimum (g1 0.45, h 0.65)")
         ax.set_xlabel("h [V]")
         ax.set_ylabel("g1 [rad]")
         ax.set_title(f"{label}: fuzzy alone, 23 kg, g2 0.6 ({s.sim_plant})", fontsize=9)
-        ax.legend(fontsize=6, loc="upper right")
-    return _save(fig, out, "fig05_fuzzy_sweep.png")
+    # one legend for the three panels, below them, so that no marker hides behind it
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, facecolor="0.85")
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.savefig(out / "fig05_fuzzy_sweep.png", dpi=110)
+    plt.close(fig)
+    return "fig05_fuzzy_sweep.png"
 
 
 def fig8(s: Study, out: Path) -> str:

@@ -12,6 +12,7 @@ import numpy as np
 
 from pamcore.controllers import make_controller
 from pamcore.metrics import CURVATURE_CUTOFF_HZ, RunMetrics, score
+from pamcore.motion import MotionLimits, check_motion
 from pamcore.plant import DEFAULT_PRESET, plant_preset
 from pamcore.sim import SimulationResult, simulate
 from pamcore.trajectory import PayloadSchedule, Trajectory
@@ -49,6 +50,8 @@ def run_simulation(
     seed: int = 0,
     plant: str = DEFAULT_PRESET,
 ) -> SimulationOutcome:
+    # the offline run refuses what the rig refuses: the same limits as the schemas and the supervisor
+    check_motion(trajectory, MotionLimits())
     controller = make_controller(controller_name, gains)
     result = simulate(controller, trajectory, payload, plant=plant_preset(plant), seed=seed)
     phases = trajectory.phases

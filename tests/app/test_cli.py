@@ -107,7 +107,7 @@ def test_simulate_steps_and_waypoints(capsys):
             ["simulate", "--controller", "pid", "--payload-kg", "23", "--hold-angle-deg", "130"],
             "hold_angle_deg",
         ),
-        (["simulate", "--controller", "pid", "--payload-kg", "23", "--lift-s", "0.5"], "faster than the rig"),
+        (["simulate", "--controller", "pid", "--payload-kg", "23", "--lift-s", "0.5"], "over the rig's limit"),
         (
             ["simulate", "--controller", "pid", "--payload-kg", "23", "--payload-change", "5:70:1"],
             "payload_kg",
@@ -176,3 +176,14 @@ def test_user_add(capsys, tmp_path, monkeypatch):
     with pytest.raises(SystemExit) as exc:
         main(["user", "add", "pio", "--role", "viewer", "--database-url", url])
     assert exc.value.code == 2
+
+
+def test_simulate_the_default_lift_with_the_smooth_shape(capsys):
+    # the quintic's peak of 26.3 deg/s is inside the rig's 30 deg/s, which the offline run shares
+    out = json.loads(
+        run_cli(capsys, "simulate", "--controller", "ff+pid", "--payload-kg", "23", "--shape", "smooth", "--json")
+    )
+    assert out["rms_error_deg"] < 4.0
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "--controller", "pid", "--payload-kg", "23", "--shape", "smooth", "--lift-s", "4"])
+    assert exc.value.code == 2 and "rig's limit" in capsys.readouterr().err

@@ -68,3 +68,13 @@ def test_overlapping_payload_changes_are_refused():
         PayloadSchedule(0.0, (PayloadChange(10.0, 27.0, 5.0), PayloadChange(12.0, 0.0, 1.0)))
     with pytest.raises(ParameterError):
         PayloadSchedule(math.inf)
+
+
+@pytest.mark.parametrize("shape", ["linear", "smooth"])
+def test_the_default_lift_respects_the_rigs_motion_limits(shape):
+    from pamcore.motion import MotionLimits, check_motion
+
+    check_motion(lift_hold_return(shape=shape), MotionLimits())  # raises if not
+    assert math.degrees(lift_hold_return(shape=shape).peak_rate()) == pytest.approx(
+        {"linear": 14.0, "smooth": 26.25}[shape], abs=1e-9
+    )

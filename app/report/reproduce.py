@@ -63,7 +63,7 @@ def _runs_table(study: Study, plant: str) -> list[str]:
             continue
         o, ph = r.metrics.overall, r.metrics.phases
         lines.append(
-            f"| {c} | {gain_text(c, r.gains)} | {m:g} kg | {o.rms_error_deg:.2f} | "
+            f"| {c} | {_cell(gain_text(c, r.gains))} | {m:g} kg | {o.rms_error_deg:.2f} | "
             f"{r.true_metrics.overall.rms_error_deg:.2f} | {o.max_error_deg:.2f} | {ph['lift'].rms_error_deg:.2f} | "
             f"{ph['return'].rms_error_deg:.2f} | {o.lag_s:.2f} | {r.metrics.start_delay_s:.2f} | {o.nu:.4f} | "
             f"{o.omega:.3f} | {o.overshoot_deg:.2f} / {o.undershoot_deg:.2f} |"

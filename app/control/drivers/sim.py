@@ -6,7 +6,7 @@ import math
 from typing import Any
 
 from app.control.drivers import DriverConfig, Sample, register
-from pamcore.plant import PlantParams, default_plant
+from pamcore.plant import PlantParams, default_plant, plant_preset
 from pamcore.rig import SimulatedRig
 
 
@@ -60,7 +60,8 @@ class SimulatorDriver:
 
 
 def _make(config: DriverConfig) -> SimulatorDriver:
-    return SimulatorDriver(dt=config.dt, rest_angle_rad=config.rest_angle_rad, seed=config.seed)
+    params = plant_preset(config.plant)  # paper-sim or rig-like (physics.md §2.3), from PAMLAB_SIM_PLANT
+    return SimulatorDriver(dt=config.dt, rest_angle_rad=config.rest_angle_rad, seed=config.seed, params=params)
 
 
 register("sim", _make)

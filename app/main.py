@@ -61,6 +61,7 @@ def loop_config(settings: Settings) -> LoopConfig:
         rest_angle_deg=settings.rest_angle_deg,
         plant=settings.sim_plant,
         realtime=settings.realtime,
+        driver_modules=tuple(settings.driver_modules),
         limits=Limits(
             tick_s=dt,
             heartbeat_timeout_s=settings.heartbeat_timeout_s,

@@ -20,6 +20,7 @@ class Settings(BaseSettings):
     token_minutes: int = Field(12 * 60, ge=1, le=7 * 24 * 60)
     control_rate_hz: float = Field(1000.0, ge=50.0, le=2000.0)
     driver: str = "sim"
+    driver_modules: list[str] = Field(default_factory=list, description="modules that register more drivers")
     sim_seed: int = 0
     rest_angle_deg: float = Field(10.0, ge=0.0, le=30.0)
     realtime: bool = Field(True, description="SCHED_FIFO for the control loop where permitted")

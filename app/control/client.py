@@ -63,6 +63,8 @@ class _Process:
     heartbeat: Heartbeat
     reader: threading.Thread | None = None
     ready: threading.Event = field(default_factory=threading.Event)
+    exit_reason: str | None = None  # what the process said as it left, if it could
+    open_run: int | None = None  # the run it had started and not yet ended
 
 
 @dataclass
@@ -154,8 +156,8 @@ class ControlClient:
             try:
                 message = proc.out.get(timeout=0.1)
             except queue.Empty:
-                if not proc.process.is_alive() and proc.process.exitcode is not None and proc is not self._current:
-                    return
+                if proc.process.exitcode is not None:
+                    return  # dead and drained
                 continue
             except (EOFError, OSError):
                 return
@@ -170,6 +172,12 @@ class ControlClient:
             elif message.kind == "ready":
                 self.ready_info = message.data
                 proc.ready.set()
+            elif message.kind == "exited":
+                proc.exit_reason = str(message.data.get("reason"))
+            elif message.kind == "run_started":
+                proc.open_run = message.run_id
+            elif message.kind in ("run_ended", "run_completed") and message.run_id == proc.open_run:
+                proc.open_run = None
             self._deliver(message)
 
     def _deliver(self, message: c.Event | c.Ack) -> None:
@@ -193,7 +201,13 @@ class ControlClient:
 
     def _on_death(self, proc: _Process) -> None:
         code = proc.process.exitcode
-        reason = f"the control process died (exit code {code})"
+        # what it managed to say before it went comes first (its own run end, its reason)
+        if proc.reader is not None:
+            proc.reader.join(3.0)
+        if proc.exit_reason is not None:
+            reason = f"the control process exited: {proc.exit_reason}"
+        else:
+            reason = f"the control process died (exit code {code})"
         self.down_reason = reason
         log.error("%s", reason)
         with self._lock:
@@ -204,7 +218,7 @@ class ControlClient:
         last = proc.ring.latest()
         last_tick = int(last[INDEX["tick"]]) if last is not None else -1
         last_seq = int(last[INDEX["seq"]]) if last is not None else 0
-        run_id = int(last[INDEX["run_id"]]) if last is not None and last[INDEX["run_id"]] > 0 else None
+        run_id = proc.open_run
         self._deliver(
             c.Event(
                 "control_lost",

@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import importlib
 import logging
 import math
 import os
 import queue
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from multiprocessing.queues import Queue
@@ -50,6 +52,7 @@ class LoopConfig:
     realtime: bool = True  # ask for SCHED_FIFO where the process may have it; falls back quietly
     limits: Limits = field(default_factory=Limits)
     driver_options: dict[str, Any] = field(default_factory=dict)
+    driver_modules: tuple[str, ...] = ()  # modules that register more drivers (a lab's own hardware)
 
 
 @dataclass(frozen=True)
@@ -142,6 +145,16 @@ def _drain(lane: Queue, limit: int) -> list[c.Envelope]:
     return out
 
 
+def _flush(out: Queue, timeout_s: float = 2.0) -> None:
+    """Let the last messages (the run's end, the reason for leaving) reach the web process, but never
+    wait on a reader that has stopped reading."""
+    out.close()
+    flusher = threading.Thread(target=out.join_thread, daemon=True)
+    flusher.start()
+    flusher.join(timeout_s)
+    out.cancel_join_thread()
+
+
 def run(
     config: LoopConfig,
     commands: Queue,
@@ -162,6 +175,8 @@ def run(
     heartbeat = Heartbeat(heartbeat_name)
     period = 1.0 / config.rate_hz
     warm_up(period, config)
+    for module in config.driver_modules:
+        importlib.import_module(module)
     driver = make_driver(
         config.driver,
         DriverConfig(
@@ -261,7 +276,7 @@ def run(
             driver.close()
         finally:
             out.put_nowait(c.Event("exited", loop.tick_count, time.time(), "control", None, {"reason": exit_reason}))
-            out.cancel_join_thread()  # a dead reader must not keep this process from exiting
+            _flush(out)
             ring.close(unlink=True)
             heartbeat.close(unlink=True)
             sys.stdout.flush()

@@ -67,6 +67,8 @@ def test_kill_9_of_the_control_process_aborts_the_run_and_restarts_it_in_hold(se
     down = wait_for(lambda: (s := operator.get("/api/status").json())["state"] == "FAULT" and s, 5.0)
     assert time.monotonic() - killed < 1.0 + 0.5  # seen at once (polling adds its own period)
     assert not down["control_alive"] and "died" in down["reason"]
+    health = httpx.get(f"{server.url}/api/health")
+    assert health.status_code == 503 and not health.json()["parts"]["control_process"]["ok"]
     restarted = wait_for(lambda: (s := operator.get("/api/status").json())["control_alive"] and s, 10.0, 0.1)
     assert time.monotonic() - killed < 10.0
     assert restarted["state"] == "HOLD" and restarted["control_pid"] != pid

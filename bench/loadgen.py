@@ -1,0 +1,149 @@
+"""Shared pieces of the service benchmarks: a `pamlab serve` on a free port, CPU hogs, a load of
+WebSocket clients and status polling, a headless browser on the panel."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import multiprocessing as mp
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+import websockets
+
+PASSWORD = "bench-password"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Service:
+    base: str
+    token: str
+    database_url: str
+
+    @property
+    def headers(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.token}"}
+
+    def status(self) -> dict[str, Any]:
+        return httpx.get(f"{self.base}/api/status", headers=self.headers).json()
+
+
+@contextlib.contextmanager
+def service(extra_env: dict[str, str] | None = None) -> Iterator[Service]:
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    with tempfile.TemporaryDirectory() as tmp:
+        database_url = f"sqlite:///{Path(tmp) / 'bench.db'}"
+        env = {**os.environ, "PAMLAB_ADMIN_PASSWORD": PASSWORD, "PAMLAB_VISER_PORT": "0", **(extra_env or {})}
+        server = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--database-url", database_url],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=(Path(tmp) / "serve.log").open("wb"),
+        )
+        try:
+            for _ in range(600):
+                try:
+                    if httpx.get(f"{base}/api/health", timeout=1).json()["ok"]:
+                        break
+                except httpx.HTTPError:
+                    pass
+                time.sleep(0.2)
+            token = httpx.post(f"{base}/api/auth/token", data={"username": "admin", "password": PASSWORD}).json()[
+                "access_token"
+            ]
+            yield Service(base, token, database_url)
+        finally:
+            server.send_signal(signal.SIGINT)
+            try:
+                server.wait(30)
+            except subprocess.TimeoutExpired:
+                server.kill()
+
+
+def _spin() -> None:
+    while True:
+        pass
+
+
+@contextlib.contextmanager
+def cpu_hogs(count: int) -> Iterator[None]:
+    hogs = [mp.get_context("spawn").Process(target=_spin, daemon=True) for _ in range(count)]
+    for hog in hogs:
+        hog.start()
+    try:
+        yield
+    finally:
+        for hog in hogs:
+            hog.terminate()
+            hog.join(5)
+
+
+async def websocket_clients(svc: Service, count: int, seconds: float, rate_hz: float = 50.0) -> int:
+    url = svc.base.replace("http", "ws") + f"/ws/telemetry?token={svc.token}&rate_hz={rate_hz}"
+
+    async def one() -> int:
+        received = 0
+        async with websockets.connect(url, max_size=None) as ws:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                try:
+                    message = json.loads(await asyncio.wait_for(ws.recv(), timeout=1.0))
+                except TimeoutError:
+                    continue
+                if message["type"] == "telemetry":
+                    received += len(message["samples"])
+        return received
+
+    return sum(await asyncio.gather(*[one() for _ in range(count)]))
+
+
+async def poll_status(svc: Service, per_second: float, seconds: float) -> int:
+    done = 0
+    async with httpx.AsyncClient(base_url=svc.base, headers=svc.headers) as http:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            started = time.monotonic()
+            (await http.get("/api/status")).raise_for_status()
+            done += 1
+            await asyncio.sleep(max(0.0, 1.0 / per_second - (time.monotonic() - started)))
+    return done
+
+
+@contextlib.contextmanager
+def browser_on_panel(svc: Service) -> Iterator[None]:
+    """Debian's Chromium, headless, signed in on the panel and watching the live plots."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(
+            executable_path="/usr/bin/chromium",
+            args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"],
+        )
+        page = browser.new_page(viewport={"width": 1600, "height": 1000})
+        page.goto(svc.base + "/")
+        with contextlib.suppress(Exception):
+            page.fill("input[name=username]", "admin")
+            page.fill("input[name=password]", PASSWORD)
+            page.click("#signin-form button")
+        try:
+            yield
+        finally:
+            browser.close()

@@ -1,0 +1,35 @@
+"""A simulated rig that writes down, in a file, what the control process last did to its valve: for tests
+of a control process in another process (where the driver object itself cannot be inspected)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from app.control.drivers import DriverConfig, register
+from app.control.drivers.sim import SimulatorDriver
+
+
+class RecordingDriver(SimulatorDriver):
+    name = "recording"
+
+    def __init__(self, config: DriverConfig) -> None:
+        super().__init__(dt=config.dt, rest_angle_rad=config.rest_angle_rad, seed=config.seed)
+        self._log = Path(config.options["record_path"]).open("a")
+        self.last_command: float | None = None
+
+    def write(self, u: float) -> None:
+        self.last_command = u
+        super().write(u)
+
+    def write_safe(self) -> None:
+        self.last_command = self.safe_output_v
+        self._log.write(f"safe {self.safe_output_v}\n")
+        self._log.flush()
+        super().write_safe()
+
+    def close(self) -> None:
+        self._log.write(f"close last={self.last_command}\n")
+        self._log.close()
+
+
+register("recording", RecordingDriver)

@@ -14,8 +14,12 @@ class RecordingDriver(SimulatorDriver):
 
     def __init__(self, config: DriverConfig) -> None:
         super().__init__(dt=config.dt, rest_angle_rad=config.rest_angle_rad, seed=config.seed)
-        self._log = Path(config.options["record_path"]).open("a")
+        self._log = Path(config.options["record_path"])
         self.last_command: float | None = None
+
+    def _note(self, line: str) -> None:
+        with self._log.open("a") as log:
+            log.write(line + "\n")
 
     def write(self, u: float) -> None:
         self.last_command = u
@@ -23,13 +27,11 @@ class RecordingDriver(SimulatorDriver):
 
     def write_safe(self) -> None:
         self.last_command = self.safe_output_v
-        self._log.write(f"safe {self.safe_output_v}\n")
-        self._log.flush()
+        self._note(f"safe {self.safe_output_v}")
         super().write_safe()
 
     def close(self) -> None:
-        self._log.write(f"close last={self.last_command}\n")
-        self._log.close()
+        self._note(f"close last={self.last_command}")
 
 
 register("recording", RecordingDriver)

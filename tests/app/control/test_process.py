@@ -90,7 +90,7 @@ def test_sigterm_ends_the_run_records_why_and_leaves_the_valve_at_its_safe_outpu
 
 
 def test_a_full_queue_answers_at_once_and_an_estop_overtakes_it(control):
-    client, inbox, _ = control
+    client, _inbox, _ = control
     pid = client.ready_info["pid"]
     os.kill(pid, signal.SIGSTOP)  # a control process that takes nothing from its queue for a while
     try:

@@ -1,4 +1,4 @@
-"""`pamlab` command line: statics, simulate, reproduce, bench.
+"""`pamlab` command line: statics, simulate, reproduce, bench, serve, user, rig-emulator.
 
 Bad arguments print a message naming the argument and exit with code 2.
 """
@@ -239,6 +239,47 @@ def cmd_user_add(args: argparse.Namespace) -> None:
     print(f"user {args.name} added with role {args.role}")
 
 
+def cmd_rig_emulator(args: argparse.Namespace) -> None:
+    from app.rig.device import PayloadStep
+    from app.rig.emulator import PLANTS, EmulatorConfig, ListenError, run_emulator
+
+    checks = [
+        ("--port", 0 <= args.port <= 65535, f"{args.port} is not a TCP port (0: any free one)"),
+        ("--http-port", 0 <= args.http_port <= 65535, f"{args.http_port} is not a TCP port (0: any free one)"),
+        ("--unit", 1 <= args.unit <= 247, f"{args.unit} is not a Modbus unit id 1-247"),
+        ("--plant", args.plant in PLANTS, f"{args.plant!r} is not available here; this build has {sorted(PLANTS)}"),
+        ("--payload-kg", 0 <= args.payload_kg <= PAYLOAD_MAX_KG, f"{args.payload_kg} is outside 0-{PAYLOAD_MAX_KG} kg"),
+        ("--rate-hz", 100 <= args.rate_hz <= 10_000, f"{args.rate_hz} is outside 100-10000 Hz"),
+        ("--watchdog-ms", 1 <= args.watchdog_ms <= 10_000, f"{args.watchdog_ms} is outside 1-10000 ms"),
+        ("--latency-ms", args.latency_ms >= 0, "must not be negative"),
+        ("--jitter-ms", args.jitter_ms >= 0, "must not be negative"),
+        ("--drop-probability", 0 <= args.drop_probability <= 1, "must be 0-1"),
+    ]
+    for flag, ok, why in checks:
+        if not ok:
+            raise UsageError(f"{flag}: {why}")
+    config = EmulatorConfig(
+        host=args.host,
+        port=args.port,
+        http_port=None if args.no_http else args.http_port,
+        unit=args.unit,
+        plant=args.plant,
+        payload_kg=args.payload_kg,
+        payload_changes=[PayloadStep(c.time_s, c.payload_kg, c.ramp_s) for c in args.payload_change or []],
+        rest_angle_deg=args.rest_angle_deg,
+        rate_hz=args.rate_hz,
+        watchdog_ms=args.watchdog_ms,
+        seed=args.seed,
+        latency_ms=args.latency_ms,
+        jitter_ms=args.jitter_ms,
+        drop_probability=args.drop_probability,
+    )
+    try:
+        run_emulator(config)
+    except ListenError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pamlab", description="PAM heavy-lift arm: control, simulation, tuning")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -300,6 +341,24 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--batch-runs", type=int, default=400)
     bn.add_argument("--json", action="store_true")
     bn.set_defaults(handler=cmd_bench)
+
+    em = sub.add_parser("rig-emulator", help="the emulated rig as a Modbus TCP device (docs/modbus.md)")
+    em.add_argument("--host", default="127.0.0.1", help="Modbus listen address")
+    em.add_argument("--port", type=int, default=5020, help="Modbus TCP port (0: any free one, printed)")
+    em.add_argument("--http-port", type=int, default=5021, help="loopback HTTP endpoint for payload and faults")
+    em.add_argument("--no-http", action="store_true")
+    em.add_argument("--unit", type=int, default=1, help="Modbus unit id the device answers to")
+    em.add_argument("--plant", default="paper-sim", help="pamcore plant preset")
+    em.add_argument("--payload-kg", type=_finite, default=0.0)
+    em.add_argument("--payload-change", type=_payload_change, action="append", metavar="T:M:RAMP_S")
+    em.add_argument("--rest-angle-deg", type=_finite, default=10.0, help="where the arm rests at power-up")
+    em.add_argument("--rate-hz", type=_finite, default=2000.0, help="device sample and plant step rate")
+    em.add_argument("--watchdog-ms", type=_finite, default=50.0)
+    em.add_argument("--seed", type=int, default=0, help="sensor-noise and link-fault seed")
+    em.add_argument("--latency-ms", type=_finite, default=0.0, help="added to every reply")
+    em.add_argument("--jitter-ms", type=_finite, default=0.0, help="uniform extra latency 0..J")
+    em.add_argument("--drop-probability", type=_finite, default=0.0, help="fraction of replies never sent")
+    em.set_defaults(handler=cmd_rig_emulator)
     return parser
 
 

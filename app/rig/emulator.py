@@ -1,0 +1,222 @@
+"""`pamlab rig-emulator`: the emulated rig as a Modbus TCP device in a process of its own.
+
+One thread runs the device: it steps the plant at its fixed rate from its own monotonic clock (a step is
+due every 1/rate s whether or not anyone asks), and between steps it serves Modbus requests and the HTTP
+endpoint's queue. If the process is held up it runs the missed steps at once, so plant time stays real
+time; past MAX_CATCH_UP_S it drops the backlog and counts an overrun rather than fast-forwarding.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
+
+from app.rig import registers as r
+from app.rig.device import PayloadStep, RigDevice
+from app.rig.http_control import BadRequest, ControlEndpoint, Request
+from app.rig.modbus_server import ModbusTcpServer
+from app.schemas.motion import PAYLOAD_MAX_KG
+from pamcore.plant import PlantParams, default_plant
+
+# pamcore's plant presets by name. rig-like arrives with pamcore's preset function (issue 8): then this
+# becomes `"rig-like": rig_like_plant` (or pamcore.plant.PLANT_PRESETS itself).
+PLANTS: dict[str, Callable[[], PlantParams]] = {"paper-sim": default_plant}
+
+MAX_CATCH_UP_S = 0.1
+
+
+class ListenError(OSError):
+    """A port the emulator was asked to listen on is taken or not allowed."""
+
+
+@dataclass
+class EmulatorConfig:
+    host: str = "127.0.0.1"
+    port: int = 5020
+    http_port: int | None = 5021  # None: no HTTP endpoint
+    unit: int = 1
+    plant: str = "paper-sim"
+    payload_kg: float = 0.0
+    payload_changes: list[PayloadStep] = field(default_factory=list)
+    rest_angle_deg: float = 10.0
+    rate_hz: float = 2000.0
+    watchdog_ms: float = r.WATCHDOG_TIMEOUT_S * 1e3
+    seed: int = 0
+    latency_ms: float = 0.0
+    jitter_ms: float = 0.0
+    drop_probability: float = 0.0
+
+
+class Emulator:
+    def __init__(self, config: EmulatorConfig) -> None:
+        self.config = config
+        self.device = RigDevice(
+            PLANTS[config.plant](),
+            rest_angle_rad=math.radians(config.rest_angle_deg),
+            payload_kg=config.payload_kg,
+            rate_hz=config.rate_hz,
+            seed=config.seed,
+            watchdog_timeout_s=config.watchdog_ms / 1e3,
+            payload_schedule=list(config.payload_changes),
+        )
+        self.device.faults.latency_s = config.latency_ms / 1e3
+        self.device.faults.jitter_s = config.jitter_ms / 1e3
+        self.device.faults.drop_probability = config.drop_probability
+        try:
+            self.server = ModbusTcpServer(
+                self.device.bank,
+                host=config.host,
+                port=config.port,
+                unit=config.unit,
+                clock=time.monotonic,
+                decide=self.device.deliver,
+            )
+        except OSError as exc:
+            raise ListenError(f"--port: cannot listen on {config.host}:{config.port}: {exc}") from None
+        try:
+            self.http = ControlEndpoint("127.0.0.1", config.http_port) if config.http_port is not None else None
+        except OSError as exc:
+            self.server.close()
+            raise ListenError(f"--http-port: cannot listen on 127.0.0.1:{config.http_port}: {exc}") from None
+        self.overruns = 0
+        self.stopping = False
+
+    def banner(self) -> str:
+        host, port = self.server.address
+        http = f"http://127.0.0.1:{self.http.address[1]}" if self.http else "off"
+        return (
+            f"rig-emulator ready: modbus {host}:{port} unit {self.config.unit}, http {http}, "
+            f"plant {self.config.plant}, payload {self.config.payload_kg:g} kg, {self.config.rate_hz:g} Hz"
+        )
+
+    def run(self) -> None:
+        dt = self.device.dt
+        self.device.step(time.monotonic())  # the first step compiles or loads the plant kernel: before the clock
+        start = time.monotonic()
+        steps = 1
+        while not self.stopping:
+            now = time.monotonic()
+            due = int((now - start) / dt) + 1 - steps
+            if due * dt > MAX_CATCH_UP_S:
+                self.overruns += 1
+                steps += due - 1  # skip the backlog: the plant does not fast-forward through a stall
+                due = 1
+            for _ in range(due):
+                self.device.step(time.monotonic())
+            steps += max(due, 0)
+            if self.http is not None:
+                for request in self.http.pending():
+                    self._answer(request)
+            wake = start + steps * dt
+            reply_due = self.server.next_due()
+            if reply_due is not None:
+                wake = min(wake, reply_due)
+            self.server.poll(wake - time.monotonic())
+
+    def close(self) -> None:
+        self.server.close()
+        if self.http is not None:
+            self.http.close()
+
+    # -- HTTP -------------------------------------------------------------------------------------
+    def _answer(self, request: Request) -> None:
+        try:
+            if request.method == "GET" and request.path == "/state":
+                request.reply = self.state()
+            elif request.method == "POST" and request.path == "/payload":
+                self._set_payload(request.body)
+                request.reply = self.state()
+            elif request.method == "POST" and request.path == "/faults":
+                self._set_faults(request.body)
+                request.reply = self.state()
+            else:
+                request.status, request.reply = 404, {"error": f"no {request.method} {request.path}"}
+                return
+            request.status = 200
+        except BadRequest as exc:
+            request.status, request.reply = 400, {"error": str(exc)}
+        finally:
+            request.done.set()
+
+    def state(self) -> dict[str, Any]:
+        return {
+            **self.device.state(),
+            "requests": self.server.requests,
+            "dropped": self.server.dropped,
+            "clients": len(self.server.clients),
+            "overruns": self.overruns,
+        }
+
+    def _set_payload(self, body: dict[str, Any]) -> None:
+        if "payload_kg" not in body:
+            raise BadRequest("payload_kg: required")
+        payload_kg = _number(body, "payload_kg", 0.0, PAYLOAD_MAX_KG) or 0.0
+        ramp_s = _number(body, "ramp_s", 0.0, 60.0) or 0.0
+        self.device.change_payload(payload_kg, ramp_s)
+
+    def _set_faults(self, body: dict[str, Any]) -> None:
+        unknown = set(body) - {
+            "clear",
+            "latency_ms",
+            "jitter_ms",
+            "drop_probability",
+            "frozen",
+            "spike_angle_deg",
+            "spike_samples",
+            "disconnect_s",
+        }
+        if unknown:
+            raise BadRequest(f"unknown fault fields: {', '.join(sorted(unknown))}")
+        f = self.device.faults
+        if body.get("clear"):
+            f.latency_s = f.jitter_s = f.drop_probability = f.spike_angle_rad = 0.0
+            f.frozen, f.spike_samples_left = False, 0
+        if (v := _number(body, "latency_ms", 0.0, 10_000.0)) is not None:
+            f.latency_s = v / 1e3
+        if (v := _number(body, "jitter_ms", 0.0, 10_000.0)) is not None:
+            f.jitter_s = v / 1e3
+        if (v := _number(body, "drop_probability", 0.0, 1.0)) is not None:
+            f.drop_probability = v
+        if "frozen" in body:
+            if not isinstance(body["frozen"], bool):
+                raise BadRequest("frozen: true or false")
+            f.frozen = body["frozen"]
+        if (v := _number(body, "spike_angle_deg", -180.0, 180.0)) is not None:
+            f.spike_angle_rad = math.radians(v)
+            f.spike_samples_left = int(_number(body, "spike_samples", 1, 100_000) or 1)
+        if (v := _number(body, "disconnect_s", 0.0, 3600.0)) is not None:
+            self.server.disconnect_all(refuse_s=v)
+
+
+def _number(body: dict[str, Any], name: str, low: float, high: float) -> float | None:
+    if name not in body:
+        return None
+    value = body[name]
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise BadRequest(f"{name}: not a number")
+    if not low <= value <= high:
+        raise BadRequest(f"{name}: {value} is outside {low:g}..{high:g}")
+    return float(value)
+
+
+def run_emulator(config: EmulatorConfig) -> None:
+    """Serve until SIGINT or SIGTERM."""
+    emulator = Emulator(config)
+
+    def stop(signum: int, frame: FrameType | None) -> None:
+        emulator.stopping = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    print(emulator.banner(), flush=True)
+    try:
+        emulator.run()
+    finally:
+        emulator.close()
+        print("rig-emulator stopped", file=sys.stderr, flush=True)

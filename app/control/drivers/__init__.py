@@ -100,4 +100,4 @@ def make_driver(name: str, config: DriverConfig) -> Driver:
 
 def _load_builtin() -> None:
     # imported here, not at the top: a driver module may import this one for the contract
-    from app.control.drivers import sim  # noqa: F401
+    from app.control.drivers import modbus, sim  # noqa: F401

@@ -22,17 +22,16 @@ Failures, as the contract has them:
 - DriverFault: the connection is lost, the device answers with a Modbus exception, or its status word
   shows a fault (watchdog tripped, sensor or device fault). A lost link stays down until clear_fault().
 
-pymodbus's synchronous client is used as it is: on localhost a function-23 exchange costs about 75 us
-with it against about 60 us on a bare socket (measured, see docs/modbus.md), far inside a 1-2 ms tick.
-Its own retries and its close-after-N-timeouts are switched off: how many stale reads make a fault is
-the supervisor's decision, not the client library's.
+The wire is ModbusLink (modbus_link.py): pymodbus encodes and decodes, the link owns the socket so a
+read's deadline is hard (pymodbus's own client restarts its timeout after skipping a late reply). No
+retries and no reconnects behind the loop's back: how many stale reads make a fault is the supervisor's
+decision, and a lost link is reconnected only by clear_fault().
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import socket
 import time
 from collections import deque
 from typing import Any, NoReturn
@@ -40,15 +39,17 @@ from typing import Any, NoReturn
 import numpy as np
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
-from pymodbus.client import ModbusTcpClient
-from pymodbus.exceptions import ConnectionException, ModbusException, ModbusIOException
+from pymodbus.pdu.register_message import ReadWriteMultipleRegistersRequest
 
 from app.control.drivers import DriverConfig, DriverFault, Sample, StaleRead, register
+from app.control.drivers.modbus_link import LinkLost, ModbusLink, NoReply
 from app.rig import registers as r
 from app.rig.lock import RigLock, acquire_rig_lock
 
 RTT_WINDOW = 4096  # round trips kept for p50/p99 (4 s at 1 kHz)
 RESET_POLL_S = 0.002
+RESET_HOLD_EXCHANGES = 10
+CLEAR_EXCHANGE_TIMEOUT_S = 0.05
 
 
 class ModbusSettings(BaseSettings):
@@ -84,10 +85,6 @@ class ModbusSettings(BaseSettings):
         return f"{self.host}:{self.port}"
 
 
-class _NoReply(Exception):
-    """The exchange got no reply in time (the link may still be up)."""
-
-
 class ModbusDriver:
     name = "modbus"
     simulated = False
@@ -103,12 +100,11 @@ class ModbusDriver:
             )
         self.map = settings.register_map()
         self.address = settings.address
-        # quiet: pymodbus logs every late or skipped reply at ERROR, which at 1 kHz costs the loop its deadline;
-        # this driver counts those itself and reports them in info()
+        # quiet: pymodbus's framer logs every skipped late reply at ERROR, which at 1 kHz would cost the loop
+        # its deadline; this driver counts stale reads itself and reports them in info()
         logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
         self._lock: RigLock | None = acquire_rig_lock(self.address)  # RigBusy names the holder
-        self._client = ModbusTcpClient(settings.host, port=settings.port, timeout=settings.connect_timeout_s, retries=0)
-        self._client.set_max_no_responses(2**31)
+        self._link = ModbusLink(settings.host, settings.port, settings.unit)
         self._command_v = self.safe_output_v
         self._sent_centre = False  # the last exchange that got a reply carried the closed centre
         self._safe_tried = False  # write_safe already exchanged once since the last reply
@@ -134,11 +130,10 @@ class ModbusDriver:
         timeout_s = min(deadline_s, self.settings.read_timeout_s)
         try:
             status = self._exchange(timeout_s)
-        except _NoReply:
+        except NoReply:
             self.stale_reads += 1
             raise StaleRead(f"modbus {self.address}: no reply within {timeout_s * 1e3:.2f} ms") from None
-        faults = status.faults
-        if faults or not status.bits & r.StatusBit.READY:
+        if not _ready(status):
             self.last_error = f"device status {_bit_names(status.bits)}"
             raise DriverFault(f"modbus {self.address}: {self.last_error}")
         if status.sample_count == self._last_counter:
@@ -170,7 +165,7 @@ class ModbusDriver:
 
     def close(self) -> None:
         self.write_safe()
-        self._client.close()
+        self._link.close()
         self.link = "closed"
         if self._lock is not None:
             self._lock.release()
@@ -185,21 +180,36 @@ class ModbusDriver:
         if self.link != "up":
             self._connect()
         give_up = time.monotonic() + self.settings.reset_timeout_s
-        status = self._exchange_or_fault(self.settings.safe_write_timeout_s)
-        self._control = r.ControlBit.FAULT_RESET
-        try:
-            while status.faults or not status.bits & r.StatusBit.READY:
-                if time.monotonic() > give_up:
-                    raise DriverFault(
-                        f"modbus {self.address}: the device did not clear its fault in "
-                        f"{self.settings.reset_timeout_s:g} s (status {_bit_names(status.bits)})"
-                    )
+        while True:
+            status = self._settle(0, give_up)  # centre, FAULT_RESET low: the next raise is an edge
+            if _ready(status):
+                break
+            for _ in range(RESET_HOLD_EXCHANGES):  # hold it high while the device takes it in
+                status = self._settle(r.ControlBit.FAULT_RESET, give_up)
+                if _ready(status):
+                    break
                 time.sleep(RESET_POLL_S)
-                status = self._exchange_or_fault(self.settings.safe_write_timeout_s)
+            if _ready(status):
+                self._settle(0, give_up)
+                break
+        self.last_error = ""
+
+    def _settle(self, control: int, give_up: float) -> r.DeviceStatus:
+        """Exchange with this control word until a reply comes; a late one is no fault while time is left."""
+        self._control = control
+        try:
+            while True:
+                try:
+                    return self._exchange(min(CLEAR_EXCHANGE_TIMEOUT_S, max(give_up - time.monotonic(), 1e-3)))
+                except NoReply:
+                    if time.monotonic() > give_up:
+                        status = _bit_names(self.status.bits) if self.status else "no reply"
+                        raise DriverFault(
+                            f"modbus {self.address}: the device did not clear its fault in "
+                            f"{self.settings.reset_timeout_s:g} s ({status})"
+                        ) from None
         finally:
             self._control = 0
-        self._exchange_or_fault(self.settings.safe_write_timeout_s)  # FAULT_RESET back to 0 for the next edge
-        self.last_error = ""
 
     def info(self) -> dict[str, Any]:
         rtt = np.array(self._rtt) if self._rtt else None
@@ -227,60 +237,54 @@ class ModbusDriver:
 
     # -- the wire ---------------------------------------------------------------------------------
     def _connect(self) -> None:
-        self._client.close()
-        self._client.comm_params.timeout_connect = self.settings.connect_timeout_s
-        if not self._client.connect():
-            self.link = "down"
-            self.last_error = "cannot connect"
-            raise DriverFault(f"modbus {self.address}: cannot connect")
-        sock = self._client.socket
-        if isinstance(sock, socket.socket):
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self.link = "up"
-
-    def _exchange_or_fault(self, timeout_s: float) -> r.DeviceStatus:
         try:
-            return self._exchange(timeout_s)
-        except _NoReply:
-            raise DriverFault(f"modbus {self.address}: no reply within {timeout_s * 1e3:.1f} ms") from None
+            self._link.connect(self.settings.connect_timeout_s)
+        except LinkLost as exc:
+            self.link = "down"
+            self.last_error = str(exc)
+            raise DriverFault(f"modbus {self.address}: {exc}") from None
+        self.link = "up"
 
     def _exchange(self, timeout_s: float) -> r.DeviceStatus:
         """One function-23 transaction: the command block out, the status block back."""
         self._watchdog = (self._watchdog + 1) & 0xFFFF
         command_v = self._command_v
         values = self.map.encode_command(command_v, self._watchdog, self._control)
-        self._client.comm_params.timeout_connect = timeout_s
+        request = ReadWriteMultipleRegistersRequest(
+            read_address=self.map.status_base,
+            read_count=r.STATUS_COUNT,
+            write_address=self.map.command_base,
+            write_registers=values,
+        )
         began = time.perf_counter()
         try:
-            reply = self._client.readwrite_registers(
-                read_address=self.map.status_base,
-                read_count=r.STATUS_COUNT,
-                write_address=self.map.command_base,
-                values=values,
-                device_id=self.settings.unit,
-            )
-        except ModbusIOException as exc:
-            if self._client.socket is None:  # pymodbus closed it: the far end went away mid-read
-                self._lost(str(exc))
-            raise _NoReply from None
-        except (ConnectionException, ModbusException, OSError) as exc:
+            reply = self._link.exchange(request, timeout_s)
+        except LinkLost as exc:
             self._lost(str(exc))
         self._rtt.append(time.perf_counter() - began)
         self.exchanges += 1
         if reply.isError():
             self.last_error = f"device answered with Modbus exception {getattr(reply, 'exception_code', '?')}"
             raise DriverFault(f"modbus {self.address}: {self.last_error}")
+        registers = getattr(reply, "registers", [])
+        if reply.function_code != request.function_code or len(registers) != r.STATUS_COUNT:
+            self.last_error = f"device answered function {reply.function_code} with {len(registers)} registers"
+            raise DriverFault(f"modbus {self.address}: {self.last_error}")
         self._sent_centre = command_v == self.safe_output_v
         self._safe_tried = False
-        self.status = self.map.decode_status(reply.registers)
+        self.status = self.map.decode_status(registers)
         return self.status
 
     def _lost(self, why: str) -> NoReturn:
-        self._client.close()
+        self._link.close()
         self.link = "down"
         self.last_error = why
         self._sent_centre = False
         raise DriverFault(f"modbus {self.address}: link lost: {why}")
+
+
+def _ready(status: r.DeviceStatus) -> bool:
+    return not status.faults and bool(status.bits & r.StatusBit.READY)
 
 
 def _bit_names(bits: r.StatusBit) -> str:

@@ -1,8 +1,10 @@
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import pytest
 
-from tests.app.rig.emulator_process import EmulatorProcess, start_emulator
+from app.rig.emulator_process import EmulatorProcess, start_emulator
 
 
 @pytest.fixture
@@ -20,3 +22,15 @@ def runtime_dir(tmp_path, monkeypatch):
     path = tmp_path / "run"
     monkeypatch.setenv("PAMLAB_RUNTIME_DIR", str(path))
     return path
+
+
+def wait_until(predicate: Callable[[], Any], timeout_s: float = 10.0, every_s: float = 0.002) -> Any:
+    """The predicate's first truthy value; fails after timeout_s (generous: the machine is shared)."""
+    give_up = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > give_up:
+            raise AssertionError(f"not within {timeout_s} s")
+        time.sleep(every_s)

@@ -9,7 +9,7 @@ from pymodbus.client import ModbusTcpClient
 
 from app.cli import main
 from app.rig import registers as r
-from tests.app.rig.emulator_process import start_emulator
+from app.rig.emulator_process import start_emulator
 
 MAP = r.RegisterMap()
 

@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
+from app.rig.emulator_process import REPO
 from app.rig.lock import RigBusy, acquire_rig_lock, canonical_address
-from tests.app.rig.emulator_process import REPO
 
 HOLDER = """
 import sys, time

@@ -15,10 +15,11 @@ from pymodbus.client import ModbusTcpClient
 from app.control.drivers import DriverConfig, DriverFault, Sample, StaleRead, make_driver
 from app.control.drivers.modbus import ModbusDriver, ModbusSettings
 from app.rig import registers as r
+from app.rig.emulator_process import start_emulator
 from app.rig.lock import RigBusy
 from pamcore.plant import default_plant
 from pamcore.sim import initial_state
-from tests.app.rig.emulator_process import start_emulator, wait_until
+from tests.app.rig.conftest import wait_until
 
 DEADLINE_S = 0.002
 MAP = r.RegisterMap()

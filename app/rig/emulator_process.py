@@ -1,4 +1,4 @@
-"""`pamlab rig-emulator` as a real separate process on free localhost ports, for tests and the bench."""
+"""`pamlab rig-emulator` started as a real separate process on free localhost ports (tests, bench, HIL)."""
 
 from __future__ import annotations
 
@@ -9,15 +9,13 @@ import select
 import signal
 import subprocess
 import sys
-import time
 import urllib.request
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[3]
-BANNER = re.compile(r"modbus (?P<host>[\d.]+):(?P<port>\d+) .*http http://127\.0\.0\.1:(?P<http>\d+)")
+REPO = Path(__file__).resolve().parents[2]
+BANNER = re.compile(r"modbus (?P<host>[\d.]+):(?P<port>\d+) .*http (?:http://127\.0\.0\.1:(?P<http>\d+)|off)")
 START_TIMEOUT_S = 60.0  # a loaded machine, and numba loading its cache
 
 
@@ -78,16 +76,4 @@ def start_emulator(*args: str, log: Path | None = None) -> EmulatorProcess:
         process.kill()
         process.wait(10)
         raise RuntimeError(f"the emulator did not start (exit {process.poll()}): {line!r}")
-    return EmulatorProcess(process, int(match["port"]), int(match["http"]))
-
-
-def wait_until(predicate: Callable[[], Any], timeout_s: float = 10.0, every_s: float = 0.002) -> Any:
-    """The predicate's first truthy value; fails after timeout_s (generous: the machine is shared)."""
-    give_up = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > give_up:
-            raise AssertionError(f"not within {timeout_s} s")
-        time.sleep(every_s)
+    return EmulatorProcess(process, int(match["port"]), int(match["http"] or 0))

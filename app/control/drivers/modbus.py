@@ -26,6 +26,10 @@ The wire is ModbusLink (modbus_link.py): pymodbus encodes and decodes, the link 
 read's deadline is hard (pymodbus's own client restarts its timeout after skipping a late reply). No
 retries and no reconnects behind the loop's back: how many stale reads make a fault is the supervisor's
 decision, and a lost link is reconnected only by clear_fault().
+
+read(deadline_s) takes the time it may wait, in seconds from the call (capped at read_timeout_s). Opening
+the driver takes the rig's exclusive lock (app.rig.lock) and runs the device's fault-clear procedure:
+whoever talks to the rig owns it, and a second opener gets RigBusy naming the first.
 """
 
 from __future__ import annotations

@@ -13,6 +13,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -129,21 +130,35 @@ async def poll_status(svc: Service, per_second: float, seconds: float) -> int:
 
 @contextlib.contextmanager
 def browser_on_panel(svc: Service) -> Iterator[None]:
-    """Debian's Chromium, headless, signed in on the panel and watching the live plots."""
-    from playwright.sync_api import sync_playwright
+    """Debian's Chromium, headless, signed in on the panel and watching the live plots (on a thread of
+    its own: Playwright's sync API keeps an event loop of its own)."""
+    done = threading.Event()
+    opened = threading.Event()
 
-    with sync_playwright() as p:
-        browser = p.chromium.launch(
-            executable_path="/usr/bin/chromium",
-            args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"],
-        )
-        page = browser.new_page(viewport={"width": 1600, "height": 1000})
-        page.goto(svc.base + "/")
-        with contextlib.suppress(Exception):
-            page.fill("input[name=username]", "admin")
-            page.fill("input[name=password]", PASSWORD)
-            page.click("#signin-form button")
-        try:
-            yield
-        finally:
+    def watch() -> None:
+        from playwright.sync_api import sync_playwright
+
+        with sync_playwright() as p:
+            browser = p.chromium.launch(
+                executable_path="/usr/bin/chromium",
+                args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"],
+            )
+            page = browser.new_page(viewport={"width": 1600, "height": 1000})
+            page.goto(svc.base + "/")
+            with contextlib.suppress(Exception):
+                page.fill("input[name=username]", "admin")
+                page.fill("input[name=password]", PASSWORD)
+                page.click("#signin-form button")
+            opened.set()
+            while not done.wait(1.0):
+                page.wait_for_timeout(10)  # let the page's own loop run (plots, WebSocket)
             browser.close()
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    opened.wait(60.0)
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join(30.0)

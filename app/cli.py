@@ -350,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--port", type=int)
     sv.add_argument("--database-url", help="any SQLAlchemy URL (default sqlite:///pamlab.db)")
     sv.add_argument("--viser-port", type=int)
-    sv.add_argument("--driver", choices=("sim",))
+    sv.add_argument("--driver", choices=("sim", "modbus"))
     sv.set_defaults(handler=cmd_serve)
 
     us = sub.add_parser("user", help="manage users")

@@ -172,7 +172,11 @@ def create_app(settings: Settings) -> FastAPI:
         background: list[asyncio.Task[None]] = [asyncio.create_task(_beat(client))]
         try:
             # in a worker thread: the event loop keeps beating the heartbeat while the process warms up
-            await asyncio.to_thread(client.start)
+            try:
+                await asyncio.to_thread(client.start)
+            except ControlUnavailable as exc:
+                print(f"pamlab: cannot start the control process: {exc}", file=sys.stderr, flush=True)
+                raise
             background.append(asyncio.create_task(runs.presence.run()))
             if settings.viser_port:
                 view = ArmView(settings.host, settings.viser_port, lambda: pump.latest)

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -18,7 +18,9 @@ class Settings(BaseSettings):
     admin_password: str | None = None
     secret_key: str | None = Field(None, description="token signing key; generated and kept in the database if unset")
     token_minutes: int = Field(12 * 60, ge=1, le=7 * 24 * 60)
-    control_rate_hz: float = Field(1000.0, ge=50.0, le=2000.0)
+    control_rate_hz: float = Field(
+        1000.0, ge=50.0, le=2000.0, description="default: 1000 Hz, or the driver's own default (Modbus: 500 Hz)"
+    )
     driver: str = "sim"
     driver_modules: list[str] = Field(default_factory=list, description="modules that register more drivers")
     sim_seed: int = 0
@@ -34,3 +36,14 @@ class Settings(BaseSettings):
     max_speed_deg_s: float = Field(90.0, ge=5.0, le=500.0, description="measured joint speed above this: HOLD")
     stale_reads: int = Field(10, ge=1, le=1000, description="stale driver reads in a row: FAULT")
     max_body_bytes: int = Field(64 * 1024, ge=1024)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _driver_rate(cls, data: Any) -> Any:
+        # a Modbus rig's round trip leaves no margin at 1 kHz (docs/modbus.md): its default is 500 Hz
+        if isinstance(data, dict) and data.get("control_rate_hz") is None and data.get("driver") == "modbus":
+            data = {**data, "control_rate_hz": DRIVER_DEFAULT_RATE_HZ["modbus"]}
+        return data
+
+
+DRIVER_DEFAULT_RATE_HZ = {"sim": 1000.0, "modbus": 500.0}

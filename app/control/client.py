@@ -142,7 +142,10 @@ class ControlClient:
         while not proc.ready.wait(0.05):
             proc.heartbeat.beat(time.monotonic())  # the event loop may not be beating yet
             if not proc.process.is_alive():
-                raise ControlUnavailable(f"the control process exited with code {proc.process.exitcode}")
+                proc.reader.join(3.0)  # it may have said why
+                raise ControlUnavailable(
+                    proc.exit_reason or f"the control process exited with code {proc.process.exitcode}"
+                )
             if time.monotonic() > deadline:
                 raise ControlUnavailable("the control process did not start")
         self.down_reason = None
@@ -172,7 +175,7 @@ class ControlClient:
             elif message.kind == "ready":
                 self.ready_info = message.data
                 proc.ready.set()
-            elif message.kind == "exited":
+            elif message.kind in ("exited", "start_failed"):
                 proc.exit_reason = str(message.data.get("reason"))
             elif message.kind == "run_started":
                 proc.open_run = message.run_id

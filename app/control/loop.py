@@ -34,6 +34,7 @@ LOWERING_DONE_BAND_RAD = math.radians(2.0)
 START_BAND_RAD = math.radians(3.0)  # a run starts only with the arm this close to its first angle
 LOWERING_GRACE_S = 5.0
 READ_DEADLINE_FRACTION = 0.5  # of the period: a read later than this is stale
+DRIVER_INFO_PERIOD_S = 1.0  # how often the driver's link figures (round trip, stale reads) go out
 
 
 @dataclass
@@ -130,6 +131,11 @@ class ControlLoop:
         state = self.supervisor.state
         if state not in LATCHED:
             raise _Refused("state", f"nothing to reset in {state.name}")
+        if state == State.FAULT:
+            try:
+                self.driver.clear_fault()
+            except DriverFault as exc:
+                raise _Refused("state", f"cannot reset: the rig's fault remains: {exc}") from None
         reason = self.supervisor.check_reading(self._last_theta, self._last_pressure)
         if reason:
             raise _Refused("state", f"cannot reset: {reason}; lower the arm into range first")
@@ -155,7 +161,9 @@ class ControlLoop:
         controller.align(0.0, Reference(start), self._measurement())
         self.reference = ActiveReference(cmd.trajectory, self.tick_count, cmd.run_id)
         self._set_state(State.RUNNING, f"run {cmd.run_id} started", cmd.actor, wall, cmd.run_id)
-        self._event("run_started", wall, cmd.actor, self._controller_status(), cmd.run_id)
+        self._event(
+            "run_started", wall, cmd.actor, {**self._controller_status(), "driver": self.driver.info()}, cmd.run_id
+        )
         return {"run_id": cmd.run_id, "start_tick": self.tick_count, **self._controller_status()}
 
     def _stop_run(self, cmd: c.StopRun, wall: float) -> dict[str, Any]:
@@ -337,6 +345,8 @@ class ControlLoop:
         row[INDEX["u"]] = u
         if finished:
             self._finish_reference(theta, row[INDEX["theta_d"]], wall)
+        if self.tick_count % max(1, round(DRIVER_INFO_PERIOD_S / self.dt)) == 0:
+            self._event("driver_info", wall, "control", self.driver.info())
 
     def _read(self, wall: float) -> tuple[float, float]:
         """This tick's angle and pressure; a stale tick keeps the last sample and counts toward FAULT."""
@@ -365,6 +375,12 @@ class ControlLoop:
         self._last_sample = sample
         self._last_theta, self._last_pressure = sample.theta, sample.pressure_gauge
         return sample.theta, sample.pressure_gauge
+
+    def _driver_info(self) -> dict[str, Any]:
+        try:
+            return self.driver.info()
+        except Exception as exc:  # a run's end is recorded whatever the driver can say
+            return {"error": _describe(exc)}
 
     def _payload_kg(self) -> float:
         return self._payload_driver.payload_kg if self._payload_driver is not None else self.model_payload_kg
@@ -419,7 +435,7 @@ class ControlLoop:
                     wall,
                     actor,
                     self.reference.run_id,
-                    {"status": status, "reason": reason},
+                    {"status": status, "reason": reason, "driver": self._driver_info()},
                 )
             )
         self.reference = None

@@ -177,16 +177,24 @@ def run(
     warm_up(period, config)
     for module in config.driver_modules:
         importlib.import_module(module)
-    driver = make_driver(
-        config.driver,
-        DriverConfig(
-            dt=period,
-            rest_angle_rad=math.radians(config.rest_angle_deg),
-            seed=config.seed,
-            plant=config.plant,
-            options=config.driver_options,
-        ),
-    )
+    try:
+        driver = make_driver(
+            config.driver,
+            DriverConfig(
+                dt=period,
+                rest_angle_rad=math.radians(config.rest_angle_deg),
+                seed=config.seed,
+                plant=config.plant,
+                options=config.driver_options,
+            ),
+        )
+    except Exception as exc:  # the rig is held by another, unreachable, misconfigured: say which, and go
+        reason = f"driver {config.driver!r} could not be opened: {exc}"
+        out.put_nowait(c.Event("start_failed", generation.first_tick, time.time(), "control", None, {"reason": reason}))
+        _flush(out)
+        ring.close(unlink=True)
+        heartbeat.close(unlink=True)
+        sys.exit(3)
     driver.write_safe()
     loop = ControlLoop(
         driver,

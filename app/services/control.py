@@ -66,6 +66,7 @@ class ControlService:
         self.rest_angle_deg = rest_angle_deg
         self.controller = ControllerView()
         self.state_reason = ""
+        self.driver_info: dict[str, Any] = {}
         self._lock = threading.Lock()
 
     def on_message(self, message: c.Ack | c.Event) -> None:
@@ -83,6 +84,9 @@ class ControlService:
                     self.state_reason,
                     message.actor,
                 )
+                return
+            elif message.kind == "driver_info":
+                self.driver_info = message.data
                 return
             elif message.kind in ("control_lost", "control_restarted"):
                 self.state_reason = str(message.data.get("reason", ""))
@@ -214,7 +218,7 @@ class ControlService:
             "gains": view.gains,
             "seq": int(row[INDEX["seq"]]) if row is not None else view.seq,
             "loop_health": self.pump.health(),
-            "driver": self.client.ready_info.get("driver", {}),
+            "driver": self.driver_info or self.client.ready_info.get("driver", {}),
             "control_alive": self.client.alive,
             "control_pid": self.client.ready_info.get("pid") if self.client.alive else None,
             "current_run": self.current_run(),

@@ -64,6 +64,11 @@ class Driver(Protocol):
 
     def close(self) -> None: ...
 
+    def clear_fault(self) -> None:
+        """At an operator's reset of FAULT: reconnect and clear the device's latched fault, or raise
+        DriverFault saying why it cannot."""
+        ...
+
     def info(self) -> dict[str, Any]:
         """Name, address, link state, round-trip time, stale reads: for status and run records."""
         ...

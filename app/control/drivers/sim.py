@@ -37,6 +37,9 @@ class SimulatorDriver:
     def close(self) -> None:
         pass
 
+    def clear_fault(self) -> None:
+        pass  # a simulated rig has no latched device fault
+
     @property
     def payload_kg(self) -> float:
         return self.rig.payload_kg

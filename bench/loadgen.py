@@ -116,16 +116,22 @@ async def websocket_clients(svc: Service, count: int, seconds: float, rate_hz: f
     return sum(await asyncio.gather(*[one() for _ in range(count)]))
 
 
-async def poll_status(svc: Service, per_second: float, seconds: float) -> int:
-    done = 0
-    async with httpx.AsyncClient(base_url=svc.base, headers=svc.headers) as http:
+async def poll_status(svc: Service, per_second: float, seconds: float, pollers: int = 5) -> int:
+    """GET /api/status at `per_second` in all, from several clients so one slow answer does not lower it."""
+
+    async def one(http: httpx.AsyncClient, rate: float) -> int:
+        done = 0
         end = time.monotonic() + seconds
+        next_at = time.monotonic()
         while time.monotonic() < end:
-            started = time.monotonic()
             (await http.get("/api/status")).raise_for_status()
             done += 1
-            await asyncio.sleep(max(0.0, 1.0 / per_second - (time.monotonic() - started)))
-    return done
+            next_at += 1.0 / rate
+            await asyncio.sleep(max(0.0, next_at - time.monotonic()))
+        return done
+
+    async with httpx.AsyncClient(base_url=svc.base, headers=svc.headers) as http:
+        return sum(await asyncio.gather(*[one(http, per_second / pollers) for _ in range(pollers)]))
 
 
 @contextlib.contextmanager

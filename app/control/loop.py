@@ -443,6 +443,7 @@ class ControlLoop:
     def _fault(self, reason: str, wall: float, actor: str = "driver") -> None:
         self._end_run("failed", reason, actor, wall)
         self._set_state(State.FAULT, reason, actor, wall)
+        self._event("driver_info", wall, "control", self._driver_info())  # the link as it is now, not a second ago
 
     def _set_state(self, state: State, reason: str, actor: str, wall: float, run_id: int | None = None) -> None:
         """The one way the state changes: applied, then recorded as a state event."""

@@ -9,6 +9,7 @@ time; past MAX_CATCH_UP_S it drops the backlog and counts an overrun rather than
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import time
@@ -205,6 +206,16 @@ def _number(body: dict[str, Any], name: str, low: float, high: float) -> float |
     return float(value)
 
 
+def _real_time() -> str:
+    """A device keeps its own time whatever else the PC runs: SCHED_FIFO where the process may have it,
+    one step below the control loop's, so the emulator cannot starve the controller it stands in front of."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40))
+    except (PermissionError, OSError) as exc:
+        return f"default ({exc})"
+    return "SCHED_FIFO 40"
+
+
 def run_emulator(config: EmulatorConfig) -> None:
     """Serve until SIGINT or SIGTERM."""
     emulator = Emulator(config)
@@ -214,7 +225,8 @@ def run_emulator(config: EmulatorConfig) -> None:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    print(emulator.banner(), flush=True)
+    scheduling = _real_time()
+    print(f"{emulator.banner()}, scheduling {scheduling}", flush=True)
     try:
         emulator.run()
     finally:

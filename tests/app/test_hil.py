@@ -1,8 +1,7 @@
 """Hardware in the loop: `pamlab serve` with PAMLAB_DRIVER=modbus against `pamlab rig-emulator` in another
 process on localhost, from the REST API.
 
-Skipped until the control process builds its driver by name with make_driver(name, DriverConfig): the
-driver and the emulator are tested on their own in tests/app/control/drivers and tests/app/rig.
+The driver and the emulator are tested on their own in tests/app/control/drivers and tests/app/rig.
 """
 
 from __future__ import annotations
@@ -13,8 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from app.rig.emulator_process import REPO, EmulatorProcess, start_emulator
-from app.settings import Settings
+from app.rig.emulator_process import EmulatorProcess, start_emulator
 from tests.app.conftest import Server, start_server, stop_server
 
 RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
@@ -22,19 +20,7 @@ RATE_HZ = 500  # the Modbus rig's rate (docs/modbus.md); the simulator runs at i
 RUN_TIMEOUT_S = 120.0
 
 
-def _not_wired() -> str | None:
-    if "driver" not in Settings.model_fields:
-        return "app.settings.Settings has no driver field"
-    process = (REPO / "app/control/process.py").read_text()
-    if "DriverConfig" not in process:
-        return (
-            "PAMLAB_DRIVER=modbus is not wired: app/control/process.py does not build its driver with "
-            "make_driver(name, DriverConfig) yet"
-        )
-    return None
-
-
-pytestmark = pytest.mark.skipif(_not_wired() is not None, reason=_not_wired() or "")
+pytestmark = pytest.mark.timing
 
 
 def _serve(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, name: str, driver: str, **env: str) -> Server:
@@ -115,3 +101,42 @@ def test_the_emulator_killed_mid_run_faults_the_loop(
         assert status["driver"]["link"] == "down"
     finally:
         stop_server(hil)
+
+
+def _fault_after(hil: Server, emulator: EmulatorProcess, **faults: object) -> tuple[dict, float]:
+    client = hil.client(hil.token())
+    run_id = client.post("/api/runs", json=RUN).json()["id"]
+    time.sleep(6.5)  # into the lift
+    emulator.faults(**faults)
+    injected = time.monotonic()
+    give_up = injected + 10.0
+    status: dict = {}
+    while time.monotonic() < give_up:
+        status = client.get("/api/status").json()
+        if status.get("state") == "FAULT":
+            break
+        time.sleep(0.05)
+    run = client.get(f"/api/runs/{run_id}").json()
+    return {"status": status, "run": run}, time.monotonic() - injected
+
+
+@pytest.mark.parametrize(
+    "faults, reason",
+    [
+        ({"latency_ms": 5.0}, "sensor stale"),  # 5 ms of link latency at a 2-ms tick: every read is late
+        ({"frozen": True}, "sensor stale"),  # the device's sample counter stops
+    ],
+)
+def test_a_late_or_frozen_rig_trips_fault_clearly_never_silently(
+    faults: dict, reason: str, emulator: EmulatorProcess, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+):
+    hil = _serve(monkeypatch, tmp_path, "hil", "modbus", PAMLAB_MODBUS_PORT=str(emulator.port))
+    try:
+        seen, after_s = _fault_after(hil, emulator, **faults)
+    finally:
+        stop_server(hil)
+    status, run = seen["status"], seen["run"]
+    assert status["state"] == "FAULT" and reason in status["reason"]
+    assert after_s < 2.0  # 10 stale reads are 20 ms; the rest is this polling on a loaded machine
+    assert status["driver"]["stale_reads"] >= 10
+    assert run["status"] == "failed" and reason in run["status_reason"]

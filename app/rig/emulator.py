@@ -23,11 +23,11 @@ from app.rig.device import PayloadStep, RigDevice
 from app.rig.http_control import BadRequest, ControlEndpoint, Request
 from app.rig.modbus_server import ModbusTcpServer
 from app.schemas.motion import PAYLOAD_MAX_KG
-from pamcore.plant import PlantParams, default_plant
+from pamcore.plant import PLANT_PRESETS, PlantParams
 
 # pamcore's plant presets by name. rig-like arrives with pamcore's preset function (issue 8): then this
 # becomes `"rig-like": rig_like_plant` (or pamcore.plant.PLANT_PRESETS itself).
-PLANTS: dict[str, Callable[[], PlantParams]] = {"paper-sim": default_plant}
+PLANTS: dict[str, Callable[[], PlantParams]] = dict(PLANT_PRESETS)
 
 MAX_CATCH_UP_S = 0.1
 

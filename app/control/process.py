@@ -48,7 +48,8 @@ class LoopConfig:
     seed: int = 0
     rest_angle_deg: float = 10.0
     plant: str = "paper-sim"
-    orphan_grace_s: float = 5.0  # after the web process is gone: hold this long, then exit
+    # after the web process is gone: hold this long, keeping the ring for its restart's recovery, then exit
+    orphan_grace_s: float = 15.0
     realtime: bool = True  # ask for SCHED_FIFO where the process may have it; falls back quietly
     limits: Limits = field(default_factory=Limits)
     driver_options: dict[str, Any] = field(default_factory=dict)

@@ -278,8 +278,9 @@ class ControlClient:
     def submit(self, command: c.Command) -> tuple[int, Future[c.Ack]]:
         """Queue a command without waiting; e-stops go on their own lane, ahead of everything else."""
         proc = self._current
-        if self.down_reason is not None or not proc.process.is_alive():
-            raise ControlUnavailable(self.down_reason or "the control process is not running")
+        reason = self.unavailable_reason()
+        if reason is not None:
+            raise ControlUnavailable(reason)
         envelope = c.Envelope(next(self._ids), command)
         future: Future[c.Ack] = Future()
         with self._lock:
@@ -313,6 +314,16 @@ class ControlClient:
     @property
     def alive(self) -> bool:
         return self.down_reason is None and self._current.process.is_alive()
+
+    def unavailable_reason(self) -> str | None:
+        """Why commands cannot go through now, or None; true from the moment the process is gone, before
+        the watcher has taken note."""
+        if self.down_reason is not None:
+            return self.down_reason
+        proc = self._current.process
+        if not proc.is_alive():
+            return f"the control process died (exit code {proc.exitcode})"
+        return None
 
     def threads(self) -> dict[str, ThreadHealth]:
         reader = self._current.reader

@@ -171,7 +171,6 @@ def run(
     # its own process group: a Ctrl-C meant for the web process reaches it only as the web's Shutdown
     os.setpgid(0, 0)
     signals = _Signals()
-    notes = _tune_scheduling(config.realtime)
     ring = TelemetryRing(ring_name)
     heartbeat = Heartbeat(heartbeat_name)
     period = 1.0 / config.rate_hz
@@ -197,6 +196,9 @@ def run(
         heartbeat.close(unlink=True)
         sys.exit(3)
     driver.write_safe()
+    # only now: the warm-up's compiling and loading at real-time priority would hold a core for seconds
+    # against every other real-time loop on the machine
+    notes = _tune_scheduling(config.realtime)
     loop = ControlLoop(
         driver,
         period,

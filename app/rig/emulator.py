@@ -225,6 +225,7 @@ def run_emulator(config: EmulatorConfig) -> None:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    emulator.device.step(time.monotonic())  # compiled or loaded at normal priority, before real time
     scheduling = _real_time()
     print(f"{emulator.banner()}, scheduling {scheduling}", flush=True)
     try:

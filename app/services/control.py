@@ -210,7 +210,7 @@ class ControlService:
                 return None
             return float(row[INDEX[name]]) * scale
 
-        down = self.client.down_reason
+        down = self.client.unavailable_reason()
         return {
             "state": self.state().name,
             "reason": down if down is not None else self.state_reason,

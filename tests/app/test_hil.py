@@ -34,7 +34,9 @@ def _serve(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, name: str, driver: s
 
 def _run_to_completion(server: Server) -> dict:
     client = server.client(server.token())
-    run_id = client.post("/api/runs", json=RUN).json()["id"]
+    started = client.post("/api/runs", json=RUN)
+    assert started.status_code == 201, started.text
+    run_id = started.json()["id"]
     give_up = time.monotonic() + RUN_TIMEOUT_S
     while time.monotonic() < give_up:
         run = client.get(f"/api/runs/{run_id}").json()
@@ -87,7 +89,8 @@ def test_the_emulator_killed_mid_run_faults_the_loop(
     hil = _serve(monkeypatch, tmp_path, "hil", "modbus", PAMLAB_MODBUS_PORT=str(emulator.port))
     try:
         client = hil.client(hil.token())
-        client.post("/api/runs", json=RUN).raise_for_status()
+        started = client.post("/api/runs", json=RUN)
+        assert started.status_code == 201, started.text
         time.sleep(7.0)  # into the lift
         emulator.kill()
         give_up = time.monotonic() + 10.0
@@ -105,7 +108,9 @@ def test_the_emulator_killed_mid_run_faults_the_loop(
 
 def _fault_after(hil: Server, emulator: EmulatorProcess, **faults: object) -> tuple[dict, float]:
     client = hil.client(hil.token())
-    run_id = client.post("/api/runs", json=RUN).json()["id"]
+    started = client.post("/api/runs", json=RUN)
+    assert started.status_code == 201, started.text
+    run_id = started.json()["id"]
     time.sleep(6.5)  # into the lift
     emulator.faults(**faults)
     injected = time.monotonic()

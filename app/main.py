@@ -133,6 +133,17 @@ def _echo(value: Any) -> Any:
     return cleaned
 
 
+def _announce_admin_password(password: str) -> None:
+    """The generated admin password, last of the start-up lines and framed, so it is not lost among them."""
+    lines = [
+        "pamlab: created the user 'admin' with this password (shown only now):",
+        f"    {password}",
+        "Lost it? Set a new one with: pamlab user set-password admin",
+    ]
+    rule = "=" * max(len(line) for line in lines)
+    print("\n".join(["", rule, *lines, rule, ""]), file=sys.stderr, flush=True)
+
+
 def create_app(settings: Settings) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -141,8 +152,6 @@ def create_app(settings: Settings) -> FastAPI:
         sessions = session_factory(engine)
         users = UserService(sessions)
         generated = users.ensure_admin(settings.admin_password)
-        if generated:
-            print(f"pamlab: created user 'admin' with password {generated} (shown once)", file=sys.stderr, flush=True)
         dt = 1.0 / settings.control_rate_hz
         client = ControlClient(loop_config(settings))
         pump = TelemetryPump(client.reader(), settings.control_rate_hz)
@@ -172,6 +181,8 @@ def create_app(settings: Settings) -> FastAPI:
         try:
             # in a worker thread: the event loop keeps beating the heartbeat while the process warms up
             await asyncio.to_thread(client.start)
+            # before serving: the first Start must be as prompt as the later ones
+            await asyncio.to_thread(runs.warm_up)
             background.append(asyncio.create_task(runs.presence.run()))
             if settings.viser_port:
                 view = ArmView(settings.host, settings.viser_port, lambda: pump.latest)
@@ -190,6 +201,8 @@ def create_app(settings: Settings) -> FastAPI:
             gc.collect()
             gc.freeze()
             print(f"pamlab: serving on http://{settings.host}:{settings.port}", file=sys.stderr, flush=True)
+            if generated:
+                _announce_admin_password(generated)
             yield
         finally:
             if view is not None:

@@ -115,10 +115,18 @@ def run_telemetry(
     svc: ServicesDep,
     _user: Viewer,
     run_id: int,
-    format: Literal["json", "csv"] = "json",
-    every: Annotated[int, Query(ge=1, le=10_000, description="keep every n-th 1-kHz sample")] = 1,
+    format: Annotated[
+        Literal["json", "csv", "mcap"], Query(description="mcap: every sample, for Foxglove and PlotJuggler")
+    ] = "json",
+    every: Annotated[int, Query(ge=1, le=10_000, description="keep every n-th 1-kHz sample (json, csv)")] = 1,
 ) -> Response:
     # streamed from a worker thread, piece by piece: a 60 000-sample export never holds the event loop
+    if format == "mcap":
+        return StreamingResponse(
+            svc.runs.telemetry_mcap(run_id),
+            media_type="application/x-mcap",
+            headers={"Content-Disposition": f'attachment; filename="run-{run_id}.mcap"'},
+        )
     if format == "csv":
         return StreamingResponse(
             svc.runs.telemetry_csv(run_id, every),

@@ -22,10 +22,11 @@ from app.control.client import ControlUnavailable
 from app.control.ring import INDEX, TelemetryRing
 from app.db import models as m
 from app.schemas.api import RunCreate
-from app.schemas.motion import TrajectorySpec, trajectory_from_record
+from app.schemas.motion import LiftHoldReturnSpec, TrajectorySpec, trajectory_from_record
 from app.schemas.telemetry import UNITS
 from app.services.control import ControlService, check_gains
 from app.services.errors import Invalid, NotFound
+from app.services.mcap_export import mcap_pieces
 from app.services.presence import PresenceWatch
 from app.services.recorder import RECORDED, chunk, load_samples, run_metrics
 from pamcore.metrics import W_NU, W_OMEGA, combined_score
@@ -242,6 +243,19 @@ class RunService:
         names, rows = self.telemetry(run_id, every)
         return _json_pieces(run_id, every, names, rows)
 
+    def telemetry_mcap(self, run_id: int) -> Iterator[bytes]:
+        """The export as an MCAP file in pieces: every sample, JSON-schema channels per signal group, events."""
+        run = self.get(run_id)
+        names, rows = self.telemetry(run_id)
+        return mcap_pieces(run, names, rows, run["events"], self.dt)
+
+    def warm_up(self) -> None:
+        """Run once at start-up what a first start would otherwise pay for: the holding check compiles the
+        plant model's numba functions in this process (about a second, holding the GIL, so the live
+        telemetry would stall too)."""
+        self._check_holdable(RunCreate(payload_kg=10.0, controller="ff+fuzzy"))
+        preview(LiftHoldReturnSpec(), 20.0)
+
     def compare(self, run_ids: list[int], every: int = 20) -> dict[str, Any]:
         """Runs overlaid on the start of their lift, with J of eq 18 over this selection."""
         runs = [self.get(run_id, with_events=False) for run_id in run_ids]
@@ -347,19 +361,34 @@ EXPORT_PIECE_ROWS = 5000
 
 
 def _csv_pieces(names: list[str], rows: np.ndarray) -> Iterator[str]:
-    buffer = io.StringIO()
-    csv.writer(buffer).writerow(names)
-    yield buffer.getvalue()
+    """CSV with the wall time twice: as ISO 8601 UTC (what a spreadsheet or Grafana reads as a time) and as
+    Unix seconds to the microsecond; `t_s` is the seconds from the run's start."""
     wall = names.index("wall_s") if "wall_s" in names else -1
+    header = list(names)
+    if wall >= 0:
+        header.insert(wall, "time_utc")
+    buffer = io.StringIO()
+    csv.writer(buffer).writerow(header)
+    yield buffer.getvalue()
     for start in range(0, len(rows), EXPORT_PIECE_ROWS):
         buffer = io.StringIO()
         writer = csv.writer(buffer)
         for row in rows[start : start + EXPORT_PIECE_ROWS]:
             # wall time to the microsecond; the rest with the 10 significant digits a float64 sample carries
-            writer.writerow(
-                ["" if not math.isfinite(v) else (f"{v:.6f}" if k == wall else f"{v:.10g}") for k, v in enumerate(row)]
-            )
+            cells = [
+                "" if not math.isfinite(v) else (f"{v:.6f}" if k == wall else f"{v:.10g}") for k, v in enumerate(row)
+            ]
+            if wall >= 0:
+                cells.insert(wall, iso_utc(float(row[wall])))
+            writer.writerow(cells)
         yield buffer.getvalue()
+
+
+def iso_utc(wall_s: float) -> str:
+    """Unix seconds as ISO 8601 UTC to the microsecond (2026-12-12T03:28:59.486123Z)."""
+    if not math.isfinite(wall_s):
+        return ""
+    return datetime.fromtimestamp(wall_s, UTC).isoformat(timespec="microseconds").replace("+00:00", "Z")
 
 
 def _json_pieces(run_id: int, every: int, names: list[str], rows: np.ndarray) -> Iterator[str]:

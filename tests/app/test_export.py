@@ -1,0 +1,98 @@
+"""Exports of a 25-s run: MCAP read back with the mcap reader sample for sample, CSV with full-precision times."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from app.services.mcap_export import EVENTS_TOPIC, SIGNAL_GROUPS
+from tests.app.conftest import Server
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # the MCAP spec's magic, at the start and at the end of a file
+RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
+
+
+def _completed_run(server: Server) -> tuple[object, int]:
+    admin = server.client(server.token())
+    created = admin.post("/api/runs", json=RUN)
+    assert created.status_code == 201, created.text
+    run_id = created.json()["id"]
+    time.sleep(8.0)
+    assert admin.patch("/api/controller/gains", json={"gains": {"k_p": 6.0}}).status_code == 200
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and admin.get(f"/api/runs/{run_id}").json()["status"] in ("pending", "running"):
+        time.sleep(0.5)
+    run = admin.get(f"/api/runs/{run_id}").json()
+    assert run["status"] == "completed", run
+    return admin, run_id
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_a_25_s_run_as_mcap_and_csv(server: Server, tmp_path: Path):
+    admin, run_id = _completed_run(server)
+    reference = admin.get(f"/api/runs/{run_id}/telemetry").json()["columns"]  # type: ignore[attr-defined]
+    n = len(reference["tick"])
+    assert n >= 0.999 * 25_000
+
+    response = admin.get(f"/api/runs/{run_id}/telemetry", params={"format": "mcap"})  # type: ignore[attr-defined]
+    assert response.status_code == 200 and response.headers["content-type"] == "application/x-mcap"
+    data = response.content
+    assert data[:8] == MCAP_MAGIC and data[-8:] == MCAP_MAGIC
+    path = tmp_path / f"run-{run_id}.mcap"
+    path.write_bytes(data)
+
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        topics = {ch.topic: ch for ch in summary.channels.values()}
+        assert set(topics) == {*SIGNAL_GROUPS, EVENTS_TOPIC}
+        for channel in topics.values():
+            assert channel.message_encoding == "json"
+            schema = summary.schemas[channel.schema_id]
+            assert schema.encoding == "jsonschema"
+            assert json.loads(schema.data)["type"] == "object"
+        per_topic: dict[str, list[dict]] = {topic: [] for topic in topics}
+        stamps: dict[str, list[int]] = {topic: [] for topic in topics}
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
+            per_topic[channel.topic].append(json.loads(message.data))
+            stamps[channel.topic].append(message.log_time)
+
+    for topic, (_name, fields) in SIGNAL_GROUPS.items():
+        got = per_topic[topic]
+        assert len(got) == n, topic
+        assert [m["tick"] for m in got] == reference["tick"]
+        for field in ("t_s", *fields):
+            for i, (value, expected) in enumerate(zip((m[field] for m in got), reference[field], strict=True)):
+                if expected is None:
+                    assert value is None, (topic, field, i)
+                else:
+                    assert value == pytest.approx(expected, rel=1e-12, abs=1e-12), (topic, field, i)
+        # stamped with each sample's wall clock, in ns
+        walls = reference["wall_s"]
+        assert all(abs(s / 1e9 - w) < 1e-6 for s, w in zip(stamps[topic], walls, strict=True))
+
+    kinds = [e["kind"] for e in per_topic[EVENTS_TOPIC]]
+    assert "run_started" in kinds and "gain_change" in kinds
+    change = next(e for e in per_topic[EVENTS_TOPIC] if e["kind"] == "gain_change")
+    assert change["data"]["changes"]["k_p"]["new"] == 6.0 and 7.0 < change["t_s"] < 10.0
+
+    # CSV: ISO 8601 UTC and Unix seconds to the microsecond, t_s from the run's start
+    text = admin.get(f"/api/runs/{run_id}/telemetry", params={"format": "csv", "every": 100}).text  # type: ignore[attr-defined]
+    rows = list(csv.DictReader(io.StringIO(text)))
+    assert len(rows) == math.ceil(n / 100)
+    for row in (rows[0], rows[-1]):
+        when = datetime.fromisoformat(row["time_utc"].replace("Z", "+00:00"))
+        assert when.tzinfo == UTC
+        assert when.timestamp() == pytest.approx(float(row["wall_s"]), abs=2e-6)
+        assert len(row["wall_s"].split(".")[1]) == 6
+    assert float(rows[0]["t_s"]) == pytest.approx(0.0, abs=0.01)
+    assert float(rows[-1]["t_s"]) == pytest.approx(25.0, abs=0.2)

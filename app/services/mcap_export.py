@@ -134,8 +134,8 @@ def mcap_pieces(
         for row in rows[start : start + MESSAGES_PER_PIECE]:
             stamp = _ns(float(row[wall]))
             sequence = int(row[col["tick"]])
-            for channel_id, fields in channels:
-                message = {f: _value(f, float(row[i])) for f, i in fields}
+            for channel_id, columns in channels:
+                message = {f: _value(f, float(row[i])) for f, i in columns}
                 writer.add_message(channel_id, stamp, json.dumps(message).encode(), stamp, sequence)
         yield sink.take()
 

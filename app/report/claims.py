@@ -137,7 +137,8 @@ def fig5_flat_basin(s: Study) -> Claim:
         f"worst neighbour {worst:.0%} above the minimum",
         grade(worst <= 0.15, worst <= 0.30),
         "J changes by half within one grid step (0.075 in g1, 0.15 in h): the loop's sensitivity near the optimum "
-        "is set by the valve's small-opening table, an assumption (physics.md §5), and by the measured angle's noise "
+        "is set by the valve's small-opening table, an assumption (docs/model.md §5), and by the measured "
+        "angle's noise "
         "left in ω after smoothing.",
     )
 
@@ -208,7 +209,7 @@ def fig6_lift_error_grows(s: Study) -> Claim:
         "partly if it only rises",
         "lift RMS " + _fmt_list(lift, "°"),
         grade(grows and lift[-1] - lift[0] > 0.5, grows),
-        "at 11 kg the lift starts from a pressure deep in paper-sim's low-pressure deficit (physics.md §2.1), which "
+        "at 11 kg the lift starts from a pressure deep in paper-sim's low-pressure deficit (docs/model.md §2.1), which "
         "delays it; the paper's simulation mismatched only force, friction and inertia (its §4.2).",
     )
 
@@ -244,7 +245,7 @@ def fig67_no_overshoot(s: Study) -> Claim:
         f"largest over- or undershoot {worst:.2f}°",
         grade(worst < 1.0, worst < 2.0),
         "at k_M = 1.0 the feedforward drives the pressure to the model's rest pressure, which inside paper-sim's "
-        "low-pressure deficit (physics.md §2.1, not in the paper's simulation) no longer holds the arm: it sinks "
+        "low-pressure deficit (docs/model.md §2.1, not in the paper's simulation) no longer holds the arm: it sinks "
         "below the rest angle.",
     )
 
@@ -352,7 +353,7 @@ def fig10_start_delay(s: Study) -> Claim:
         "start delay (lift start until θ is 1° up), PID at 11/23/34 kg: yes if all in 0.6-1.4 s; partly in 0.4-1.8 s",
         "start delay " + _fmt_list(delays, " s"),
         grade(all(0.6 <= d <= 1.4 for d in delays), all(0.4 <= d <= 1.8 for d in delays)),
-        "the valve's dead band and the pressure needed to lift off the rest are assumptions (physics.md §5).",
+        "the valve's dead band and the pressure needed to lift off the rest are assumptions (docs/model.md §5).",
     )
 
 
@@ -486,7 +487,8 @@ def fig11_no_overshoot(s: Study) -> Claim:
         "yes if no fuzzy run goes more than 0.5° above the hold or below the rest angle; partly 1.5°",
         f"largest over- or undershoot {worst:.2f}°",
         grade(worst < 0.5, worst < 1.5),
-        "with the ±2.5 output universe (DESIGN.md §5; the paper does not print it) the fuzzy output carries the arm "
+        "with the ±2.5 output universe (docs/model.md §7; the paper does not print it) the fuzzy output "
+        "carries the arm "
         "about a degree past the hold angle.",
     )
 
@@ -504,7 +506,7 @@ def fig11_short_of_hold(s: Study) -> Claim:
         "hold error " + _fmt_list(ss, "°"),
         grade(all(inside), any(inside)),
         "the fuzzy arm ends the hold above the hold angle, not short of it: with the ±2.5 output universe "
-        "(DESIGN.md §5) its output is strong enough to overshoot where the paper's stopped short.",
+        "(docs/model.md §7) its output is strong enough to overshoot where the paper's stopped short.",
     )
 
 
@@ -561,7 +563,8 @@ def fig12_fuzzy_lag(s: Study) -> Claim:
         "lift-phase lag (−1…+3 s search): yes if 0.5-1.0 s at 11, 23 and 34 kg; partly 0.3-1.3 s",
         "lift lag " + _fmt_list(lags, " s"),
         grade(all(0.5 <= v <= 1.0 for v in lags), all(0.3 <= v <= 1.3 for v in lags)),
-        "with the ±2.5 output universe (DESIGN.md §5) the fuzzy controller opens the valve further than the paper's "
+        "with the ±2.5 output universe (docs/model.md §7) the fuzzy controller opens the valve further than "
+        "the paper's "
         "did; the universe and the valve's small-opening table are not given by the paper.",
     )
 
@@ -692,7 +695,7 @@ def fig14_optimum(s: Study) -> Claim:
         f"k_M {km[0]:g}-{km[-1]:g}: yes if the RMS optimum is within ±0.2 of 0.5; partly within 0.2-1.0",
         f"optimum k_M = {km[best]:g} ({rms[best]:.2f}° RMS; {rms[0]:.2f}° at 0, {rms[-1]:.2f}° at {km[-1]:g})",
         grade(abs(km[best] - 0.5) <= 0.2 + 1e-9, 0.2 <= km[best] <= 1.0),
-        "the optimum follows the low-pressure deficit, a parameter guessed for the rig (physics.md §2.3).",
+        "the optimum follows the low-pressure deficit, a parameter guessed for the rig (docs/model.md §2.3).",
     )
 
 
@@ -813,7 +816,7 @@ def fig15_less_oscillation(s: Study) -> Claim:
         "yes if ω of ff+pid is below ω of PID at 11 kg",
         f"ω ff+pid {ffpid:.3f}, PID {pid:.3f}",
         grade(ffpid < pid),
-        "with k_P = 5 ff+PID hunts at hold on rig-like (physics.md §2.3), more than PID alone with k_P = 1.4; the "
+        "with k_P = 5 ff+PID hunts at hold on rig-like (docs/model.md §2.3), more than PID alone with k_P = 1.4; the "
         "damping b that sets this is an assumption.",
     )
 

@@ -4,6 +4,7 @@ report.json (the same claims table, for machines)."""
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 from pathlib import Path
 
@@ -75,7 +76,7 @@ def _statics_lines() -> list[str]:
     model = nominal_model()
     rad90 = np.radians(90.0)
     return [
-        "| figure (physics.md §6) | reference | measured |",
+        "| figure (docs/model.md §6) | reference | measured |",
         "|---|---|---|",
         f"| hold 45 kg at 90° | 0.663 MPa | {hold_pressure(model, rad90, 45.0) / 1e6:.3f} MPa |",
         f"| largest payload at 90° | 59.4 kg | {max_payload(model, rad90):.1f} kg |",
@@ -83,7 +84,15 @@ def _statics_lines() -> list[str]:
     ]
 
 
-def _intro(study: Study, counts: Counter[str], total: int) -> list[str]:
+MODEL_DOC = Path(__file__).resolve().parents[2] / "docs" / "model.md"
+
+
+def model_link(out: Path) -> str:
+    """The repository's model page as a link that works from the report's folder."""
+    return os.path.relpath(MODEL_DOC, out.resolve())
+
+
+def _intro(study: Study, counts: Counter[str], total: int, model: str) -> list[str]:
     return [
         "# pamlab: the paper's study, claim by claim",
         "",
@@ -93,12 +102,14 @@ def _intro(study: Study, counts: Counter[str], total: int) -> list[str]:
         + ".",
         "",
         f"- The simulation figures (5-7) run on **{study.sim_plant}**, the experimental figures (8-16) on "
-        f"**{study.rig_plant}** (physics.md §2.3; `{SIM}` is the plant of §2.1, `{RIG}` adds the larger "
+        f"**{study.rig_plant}** (docs/model.md §2.3; `{SIM}` is the plant of §2.1, `{RIG}` adds the larger "
         "low-pressure force deficit the paper blames for its experimental differences). Each figure names its plant.",
         "- Trajectory: lift-hold-return 10° → 80° → 10°, 5-s segments (25 s). Gains act on the error in rad; the "
-        "fuzzy output universe spans ±2.5 before h (DESIGN.md §5). Sensor-noise seed 0.",
+        "fuzzy output universe spans ±2.5 before h (docs/model.md §7). Sensor-noise seed 0.",
         "- Every run is scored on the **measured** angle (quantised, noisy), as the rig is; ω on the measured angle "
         "low-passed at 5 Hz. The true angle's RMS error is listed beside it in the run tables.",
+        f"- The model's parameters, the corrections to the paper's equations and the reference figures: "
+        f'[docs/model.md]({model}); the "§" references below are its sections.',
         "- Each criterion was fixed in code before the runs (app/report/claims.py); the tests assert these verdicts "
         "by calling the same functions.",
         "",
@@ -115,7 +126,7 @@ def write_report(
     rows = claims(study)
     counts = Counter(c.verdict for c in rows)
     figures = all_figures(study, out)
-    lines = _intro(study, counts, len(rows))
+    lines = _intro(study, counts, len(rows), model_link(out))
     lines += ["## Claims", "", *claims_table(rows), ""]
     lines += ["## Figures", ""]
     for key, (name, plant, caption) in figures.items():

@@ -1,4 +1,4 @@
-"""The runs behind the paper's figures, on the plant each figure needs (physics.md §2.3).
+"""The runs behind the paper's figures, on the plant each figure needs (docs/model.md §2.3).
 
 The simulation figures (5, 6, 7) run on `paper-sim`, the experimental ones (8-16) on `rig-like`. Every
 run is scored on the measured angle, as the rig is; the true angle's scores are kept beside them.

@@ -179,10 +179,11 @@ def create_app(settings: Settings) -> FastAPI:
         view: ArmView | None = None
         background: list[asyncio.Task[None]] = [asyncio.create_task(_beat(client))]
         try:
+            # before serving, so the first Start is as prompt as the later ones; before the control process
+            # too, whose heartbeat watch this GIL-holding compile could otherwise starve
+            await asyncio.to_thread(runs.warm_up)
             # in a worker thread: the event loop keeps beating the heartbeat while the process warms up
             await asyncio.to_thread(client.start)
-            # before serving: the first Start must be as prompt as the later ones
-            await asyncio.to_thread(runs.warm_up)
             background.append(asyncio.create_task(runs.presence.run()))
             if settings.viser_port:
                 view = ArmView(settings.host, settings.viser_port, lambda: pump.latest)

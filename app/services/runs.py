@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import math
 import threading
 from collections.abc import Iterator
@@ -34,6 +35,7 @@ from pamcore.motion import peak_rates, sampled_peak_rate
 from pamcore.plant import nominal_model
 from pamcore.statics import hold_pressure
 
+log = logging.getLogger("pamlab.runs")
 HOLDING_MARGIN = 0.95  # of supply pressure: above this the rig cannot hold the payload at that angle
 
 
@@ -111,6 +113,15 @@ class RunService:
                 run_id = self._unconfirmed.pop(message.id, None)
             if run_id is not None and not message.ok:
                 self._set_status(run_id, "failed", f"not started: {message.error}")
+        elif message.kind in ("run_started", "run_ended", "run_completed"):
+            # the service log says how each run went, beside the state changes and commands control.py logs
+            log.info(
+                "run %s %s by %s: %s",
+                message.run_id,
+                message.kind.removeprefix("run_"),
+                message.actor,
+                json.dumps(message.data, default=str),
+            )
         elif message.kind == "control_lost":
             with self._lock:
                 lost, self._unconfirmed = list(self._unconfirmed.values()), {}

@@ -62,7 +62,10 @@ def sign_in(browser: Browser, server: Server, user: str, size: tuple[int, int] =
     page.fill("input[name=username]", user)
     page.fill("input[name=password]", f"{user}-password")
     page.click("#signin-form button")
-    expect(page.get_by_test_id("state")).to_have_text("IDLE", timeout=15_000)
+    try:
+        expect(page.get_by_test_id("state")).to_have_text("IDLE", timeout=15_000)
+    except AssertionError as exc:  # say why: a loaded machine can trip the loop (overruns, heartbeat)
+        raise AssertionError(f"not IDLE at sign-in: {page.get_by_test_id('banner').inner_text()}") from exc
     expect(page.get_by_test_id("link")).to_contain_text("live", timeout=10_000)
     page.wait_for_function("pamlab.sessionId !== null && Object.keys(pamlab.controllers).length > 0")
     return page

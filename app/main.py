@@ -134,6 +134,17 @@ def _echo(value: Any) -> Any:
     return cleaned
 
 
+def _announce_admin_password(password: str) -> None:
+    """The generated admin password, last of the start-up lines and framed, so it is not lost among them."""
+    lines = [
+        "pamlab: created the user 'admin' with this password (shown only now):",
+        f"    {password}",
+        "Lost it? Set a new one with: pamlab user set-password admin",
+    ]
+    rule = "=" * max(len(line) for line in lines)
+    print("\n".join(["", rule, *lines, rule, ""]), file=sys.stderr, flush=True)
+
+
 def create_app(settings: Settings) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -142,8 +153,6 @@ def create_app(settings: Settings) -> FastAPI:
         sessions = session_factory(engine)
         users = UserService(sessions)
         generated = users.ensure_admin(settings.admin_password)
-        if generated:
-            print(f"pamlab: created user 'admin' with password {generated} (shown once)", file=sys.stderr, flush=True)
         dt = 1.0 / settings.control_rate_hz
         client = ControlClient(loop_config(settings))
         pump = TelemetryPump(client.reader(), settings.control_rate_hz)
@@ -171,6 +180,9 @@ def create_app(settings: Settings) -> FastAPI:
         view: ArmView | None = None
         background: list[asyncio.Task[None]] = [asyncio.create_task(_beat(client))]
         try:
+            # before serving, so the first Start is as prompt as the later ones; before the control process
+            # too, whose heartbeat watch this GIL-holding compile could otherwise starve
+            await asyncio.to_thread(runs.warm_up)
             # in a worker thread: the event loop keeps beating the heartbeat while the process warms up
             try:
                 await asyncio.to_thread(client.start)
@@ -195,6 +207,8 @@ def create_app(settings: Settings) -> FastAPI:
             gc.collect()
             gc.freeze()
             print(f"pamlab: serving on http://{settings.host}:{settings.port}", file=sys.stderr, flush=True)
+            if generated:
+                _announce_admin_password(generated)
             yield
         finally:
             if view is not None:

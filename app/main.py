@@ -183,6 +183,13 @@ def create_app(settings: Settings) -> FastAPI:
             # before serving, so the first Start is as prompt as the later ones; before the control process
             # too, whose heartbeat watch this GIL-holding compile could otherwise starve
             await asyncio.to_thread(runs.warm_up)
+            if settings.viser_port:
+                view = ArmView(settings.host, settings.viser_port, lambda: pump.latest)
+                await asyncio.to_thread(view.start)
+            # A full collection holds the GIL, and with it the event loop that beats the heartbeat: do it
+            # now, before there is a control process to watch the heartbeat, and freeze what it leaves
+            gc.collect()
+            gc.freeze()
             # in a worker thread: the event loop keeps beating the heartbeat while the process warms up
             try:
                 await asyncio.to_thread(client.start)
@@ -190,9 +197,6 @@ def create_app(settings: Settings) -> FastAPI:
                 print(f"pamlab: cannot start the control process: {exc}", file=sys.stderr, flush=True)
                 raise
             background.append(asyncio.create_task(runs.presence.run()))
-            if settings.viser_port:
-                view = ArmView(settings.host, settings.viser_port, lambda: pump.latest)
-                view.start()
             app.state.services = Services(
                 settings,
                 Tokens(users.secret(settings.secret_key), settings.token_minutes),
@@ -203,9 +207,6 @@ def create_app(settings: Settings) -> FastAPI:
                 hub,
                 Health(client, pump, recorder, audit, hub),
             )
-            # keep full collections short: they hold the GIL, and with it the heartbeat thread
-            gc.collect()
-            gc.freeze()
             print(f"pamlab: serving on http://{settings.host}:{settings.port}", file=sys.stderr, flush=True)
             if generated:
                 _announce_admin_password(generated)

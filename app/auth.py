@@ -1,36 +1,79 @@
-"""Passwords (scrypt), bearer tokens (JWT, HS256) and roles."""
+"""Passwords (Argon2id; scrypt hashes of older versions verified and replaced), bearer tokens (JWT, HS256)
+and roles."""
 
 from __future__ import annotations
 
 import base64
 import hashlib
 import hmac
+import math
 import secrets
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
 import jwt
+from argon2 import PasswordHasher
+from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
 
 ROLES = ("viewer", "operator", "admin")
 _RANK = {role: i for i, role in enumerate(ROLES)}
-_N, _R, _P = 2**14, 8, 1
+# RFC 9106's second recommended option (t=3, 64 MiB, p=4): argon2-cffi's defaults
+_HASHER = PasswordHasher()
 
 
 def hash_password(password: str) -> str:
-    salt = secrets.token_bytes(16)
-    digest = hashlib.scrypt(password.encode(), salt=salt, n=_N, r=_R, p=_P, dklen=32)
-    return f"scrypt${_N}${_R}${_P}${base64.b64encode(salt).decode()}${base64.b64encode(digest).decode()}"
+    return _HASHER.hash(password)
+
+
+@dataclass(frozen=True)
+class PasswordCheck:
+    ok: bool
+    rehash: bool  # the stored hash is of an older scheme or weaker parameters: store a new one
+
+
+def check_password(password: str, stored: str) -> PasswordCheck:
+    if stored.startswith("scrypt$"):
+        return PasswordCheck(_verify_scrypt(password, stored), rehash=True)
+    try:
+        _HASHER.verify(stored, password)
+    except (VerifyMismatchError, VerificationError, InvalidHashError):
+        return PasswordCheck(False, rehash=False)
+    return PasswordCheck(True, rehash=_HASHER.check_needs_rehash(stored))
 
 
 def verify_password(password: str, stored: str) -> bool:
+    return check_password(password, stored).ok
+
+
+# checked against when the user name is unknown, so that an unknown name costs what a wrong password does
+_UNKNOWN_USER_HASH = _HASHER.hash(secrets.token_urlsafe(16))
+
+
+def spend_equal_work(password: str) -> None:
+    check_password(password, _UNKNOWN_USER_HASH)
+
+
+def _verify_scrypt(password: str, stored: str) -> bool:
     try:
-        scheme, n, r, p, salt, digest = stored.split("$")
+        _scheme, n, r, p, salt, digest = stored.split("$")
+        candidate = hashlib.scrypt(
+            password.encode(), salt=base64.b64decode(salt), n=int(n), r=int(r), p=int(p), dklen=32
+        )
+        return hmac.compare_digest(candidate, base64.b64decode(digest))
     except ValueError:
         return False
-    if scheme != "scrypt":
-        return False
-    candidate = hashlib.scrypt(password.encode(), salt=base64.b64decode(salt), n=int(n), r=int(r), p=int(p), dklen=32)
-    return hmac.compare_digest(candidate, base64.b64decode(digest))
+
+
+def scrypt_hash(password: str) -> str:
+    """The scheme of versions before 0.2, kept to test the upgrade path."""
+    n, r, p = 2**14, 8, 1
+    salt = secrets.token_bytes(16)
+    digest = hashlib.scrypt(password.encode(), salt=salt, n=n, r=r, p=p, dklen=32)
+    return f"scrypt${n}${r}${p}${base64.b64encode(salt).decode()}${base64.b64encode(digest).decode()}"
 
 
 def role_at_least(role: str, needed: str) -> bool:
@@ -41,6 +84,7 @@ def role_at_least(role: str, needed: str) -> bool:
 class Principal:
     username: str
     role: str
+    expires_at: float = math.inf  # UNIX time the token it came from expires
 
 
 class TokenError(ValueError):
@@ -54,15 +98,54 @@ class Tokens:
 
     def issue(self, user: Principal) -> str:
         now = datetime.now(UTC)
-        claims = {"sub": user.username, "role": user.role, "iat": now, "exp": now + timedelta(minutes=self._minutes)}
+        claims = {
+            "sub": user.username,
+            "role": user.role,
+            "iat": now,
+            "exp": now + timedelta(minutes=self._minutes),
+            "jti": secrets.token_urlsafe(12),
+        }
         return jwt.encode(claims, self._key, algorithm="HS256")
 
     def verify(self, token: str) -> Principal:
+        """The user and role the token claims; its signature and expiry checked, nothing else read."""
         try:
-            claims = jwt.decode(token, self._key, algorithms=["HS256"])
+            claims = jwt.decode(token, self._key, algorithms=["HS256"], options={"require": ["exp", "sub"]})
         except jwt.PyJWTError as exc:
             raise TokenError(str(exc)) from None
         role = claims.get("role")
-        if role not in ROLES or not isinstance(claims.get("sub"), str):
+        if role not in ROLES or not isinstance(claims.get("sub"), str) or not isinstance(claims["exp"], int | float):
             raise TokenError("malformed token")
-        return Principal(claims["sub"], role)
+        return Principal(claims["sub"], role, float(claims["exp"]))
+
+
+TICKET_LIFETIME_S = 30.0
+MAX_OUTSTANDING_TICKETS = 10_000
+
+
+class Tickets:
+    """Single-use tickets for a WebSocket's sign-in: short-lived, so that one in a URL (and an access log)
+    is worthless by the time anyone reads it, and never the bearer token itself."""
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+        self._clock = clock
+        self._issued: OrderedDict[str, tuple[float, Principal]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def issue(self, user: Principal) -> tuple[str, float]:
+        ticket = secrets.token_urlsafe(24)
+        now = self._clock()
+        with self._lock:
+            while self._issued and (
+                len(self._issued) >= MAX_OUTSTANDING_TICKETS or next(iter(self._issued.values()))[0] < now
+            ):
+                self._issued.popitem(last=False)
+            self._issued[ticket] = (now + TICKET_LIFETIME_S, user)
+        return ticket, TICKET_LIFETIME_S
+
+    def take(self, ticket: str) -> Principal | None:
+        with self._lock:
+            entry = self._issued.pop(ticket, None)
+        if entry is None or entry[0] < self._clock():
+            return None
+        return entry[1]

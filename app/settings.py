@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -14,7 +16,13 @@ class Settings(BaseSettings):
     viser_port: int = Field(8080, ge=0, le=65535, description="0: no 3D view")
     database_url: str = "sqlite:///pamlab.db"
     admin_password: str | None = None
-    secret_key: str | None = Field(None, description="token signing key; generated and kept in the database if unset")
+    secret_key: str | None = Field(
+        None, description="token signing key; else from secret_key_file; else generated and kept in the database"
+    )
+    secret_key_file: Path | None = Field(None, description="file holding the signing key; created if missing")
+    ssl_keyfile: Path | None = None
+    ssl_certfile: Path | None = None
+    behind_proxy: bool = Field(False, description="TLS ends at a reverse proxy in front of the service")
     token_minutes: int = Field(12 * 60, ge=1, le=7 * 24 * 60)
     control_rate_hz: float = Field(1000.0, ge=50.0, le=2000.0)
     driver: str = "sim"

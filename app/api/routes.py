@@ -2,16 +2,30 @@
 
 from __future__ import annotations
 
-from datetime import datetime
-from typing import Annotated, Any, Literal
+import math
+from typing import Annotated, Literal
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
+from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Response, status
 from fastapi.security import OAuth2PasswordRequestForm
 
-from app.api.deps import Admin, Operator, ServicesDep, Viewer
+from app.api.deps import Admin, ClaimedViewer, Operator, ServicesDep, Viewer
 from app.schemas import api as s
+from app.schemas.api import errors
+from app.schemas.motion import PAYLOAD_MAX_KG
+from app.services.audit import audit_log
 from app.services.runs import RunQuery, preview
-from app.services.users import SignInThrottled, audit_log
+from app.services.users import SignInThrottled
+
+RunIdPath = Annotated[int, Path(ge=1, le=s.MAX_ID)]
+PresetIdPath = Annotated[int, Path(ge=1, le=s.MAX_ID)]
+UserNamePath = Annotated[str, Path(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
+PayloadQuery = Annotated[float | None, Query(ge=0, le=PAYLOAD_MAX_KG, allow_inf_nan=False)]
+# what each kind of route can answer besides success
+READ = errors(401)
+READ_ONE = errors(401, 404, 422)
+QUERY = errors(401, 422)
+COMMAND = errors(401, 403, 409, 413, 422, 503)
+EDIT = errors(401, 403, 409, 413, 422)
 
 router = APIRouter(prefix="/api")
 
@@ -25,12 +39,15 @@ def health(svc: ServicesDep) -> dict[str, object]:
     return {"ok": svc.control.client.alive, "control_alive": svc.control.client.alive}
 
 
-@router.post("/auth/token")
-def token(svc: ServicesDep, form: Annotated[OAuth2PasswordRequestForm, Depends()]) -> s.TokenOut:
+@router.post("/auth/token", responses=errors(401, 413, 422, 429))
+def token(request: Request, svc: ServicesDep, form: Annotated[OAuth2PasswordRequestForm, Depends()]) -> s.TokenOut:
+    client = request.client.host if request.client else "unknown"
     try:
-        user = svc.users.authenticate(form.username, form.password)
+        user = svc.users.authenticate(form.username, form.password, client)
     except SignInThrottled as exc:
-        raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, str(exc)) from None
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS, str(exc), headers={"Retry-After": str(math.ceil(exc.retry_after_s))}
+        ) from None
     if user is None:
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED, "wrong user name or password", headers={"WWW-Authenticate": "Bearer"}
@@ -38,50 +55,55 @@ def token(svc: ServicesDep, form: Annotated[OAuth2PasswordRequestForm, Depends()
     return s.TokenOut(access_token=svc.tokens.issue(user), role=user.role, username=user.username)
 
 
-@router.get("/me")
-def me(user: Viewer) -> dict[str, str]:
-    return {"username": user.username, "role": user.role}
+@router.get("/me", responses=READ)
+def me(user: Viewer) -> s.MeOut:
+    return s.MeOut.model_validate({"username": user.username, "role": user.role})
 
 
-@router.get("/status")
+@router.post("/ws-ticket", responses=READ)
+def ws_ticket(svc: ServicesDep, user: Viewer) -> s.TicketOut:
+    """A single-use ticket for /ws/telemetry?ticket=…: the bearer token itself never rides in a URL."""
+    ticket, lifetime_s = svc.tickets.issue(user)
+    return s.TicketOut(ticket=ticket, expires_in_s=lifetime_s)
+
+
+@router.get("/status", responses=READ)
 def get_status(svc: ServicesDep, _user: Viewer) -> s.StatusOut:
     return s.StatusOut(**svc.control.status())
 
 
-@router.get("/controllers")
+@router.get("/controllers", responses=READ)
 def controllers(svc: ServicesDep, _user: Viewer) -> list[s.ControllerInfo]:
     return [s.ControllerInfo(**c) for c in svc.control.controllers()]
 
 
-@router.put("/controller")
+@router.put("/controller", responses=COMMAND)
 def put_controller(svc: ServicesDep, user: Operator, body: s.ControllerPut) -> s.AckOut:
     return _ack(svc.control.set_controller(user, body.controller, body.gains))
 
 
-@router.patch("/controller/gains")
+@router.patch("/controller/gains", responses=COMMAND)
 def patch_gains(svc: ServicesDep, user: Operator, body: s.GainsPatch) -> s.AckOut:
     return _ack(svc.control.patch_gains(user, body.gains))
 
 
-@router.post("/runs", status_code=status.HTTP_201_CREATED)
+@router.post("/runs", status_code=status.HTTP_201_CREATED, responses=COMMAND)
 def create_run(svc: ServicesDep, user: Operator, body: s.RunCreate) -> s.RunOut:
     return s.RunOut(**svc.runs.create(user, body))
 
 
-@router.get("/runs")
+@router.get("/runs", responses=QUERY)
 def list_runs(
     svc: ServicesDep,
     _user: Viewer,
     controller: s.ControllerName | None = None,
-    run_status: Annotated[
-        Literal["pending", "running", "completed", "stopped", "aborted", "failed"] | None, Query(alias="status")
-    ] = None,
-    payload_min_kg: Annotated[float | None, Query(ge=0, le=50, allow_inf_nan=False)] = None,
-    payload_max_kg: Annotated[float | None, Query(ge=0, le=50, allow_inf_nan=False)] = None,
-    since: datetime | None = None,
-    until: datetime | None = None,
+    run_status: Annotated[s.RunStatus | None, Query(alias="status")] = None,
+    payload_min_kg: PayloadQuery = None,
+    payload_max_kg: PayloadQuery = None,
+    since: Annotated[s.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
+    until: Annotated[s.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=s.MAX_OFFSET)] = 0,
 ) -> s.RunList:
     result = svc.runs.search(
         RunQuery(controller, run_status, payload_min_kg, payload_max_kg, since, until, limit, offset)
@@ -89,30 +111,39 @@ def list_runs(
     return s.RunList(**result)
 
 
-@router.get("/runs/compare")
-def compare_runs(
-    svc: ServicesDep,
-    _user: Viewer,
-    ids: Annotated[str, Query(pattern=r"^\d+(,\d+){0,19}$", description="comma-separated run ids, up to 20")],
-) -> s.CompareOut:
-    return s.CompareOut(**svc.runs.compare([int(i) for i in ids.split(",")]))
+@router.get("/runs/compare", responses=READ_ONE)
+def compare_runs(svc: ServicesDep, _user: Viewer, ids: Annotated[s.RunIds, Query()]) -> s.CompareOut:
+    return s.CompareOut(**svc.runs.compare(ids))  # type: ignore[arg-type]  # RunIds validates to a list
 
 
-@router.post("/trajectory/preview")
+@router.post("/trajectory/preview", responses=errors(401, 413, 422))
 def preview_trajectory(_user: Viewer, body: s.PreviewIn) -> s.PreviewOut:
     return s.PreviewOut(**preview(body.trajectory, body.rate_hz))
 
 
-@router.get("/runs/{run_id}")
-def get_run(svc: ServicesDep, _user: Viewer, run_id: int) -> s.RunOut:
+@router.get("/runs/{run_id}", responses=READ_ONE)
+def get_run(svc: ServicesDep, _user: Viewer, run_id: RunIdPath) -> s.RunOut:
     return s.RunOut(**svc.runs.get(run_id))
 
 
-@router.get("/runs/{run_id}/telemetry", response_model=None)
+@router.get(
+    "/runs/{run_id}/telemetry",
+    response_model=None,
+    responses={
+        200: {
+            "description": "The run's samples: columns of JSON numbers (null where not finite), or CSV",
+            "content": {
+                "application/json": {"schema": s.TelemetryOut.model_json_schema()},
+                "text/csv": {"schema": {"type": "string"}},
+            },
+        },
+        **READ_ONE,
+    },
+)
 def run_telemetry(
     svc: ServicesDep,
     _user: Viewer,
-    run_id: int,
+    run_id: RunIdPath,
     format: Literal["json", "csv"] = "json",
     every: Annotated[int, Query(ge=1, le=10_000, description="keep every n-th 1-kHz sample")] = 1,
 ) -> Response | dict[str, object]:
@@ -125,67 +156,72 @@ def run_telemetry(
     return svc.runs.telemetry_json(run_id, every)
 
 
-@router.post("/runs/{run_id}/stop")
-def stop_run(svc: ServicesDep, user: Operator, run_id: int) -> s.AckOut:
+@router.post("/runs/{run_id}/stop", responses=COMMAND)
+def stop_run(svc: ServicesDep, user: Operator, run_id: RunIdPath) -> s.AckOut:
     return _ack(svc.control.stop_run(user, run_id))
 
 
-@router.post("/estop")
-def estop(svc: ServicesDep, user: Viewer) -> s.AckOut:
+@router.post("/estop", responses=errors(401, 403, 409, 413, 503))
+def estop(svc: ServicesDep, user: ClaimedViewer) -> s.AckOut:
     return _ack(svc.control.estop(user))
 
 
-@router.post("/reset")
+@router.post("/reset", responses=COMMAND)
 def reset(svc: ServicesDep, user: Operator) -> s.AckOut:
     return _ack(svc.control.reset(user))
 
 
-@router.post("/lower")
+@router.post("/lower", responses=COMMAND)
 def lower(svc: ServicesDep, user: Operator, body: s.LowerIn | None = None) -> s.AckOut:
     body = body or s.LowerIn()
     return _ack(svc.control.lower(user, body.target_angle_deg, body.rate_deg_s))
 
 
-@router.post("/sim/payload")
+@router.post("/sim/payload", responses=COMMAND)
 def sim_payload(svc: ServicesDep, user: Operator, body: s.SimPayloadIn) -> s.AckOut:
     return _ack(svc.control.sim_payload(user, body.payload_kg, body.ramp_s))
 
 
-@router.get("/presets")
+@router.get("/presets", responses=READ)
 def list_presets(svc: ServicesDep, _user: Viewer) -> list[s.PresetOut]:
     return [s.PresetOut(**p) for p in svc.presets.all()]
 
 
-@router.put("/presets", status_code=status.HTTP_201_CREATED)
+@router.put("/presets", status_code=status.HTTP_201_CREATED, responses=EDIT)
 def save_preset(svc: ServicesDep, user: Operator, body: s.PresetIn) -> s.PresetOut:
     return s.PresetOut(**svc.presets.save(user, body.name, body.controller, body.gains))
 
 
-@router.delete("/presets/{preset_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_preset(svc: ServicesDep, _user: Operator, preset_id: int) -> None:
-    svc.presets.delete(preset_id)
+@router.delete("/presets/{preset_id}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(401, 403, 404, 422))
+def delete_preset(svc: ServicesDep, user: Operator, preset_id: PresetIdPath) -> None:
+    svc.presets.delete(user, preset_id)
 
 
-@router.get("/audit")
+@router.get("/audit", responses=errors(401, 403, 422))
 def audit(
     svc: ServicesDep,
     _user: Admin,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
-) -> list[dict[str, Any]]:
-    return audit_log(svc.users.sessions, limit, offset)
+    offset: Annotated[int, Query(ge=0, le=s.MAX_OFFSET)] = 0,
+) -> list[s.AuditOut]:
+    return [s.AuditOut(**a) for a in audit_log(svc.users.sessions, limit, offset)]
 
 
-@router.get("/users")
+@router.get("/users", responses=errors(401, 403))
 def list_users(svc: ServicesDep, _user: Admin) -> list[s.UserOut]:
     return [s.UserOut(**u) for u in svc.users.all()]
 
 
-@router.post("/users", status_code=status.HTTP_201_CREATED)
-def add_user(svc: ServicesDep, _user: Admin, body: s.UserIn) -> s.UserOut:
-    return s.UserOut(**svc.users.add(body.username, body.password, body.role))
+@router.post("/users", status_code=status.HTTP_201_CREATED, responses=EDIT)
+def add_user(svc: ServicesDep, user: Admin, body: s.UserIn) -> s.UserOut:
+    return s.UserOut(**svc.users.add(body.username, body.password, body.role, by=user.username))
 
 
-@router.delete("/users/{username}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_user(svc: ServicesDep, user: Admin, username: str) -> None:
+@router.patch("/users/{username}", responses=errors(401, 403, 404, 409, 413, 422))
+def update_user(svc: ServicesDep, user: Admin, username: UserNamePath, body: s.UserPatch) -> s.UserOut:
+    return s.UserOut(**svc.users.update(username, user.username, role=body.role, password=body.password))
+
+
+@router.delete("/users/{username}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(401, 403, 404, 409, 422))
+def delete_user(svc: ServicesDep, user: Admin, username: UserNamePath) -> None:
     svc.users.delete(username, by=user)

@@ -1,21 +1,28 @@
 """WS /ws/telemetry: live samples at the client's rate, acknowledgements and events.
 
-The token comes as ?token= (browsers cannot set headers on a WebSocket); a foreign Origin is refused.
-A client may send {"rate_hz": N} at any time.
+Browsers cannot set headers on a WebSocket, and a bearer token in the URL would end up in access logs, so a
+client signs in with ?ticket= (single use, from POST /api/ws-ticket) or with {"token": "..."} as its first
+message. A foreign Origin is refused. The connection is closed when its token expires or its user is removed
+or has another role. A client may send {"rate_hz": N} at any time.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import time
 from contextlib import suppress
 
 from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect, status
 
 from app.api.deps import Services, principal_from_token
+from app.auth import Principal
 
 router = APIRouter()
 MIN_RATE_HZ, MAX_RATE_HZ = 1.0, 1000.0
+SIGN_IN_WAIT_S = 5.0  # for the first message, when no ticket came with the URL
+SESSION_CHECK_S = 0.5  # how often the token's expiry and changes to users made here are looked at
+USER_RECHECK_S = 10.0  # how often the user is read again regardless (changes made by `pamlab user ...`)
 
 
 def origin_allowed(websocket: WebSocket, svc: Services) -> bool:
@@ -27,20 +34,25 @@ def origin_allowed(websocket: WebSocket, svc: Services) -> bool:
 
 
 @router.websocket("/ws/telemetry")
-async def telemetry(websocket: WebSocket, token: str = "", rate_hz: float = 50.0) -> None:
+async def telemetry(websocket: WebSocket, ticket: str = "", rate_hz: float = 50.0) -> None:
     svc: Services = websocket.app.state.services
     if not origin_allowed(websocket, svc):
         await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="foreign origin")
         return
-    try:
-        user = principal_from_token(svc, token)
-    except HTTPException:
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="sign in first")
-        return
     if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
         await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="rate_hz must be 1..1000")
         return
+    user = svc.tickets.take(ticket) if ticket else None
+    if ticket and user is None:
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="unknown, used or expired ticket")
+        return
     await websocket.accept()
+    if user is None:
+        user = await _first_message_sign_in(websocket, svc)
+        if user is None:
+            await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="sign in first")
+            return
+    guard = asyncio.create_task(_end_with_session(websocket, svc, user))
     sub = svc.hub.subscribe(rate_hz)
     await websocket.send_text(
         json.dumps({"type": "hello", "user": user.username, "role": user.role, "rate_hz": rate_hz})
@@ -59,8 +71,45 @@ async def telemetry(websocket: WebSocket, token: str = "", rate_hz: float = 50.0
                 wanted = float(json.loads(message)["rate_hz"])
                 if MIN_RATE_HZ <= wanted <= MAX_RATE_HZ:
                     sub.rate_hz = wanted
-    except WebSocketDisconnect:
+    except (WebSocketDisconnect, RuntimeError):  # RuntimeError: closed by _end_with_session meanwhile
         pass
     finally:
         sender.cancel()
+        guard.cancel()
         svc.hub.unsubscribe(sub)
+
+
+async def _first_message_sign_in(websocket: WebSocket, svc: Services) -> Principal | None:
+    try:
+        message = await asyncio.wait_for(websocket.receive_text(), SIGN_IN_WAIT_S)
+        token = json.loads(message)["token"]
+    except (TimeoutError, ValueError, TypeError, KeyError, WebSocketDisconnect):
+        return None
+    if not isinstance(token, str):
+        return None
+    try:
+        return await asyncio.to_thread(principal_from_token, svc, token)
+    except HTTPException:
+        return None
+
+
+async def _end_with_session(websocket: WebSocket, svc: Services, user: Principal) -> None:
+    """Close the connection once its token expires or its user is removed or given another role."""
+    generation, checked = svc.users.generation, time.monotonic()
+    while True:
+        await asyncio.sleep(SESSION_CHECK_S)
+        if time.time() >= user.expires_at:
+            await _close(websocket, "token expired; sign in again")
+            return
+        if svc.users.generation == generation and time.monotonic() - checked < USER_RECHECK_S:
+            continue
+        generation, checked = svc.users.generation, time.monotonic()
+        now = await asyncio.to_thread(svc.users.lookup, user.username)
+        if now is None or now.role != user.role:
+            await _close(websocket, "user removed" if now is None else f"role changed to {now.role}; sign in again")
+            return
+
+
+async def _close(websocket: WebSocket, reason: str) -> None:
+    with suppress(RuntimeError, WebSocketDisconnect):
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=reason)

@@ -2,16 +2,118 @@
 
 from __future__ import annotations
 
-from datetime import datetime
+import re
+from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, AwareDatetime, BaseModel, BeforeValidator, ConfigDict, Field
 
 from app.schemas.motion import Angle, Finite, LiftHoldReturnSpec, Payload, PayloadChangeSpec, TrajectorySpec
 
 ControllerName = Literal["pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy"]
-# null turns off a gain that can be off (an integral bound); NaN and infinity are refused
-GainValues = Annotated[dict[Annotated[str, Field(max_length=40)], Finite | None], Field(max_length=20)]
+Role = Literal["viewer", "operator", "admin"]
+RunStatus = Literal["pending", "running", "completed", "stopped", "aborted", "failed"]
+# a gain is a JSON number: strict, so that true is not taken for 1.0; null turns off a gain that can be off
+# (an integral bound); NaN and infinity are refused
+GainValue = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+GainValues = Annotated[dict[Annotated[str, Field(max_length=40)], GainValue | None], Field(max_length=20)]
+
+# ids are INTEGER columns: 32 bits in PostgreSQL, so nothing larger may reach a query
+MAX_ID = 2**31 - 1
+MAX_OFFSET = 10**9
+RowId = Annotated[int, Field(ge=1, le=MAX_ID)]
+Offset = Annotated[int, Field(ge=0, le=MAX_OFFSET)]
+UserName = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
+
+
+def _as_utc(value: datetime) -> datetime:
+    # SQLite hands back naive datetimes; every one the service stores is UTC
+    return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+UtcDatetime = Annotated[datetime, AfterValidator(_as_utc)]
+
+_RFC3339 = re.compile(r"^(\d{4})-(\d{2})-(\d{2})[Tt ](\d{2}):(\d{2}):(\d{2})(\.\d+)?([Zz]|[+-]\d{2}:\d{2})$")
+# the range of what a query may mean; an instant outside it is taken as the nearest end, which selects the same
+EARLIEST = datetime(1970, 1, 1, tzinfo=UTC)
+LATEST = datetime(9000, 1, 1, tzinfo=UTC)
+
+
+def _rfc3339(value: object) -> datetime:
+    # pydantic alone would also take a number as UNIX time, or a date-time without its offset: a query must
+    # say which instant it means
+    match = _RFC3339.match(value) if isinstance(value, str) else None
+    if match is None:
+        raise ValueError("must be an RFC 3339 date-time with its offset, e.g. 2026-12-12T02:26:09Z")
+    text = match.string.upper().replace("Z", "+00:00").replace(" ", "T")
+    if match.group(6) == "60":  # a leap second reads as the second before it
+        text = text[:17] + "59" + text[19:]
+    try:
+        parsed = datetime.fromisoformat(text)
+    except ValueError as exc:
+        raise ValueError(f"not a date-time: {exc}") from None
+    try:
+        return min(max(parsed, EARLIEST), LATEST).astimezone(UTC)
+    except OverflowError:  # year 1 or 9999 shifted by its offset past what datetime holds
+        return EARLIEST if parsed.year < 5000 else LATEST
+
+
+QueryDatetime = Annotated[AwareDatetime, BeforeValidator(_rfc3339)]
+
+
+def _run_ids(text: str) -> list[int]:
+    ids = [int(i) for i in text.split(",")]
+    if any(not 1 <= i <= MAX_ID for i in ids):
+        raise ValueError(f"each run id lies in 1..{MAX_ID}")
+    return ids
+
+
+RunIds = Annotated[
+    str,
+    Field(pattern=r"^[1-9][0-9]{0,8}(,[1-9][0-9]{0,8}){0,19}$", description="comma-separated run ids, up to 20"),
+    AfterValidator(_run_ids),
+]
+
+
+class ErrorOut(BaseModel):
+    detail: str
+
+
+class FieldError(BaseModel):
+    loc: list[str | int]
+    msg: str
+    type: str
+    input: Any = None
+
+
+class ValidationErrorOut(BaseModel):
+    detail: list[FieldError]
+
+
+_ERRORS: dict[int, tuple[type[BaseModel], str]] = {
+    401: (ErrorOut, "No valid bearer token (or a wrong user name or password)"),
+    403: (ErrorOut, "The signed-in user's role does not allow this"),
+    404: (ErrorOut, "No such resource"),
+    409: (ErrorOut, "Valid, but refused in the current state"),
+    413: (ErrorOut, "Request body over the size limit"),
+    422: (ValidationErrorOut, "Invalid input: each error names its field and the reason"),
+    429: (ErrorOut, "Too many failed sign-ins from this address for this user; see Retry-After"),
+    503: (ErrorOut, "The control process is not available"),
+}
+
+
+def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI entries of the error statuses a route may answer, with their body's schema."""
+    out: dict[int | str, dict[str, Any]] = {}
+    for code in codes:
+        model, description = _ERRORS[code]
+        entry: dict[str, Any] = {"model": model, "description": description}
+        if code == 429:
+            entry["headers"] = {"Retry-After": {"description": "seconds to wait", "schema": {"type": "integer"}}}
+        if code == 401:
+            entry["headers"] = {"WWW-Authenticate": {"description": "Bearer", "schema": {"type": "string"}}}
+        out[code] = entry
+    return out
 
 
 class _In(BaseModel):
@@ -21,8 +123,18 @@ class _In(BaseModel):
 class TokenOut(BaseModel):
     access_token: str
     token_type: str = "bearer"
-    role: str
+    role: Role
     username: str
+
+
+class MeOut(BaseModel):
+    username: str
+    role: Role
+
+
+class TicketOut(BaseModel):
+    ticket: str
+    expires_in_s: float
 
 
 class GainInfo(BaseModel):
@@ -63,7 +175,7 @@ class RunCreate(_In):
 
 class EventOut(BaseModel):
     id: int
-    at: datetime
+    at: UtcDatetime
     tick: int | None
     kind: str
     actor: str
@@ -80,9 +192,9 @@ class RunOut(BaseModel):
     gains: dict[str, Any]
     trajectory: dict[str, Any]
     payload_kg: float
-    created_at: datetime
-    started_at: datetime | None
-    ended_at: datetime | None
+    created_at: UtcDatetime
+    started_at: UtcDatetime | None
+    ended_at: UtcDatetime | None
     start_tick: int | None
     end_tick: int | None
     sample_count: int
@@ -119,20 +231,44 @@ class PresetOut(BaseModel):
     controller: str
     gains: dict[str, Any]
     created_by: str
-    created_at: datetime
+    created_at: UtcDatetime
+
+
+Password = Annotated[str, Field(min_length=8, max_length=256)]
 
 
 class UserIn(_In):
-    username: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
-    password: Annotated[str, Field(min_length=8, max_length=256)]
-    role: Literal["viewer", "operator", "admin"]
+    username: UserName
+    password: Password
+    role: Role
+
+
+class UserPatch(_In):
+    role: Role | None = None
+    password: Password | None = None
 
 
 class UserOut(BaseModel):
     id: int
     username: str
-    role: str
-    created_at: datetime
+    role: Role
+    created_at: UtcDatetime
+
+
+class AuditOut(BaseModel):
+    id: int
+    at: UtcDatetime
+    actor: str
+    action: str
+    request: dict[str, Any]
+    outcome: str
+    detail: str | None
+
+
+class TelemetryOut(BaseModel):
+    run_id: int
+    every: int
+    columns: dict[str, list[float | None]]
 
 
 class StatusOut(BaseModel):

@@ -11,7 +11,7 @@ from pamcore import trajectory as tr
 
 JOINT_MIN_DEG = 0.0
 JOINT_MAX_DEG = 100.0
-PAYLOAD_MAX_KG = 50.0
+PAYLOAD_MAX_KG = 45.0  # the rig's rating, as the README states
 # the default rig follows about 14 deg/s with 45 kg (the paper's ramps); much steeper references only build error
 MAX_RATE_DEG_S = 20.0
 
@@ -27,7 +27,7 @@ class _Spec(BaseModel):
 
 def _check_rate(trajectory: tr.Trajectory) -> tr.Trajectory:
     rate = math.degrees(trajectory.peak_rate())
-    if rate > MAX_RATE_DEG_S:
+    if rate > MAX_RATE_DEG_S * (1.0 + 1e-9):  # the limit itself is allowed, whatever the rounding of deg/rad
         raise ValueError(f"peak rate {rate:.1f} deg/s is faster than the rig can follow ({MAX_RATE_DEG_S} deg/s)")
     return trajectory
 

@@ -8,7 +8,7 @@ import gc
 import json
 import logging
 import sys
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable, MutableMapping
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
@@ -17,13 +17,16 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.orm import Session, sessionmaker
+from starlette.routing import Match, Mount
 
 from app.api import routes, ws
 from app.api.deps import Services
-from app.auth import Tokens
+from app.auth import Tickets, Tokens
 from app.control.client import ControlClient, ControlUnavailable
 from app.control.process import LoopConfig
 from app.db.engine import make_engine, migrate, session_factory
+from app.services import audit
 from app.services.control import ControlService
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.hub import TelemetryHub
@@ -40,7 +43,8 @@ STATIC = Path(__file__).resolve().parents[1] / "static"
 
 
 class BodyLimit:
-    """413 for a request body over the limit, declared or streamed."""
+    """413 for a request body over the limit, declared or streamed (chunked): the body is read here, up to
+    the limit, before the app sees any of it, so no parser in the app can turn the overflow into a 400."""
 
     def __init__(self, app: Any, limit: int) -> None:
         self.app = app
@@ -59,24 +63,31 @@ class BodyLimit:
         if declared is not None and declared.isdigit() and int(declared) > self.limit:
             await _too_large(send, self.limit)
             return
-        seen = 0
-
-        async def limited() -> dict[str, Any]:
-            nonlocal seen
+        body = bytearray()
+        while True:
             message = await receive()
-            seen += len(message.get("body", b""))
-            if seen > self.limit:
-                raise _TooLarge
-            return message
+            if message["type"] != "http.request":
+                break  # the client went away: the app will see the disconnect
+            body += message.get("body", b"")
+            if len(body) > self.limit:
+                await _too_large(send, self.limit)
+                return
+            if not message.get("more_body", False):
+                break
+        first: dict[str, Any] | None = (
+            {"type": "http.request", "body": bytes(body), "more_body": False}
+            if message["type"] == "http.request"
+            else message
+        )
 
-        try:
-            await self.app(scope, limited, send)
-        except _TooLarge:
-            await _too_large(send, self.limit)
+        async def replay() -> dict[str, Any]:
+            nonlocal first
+            if first is not None:
+                message, first = first, None
+                return message
+            return await receive()
 
-
-class _TooLarge(Exception):
-    pass
+        await self.app(scope, replay, send)
 
 
 async def _too_large(send: Callable[[dict[str, Any]], Awaitable[None]], limit: int) -> None:
@@ -98,6 +109,76 @@ def _echo(value: Any) -> Any:
     except (TypeError, ValueError):
         return repr(value)[:200]
     return cleaned
+
+
+MUTATING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+# requests that change nothing, though sent as POST: not audited
+UNAUDITED = frozenset({"/api/trajectory/preview", "/api/auth/token", "/api/ws-ticket", "/api/view3d/session"})
+OUTCOMES = {401: "denied", 403: "denied", 413: "invalid", 422: "invalid"}
+ESTOP = "/api/estop"  # audited off the request path (it waits on nothing), except when refused at the door
+
+
+class AuditGuard:
+    """Every request that changes something or tries to has an audit row, committed before its answer is
+    sent: the services write the rows that carry detail; a request that ended before reaching one (no token,
+    wrong role, invalid input, unknown id, body too large) gets its row here."""
+
+    def __init__(self, app: Any, sessions: Callable[[], sessionmaker[Session] | None]) -> None:
+        self.app = app
+        self.sessions = sessions
+
+    async def __call__(
+        self,
+        scope: dict[str, Any],
+        receive: Callable[[], Awaitable[dict[str, Any]]],
+        send: Callable[[dict[str, Any]], Awaitable[None]],
+    ) -> None:
+        path = scope.get("path", "")
+        if (
+            scope["type"] != "http"
+            or scope.get("method") not in MUTATING
+            or not path.startswith("/api/")
+            or path in UNAUDITED
+        ):
+            await self.app(scope, receive, send)
+            return
+        rows = audit.rows_this_request()
+
+        async def audited_send(message: dict[str, Any]) -> None:
+            if message["type"] == "http.response.start" and not rows:
+                code = int(message["status"])
+                if path != ESTOP or code in (401, 403, 413, 422):
+                    await asyncio.to_thread(self._record, scope, code)
+            await send(message)
+
+        await self.app(scope, receive, audited_send)
+
+    def _record(self, scope: dict[str, Any], code: int) -> None:
+        sessions = self.sessions()
+        if sessions is None:
+            return
+        principal = scope.get("state", {}).get("principal")
+        route = scope.get("route")
+        action = getattr(route, "name", None) or f"{scope['method']} {scope['path'][:40]}"
+        outcome = OUTCOMES.get(code, "refused" if code < 500 else "error")
+        audit.record(
+            sessions,
+            principal.username if principal is not None else audit.ANONYMOUS,
+            action,
+            {"method": scope["method"], "path": scope["path"][:200]},
+            outcome,
+            f"HTTP {code}",
+        )
+
+
+class PanelMount(Mount):
+    """The panel's static files at /, but never for an API path: there a wrong method stays a 405 naming
+    the allowed ones, and an unknown path a 404."""
+
+    def matches(self, scope: MutableMapping[str, Any]) -> tuple[Match, MutableMapping[str, Any]]:
+        if scope.get("path", "").startswith(("/api/", "/ws/", "/view3d")):
+            return Match.NONE, {}
+        return super().matches(scope)
 
 
 def create_app(settings: Settings) -> FastAPI:
@@ -142,12 +223,13 @@ def create_app(settings: Settings) -> FastAPI:
                 view.start()
             app.state.services = Services(
                 settings,
-                Tokens(users.secret(settings.secret_key), settings.token_minutes),
+                Tokens(users.secret(settings.secret_key, settings.secret_key_file), settings.token_minutes),
                 users,
                 PresetService(sessions),
                 control,
                 runs,
                 hub,
+                Tickets(),
             )
             # keep full collections short: they hold the GIL, and with it the heartbeat thread
             gc.collect()
@@ -198,6 +280,12 @@ def create_app(settings: Settings) -> FastAPI:
         return JSONResponse({"detail": str(exc)}, status_code=503)
 
     if (STATIC / "index.html").exists():
-        app.mount("/", StaticFiles(directory=STATIC, html=True), name="panel")
+        app.router.routes.append(PanelMount("/", app=StaticFiles(directory=STATIC, html=True), name="panel"))
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+
+    def audit_sessions() -> sessionmaker[Session] | None:
+        services: Services | None = getattr(app.state, "services", None)
+        return services.users.sessions if services is not None else None
+
+    app.add_middleware(AuditGuard, sessions=audit_sessions)  # outermost: it sees the 413s too
     return app

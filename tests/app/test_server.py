@@ -15,9 +15,15 @@ from tests.app.conftest import Server, stop_server
 RUN = {"payload_kg": 23, "controller": "ff+fuzzy", "trajectory": {"kind": "lift-hold-return"}}
 
 
-async def _watch(url: str, token: str, seconds: float) -> list[dict]:
+def telemetry_url(server: Server, token: str, rate_hz: float = 50) -> str:
+    """A WebSocket URL with a fresh single-use ticket: the bearer token itself never goes into a URL."""
+    ticket = server.client(token).post("/api/ws-ticket").json()["ticket"]
+    return server.url.replace("http", "ws") + f"/ws/telemetry?ticket={ticket}&rate_hz={rate_hz}"
+
+
+async def _watch(url: str, seconds: float) -> list[dict]:
     messages = []
-    async with websockets.connect(f"{url}/ws/telemetry?token={token}&rate_hz=50") as ws:
+    async with websockets.connect(url) as ws:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             try:
@@ -38,7 +44,7 @@ def test_a_23_kg_run_end_to_end(server: Server):
     created = operator.post("/api/runs", json=RUN)
     assert created.status_code == 201, created.text
     run_id = created.json()["id"]
-    watched = asyncio.run(_watch(server.url.replace("http", "ws"), token, 8.0))
+    watched = asyncio.run(_watch(telemetry_url(server, token), 8.0))
     change = operator.patch("/api/controller/gains", json={"gains": {"k_m": 1.0}})
     assert change.status_code == 200, change.text
     assert change.json()["applied"]["gains"]["k_m"] == 1.0 and change.json()["seq"] >= 2
@@ -103,10 +109,8 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
             {"payload_kg": 23, "controller": "pid", "trajectory": {"kind": "lift-hold-return", "lift_s": 1}},
             "faster than the rig",
         ),
-        (
-            {"payload_kg": 50, "controller": "pid", "trajectory": {"kind": "lift-hold-return", "hold_angle_deg": 100}},
-            "supply",
-        ),
+        ({"payload_kg": 45.5, "controller": "pid"}, "less than or equal to 45"),  # the rig's rating
+        ({"payload_kg": 23, "controller": "pid", "gains": {"k_p": True}}, "k_p"),  # a boolean is not a gain
     ]
     for body, needle in cases:
         r = operator.post("/api/runs", json=body)
@@ -156,37 +160,50 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
     assert ("otto", "reset", "applied") in outcomes
 
 
+async def _first_message(url: str, origin: str | None = None, sign_in: dict | None = None) -> str:
+    headers = {"Origin": origin} if origin else {}
+    try:
+        async with websockets.connect(url, additional_headers=headers) as ws:
+            if sign_in is not None:
+                await ws.send(json.dumps(sign_in))
+            return json.loads(await ws.recv())["type"]
+    except websockets.exceptions.InvalidStatus as exc:
+        return f"refused {exc.response.status_code}"
+    except websockets.exceptions.ConnectionClosed as exc:
+        return f"closed {exc.rcvd.code if exc.rcvd else ''}"
+
+
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
-def test_websocket_needs_a_token_and_our_origin(server: Server):
+def test_websocket_needs_a_ticket_or_a_first_message_token_and_our_origin(server: Server):
     ws_url = server.url.replace("http", "ws") + "/ws/telemetry"
     token = server.token()
-
-    async def attempt(url: str, origin: str | None) -> str:
-        headers = {"Origin": origin} if origin else {}
-        try:
-            async with websockets.connect(url, additional_headers=headers) as ws:
-                return json.loads(await ws.recv())["type"]
-        except websockets.exceptions.InvalidStatus as exc:
-            return f"refused {exc.response.status_code}"
-        except websockets.exceptions.ConnectionClosed as exc:
-            return f"closed {exc.rcvd.code if exc.rcvd else ''}"
-
-    assert asyncio.run(attempt(ws_url, None)).startswith(("refused", "closed"))
-    assert asyncio.run(attempt(f"{ws_url}?token=forged", None)).startswith(("refused", "closed"))
-    assert asyncio.run(attempt(f"{ws_url}?token={token}", "http://evil.example")).startswith(("refused", "closed"))
     host = server.url.removeprefix("http://")
-    assert asyncio.run(attempt(f"{ws_url}?token={token}", f"http://{host}")) == "hello"
+
+    def attempt(url: str, origin: str | None = None, sign_in: dict | None = None) -> str:
+        return asyncio.run(_first_message(url, origin, sign_in))
+
+    assert attempt(ws_url).startswith(("refused", "closed"))
+    assert attempt(f"{ws_url}?token={token}").startswith(("refused", "closed"))  # a token in the URL is ignored
+    assert attempt(f"{ws_url}?ticket=forged").startswith(("refused", "closed"))
+    assert attempt(ws_url, sign_in={"token": "forged"}).startswith(("refused", "closed"))
+    assert attempt(telemetry_url(server, token), "http://evil.example").startswith(("refused", "closed"))
+    ticketed = telemetry_url(server, token)
+    assert attempt(ticketed, f"http://{host}") == "hello"
+    assert attempt(ticketed, f"http://{host}").startswith(("refused", "closed"))  # a ticket is single-use
+    assert attempt(ws_url, f"http://{host}", sign_in={"token": token}) == "hello"
+    assert server.client().post("/api/ws-ticket").status_code == 401
 
 
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
 def test_a_client_that_does_not_read_delays_no_one(server: Server):
     token = server.token()
-    url = server.url.replace("http", "ws") + f"/ws/telemetry?token={token}&rate_hz=1000"
+    url = telemetry_url(server, token, rate_hz=1000)
+    fast_url = telemetry_url(server, token)
 
     async def scenario() -> int:
         async with websockets.connect(url, max_queue=1) as stalled:  # never read: its buffers fill
             await stalled.recv()
-            fast = await _watch(server.url.replace("http", "ws"), token, 4.0)
+            fast = await _watch(fast_url, 4.0)
             return sum(len(m["samples"]) for m in fast if m["type"] == "telemetry")
 
     samples = asyncio.run(scenario())

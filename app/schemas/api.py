@@ -117,7 +117,8 @@ def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
 
 
 class _In(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict: a JSON boolean or string is not taken for a number
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class TokenOut(BaseModel):

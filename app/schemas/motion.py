@@ -21,8 +21,15 @@ Duration = Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)]
 Payload = Annotated[float, Field(ge=0.0, le=PAYLOAD_MAX_KG, allow_inf_nan=False)]
 
 
+def _kind_required(schema: dict[str, Any]) -> None:
+    # the discriminator needs "kind" although each spec has it as a default: say so in the OpenAPI
+    if "kind" in schema.get("properties", {}):
+        schema["required"] = sorted({*schema.get("required", []), "kind"})
+
+
 class _Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict: a JSON boolean or string is not taken for a number
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, json_schema_extra=_kind_required)
 
 
 def _check_rate(trajectory: tr.Trajectory) -> tr.Trajectory:

@@ -1,0 +1,132 @@
+"""schemathesis against a running `pamlab serve`, as a library: every operation of /openapi.json, valid and
+invalid data, every check, for one signed-in user. Used by tests/app/test_fuzz.py (bounded for CI) and
+bench/fuzz_api.py (the long run)."""
+
+from __future__ import annotations
+
+from collections import Counter
+from contextlib import suppress
+from dataclasses import dataclass, field
+
+import hypothesis
+import hypothesis.errors
+import schemathesis
+from hypothesis import HealthCheck, Phase, given
+from schemathesis import GenerationMode
+from schemathesis.core.failures import FailureGroup
+
+# Operations whose validity depends on more than a JSON Schema can say: the gains a controller has (and,
+# for PATCH, the controller now active), a trajectory's rate limit and rising waypoint times. A
+# schema-valid request may fairly be refused there with a 422 that names the field; everywhere else it
+# may not.
+STATEFUL_RULES = r"^/api/(controller|controller/gains|presets|runs|trajectory/preview)$"
+VALID_ALSO_REFUSED_WITH = ["2xx", "3xx", "401", "403", "404", "409", "422", "429", "5xx"]
+
+
+@dataclass
+class Tally:
+    cases: int = 0
+    by_status: Counter[int] = field(default_factory=Counter)
+    failures: list[str] = field(default_factory=list)
+    ended_early: bool = False  # linked sequences only: see fuzz_stateful
+
+    @property
+    def server_errors(self) -> int:
+        return sum(n for code, n in self.by_status.items() if code >= 500)
+
+    def summary(self) -> str:
+        statuses = ", ".join(f"{code}: {n}" for code, n in sorted(self.by_status.items()))
+        early = " (linked sequences ended early)" if self.ended_early else ""
+        checks = f"{len(self.failures)} check failures{early}"
+        return f"{self.cases} cases ({statuses}); {self.server_errors} × 5xx; {checks}"
+
+
+def load_schema(base_url: str) -> schemathesis.BaseSchema:
+    config = schemathesis.Config.from_dict(
+        {
+            "operations": [
+                {
+                    "include-path-regex": STATEFUL_RULES,
+                    "checks": {"positive_data_acceptance": {"expected-statuses": VALID_ALSO_REFUSED_WITH}},
+                }
+            ]
+        }
+    )
+    return schemathesis.openapi.from_url(f"{base_url}/openapi.json", config=config)
+
+
+def fuzz(base_url: str, token: str, examples_per_operation: int, seed: int | None = None) -> Tally:
+    """Every operation, valid then invalid data, `examples_per_operation` cases each at most; all checks.
+    The same cases every time unless a seed is given."""
+    schema = load_schema(base_url)
+    headers = {"Authorization": f"Bearer {token}"}
+    tally = Tally()
+    for result in schema.get_all_operations():
+        operation = result.ok()
+        for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
+
+            @given(case=operation.as_strategy(generation_mode=mode))
+            @hypothesis.settings(
+                max_examples=examples_per_operation,
+                deadline=None,
+                database=None,
+                derandomize=seed is None,
+                phases=[Phase.explicit, Phase.generate],  # each failure is reported as found, not shrunk
+                suppress_health_check=list(HealthCheck),
+            )
+            @hypothesis.seed(seed or 0)
+            def one(case: schemathesis.Case) -> None:
+                response = case.call(base_url=base_url, headers=headers, timeout=30)
+                tally.cases += 1
+                tally.by_status[response.status_code] += 1
+                try:
+                    case.validate_response(response, headers=headers)
+                except FailureGroup as exc:
+                    tally.failures.append(f"{case.operation.label}: {exc}"[:3000])
+
+            # Unsatisfiable: nothing in this operation can be made invalid (it takes no input)
+            with suppress(hypothesis.errors.Unsatisfiable):
+                one()
+    return tally
+
+
+def fuzz_stateful(base_url: str, token: str, scenarios: int, steps: int = 10) -> Tally:
+    """Sequences of calls along the links schemathesis finds between operations (create, then read, update,
+    delete what was created), with the checks that need them (use after free, resource availability)."""
+    schema = load_schema(base_url)
+    headers = {"Authorization": f"Bearer {token}"}
+    tally = Tally()
+
+    class SignedIn(schema.as_state_machine()):  # type: ignore[misc]
+        def get_call_kwargs(self, case: schemathesis.Case) -> dict[str, object]:
+            return {"base_url": base_url, "headers": headers, "timeout": 30}
+
+        def after_call(self, response: schemathesis.Response, case: schemathesis.Case) -> None:
+            super().after_call(response, case)
+            tally.cases += 1
+            tally.by_status[response.status_code] += 1
+
+        def validate_response(self, response: schemathesis.Response, case: schemathesis.Case, **kwargs: object) -> None:
+            try:
+                super().validate_response(response, case, **kwargs)
+            except FailureGroup as exc:
+                tally.failures.append(f"{case.operation.label} (stateful): {exc}"[:3000])
+
+    try:
+        SignedIn.run(settings=_stateful_settings(scenarios, steps))
+    except hypothesis.errors.FlakyStrategyDefinition:
+        # the rules open to a step depend on what the server answered before, which a replay cannot repeat
+        tally.ended_early = True
+    return tally
+
+
+def _stateful_settings(scenarios: int, steps: int) -> hypothesis.settings:
+    return hypothesis.settings(
+        max_examples=scenarios,
+        stateful_step_count=steps,
+        deadline=None,
+        database=None,
+        derandomize=True,
+        phases=[Phase.explicit, Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )

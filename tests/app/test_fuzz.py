@@ -1,0 +1,40 @@
+"""schemathesis, all checks, as admin and as viewer: no 5xx and no answer outside its documented schema."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.app.conftest import Server, start_server, stop_server
+from tests.app.fuzz import fuzz
+
+# 28 operations × valid and invalid data: about 1100 cases per role, half a minute on 2 cores. (The linked
+# sequences of bench/fuzz_api.py are left out here: what they can draw depends on the server's state, so
+# they are not the same from run to run.)
+EXAMPLES_PER_OPERATION = 30
+MIN_CASES = 1000
+
+
+@pytest.fixture(scope="module")
+def fuzzed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    folder = tmp_path_factory.mktemp("fuzz")
+    srv = start_server(f"sqlite:///{folder / 'pamlab.db'}", folder / "serve.log")
+    yield srv
+    stop_server(srv)
+
+
+# the viewer first: the admin's run may delete users, the viewer among them
+@pytest.mark.parametrize("role", ["viewer", "admin"])
+def test_no_5xx_and_every_answer_as_documented(fuzzed_server: Server, role: str):
+    admin = fuzzed_server.client(fuzzed_server.token())
+    if role == "admin":
+        token = admin.headers["Authorization"].split()[1]
+    else:
+        token = fuzzed_server.add_user(admin, f"fuzz-{role}", role)
+    tally = fuzz(fuzzed_server.url, token, EXAMPLES_PER_OPERATION)
+    print(f"{role}: {tally.summary()}")
+    assert tally.cases >= MIN_CASES, tally.summary()
+    assert tally.server_errors == 0, (tally.summary(), Path(fuzzed_server.log).read_text()[-3000:])
+    assert tally.failures == [], "\n\n".join(tally.failures[:5])

@@ -192,7 +192,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
 
 
 def cmd_serve(args: argparse.Namespace) -> None:
-    from app.server import serve
+    from app.server import exposure_problems, is_loopback, serve
     from app.settings import Settings
 
     overrides = {
@@ -210,19 +210,27 @@ def cmd_serve(args: argparse.Namespace) -> None:
         settings = Settings(**overrides)
     except ValidationError as exc:
         raise UsageError(_validation_text(exc)) from None
+    if not is_loopback(settings.host):
+        problems = exposure_problems(settings, users_exist=_user_service(settings.database_url).count() > 0)
+        if problems:
+            raise UsageError("; ".join(problems))
     serve(settings)
 
 
-def cmd_user_add(args: argparse.Namespace) -> None:
-    import getpass
-    import os
-
+def _user_service(database_url: str | None) -> Any:
     from app.db.engine import make_engine, migrate, session_factory
-    from app.services.errors import Conflict
     from app.services.users import UserService
     from app.settings import Settings
 
-    url = args.database_url or Settings().database_url
+    url = database_url or Settings().database_url
+    migrate(url)
+    return UserService(session_factory(make_engine(url)))
+
+
+def _new_password(args: argparse.Namespace) -> str:
+    import getpass
+    import os
+
     if args.password_stdin:
         password = sys.stdin.readline()
     else:
@@ -230,13 +238,46 @@ def cmd_user_add(args: argparse.Namespace) -> None:
     password = password.strip()
     if len(password) < 8:
         raise UsageError("password: needs at least 8 characters")
-    migrate(url)
-    users = UserService(session_factory(make_engine(url)))
+    return password
+
+
+def cmd_user_add(args: argparse.Namespace) -> None:
+    from app.services.errors import Conflict
+
+    password = _new_password(args)
     try:
-        users.add(args.name, password, args.role)
+        _user_service(args.database_url).add(args.name, password, args.role)
     except Conflict as exc:
         raise UsageError(str(exc)) from None
     print(f"user {args.name} added with role {args.role}")
+
+
+def cmd_user_set_password(args: argparse.Namespace) -> None:
+    """Also the way back in when the admin password is lost: run where the database is."""
+    from app.services.errors import NotFound
+
+    password = _new_password(args)
+    try:
+        _user_service(args.database_url).update(args.name, by="cli", password=password)
+    except NotFound:
+        raise UsageError(f"no user {args.name!r}") from None
+    print(f"password of {args.name} changed")
+
+
+def cmd_secret_rotate(args: argparse.Namespace) -> None:
+    from app.services.users import write_secret_file
+    from app.settings import Settings
+
+    settings = Settings()
+    if settings.secret_key:
+        raise UsageError("PAMLAB_SECRET_KEY is set: the key is yours to change there")
+    key_file = Path(args.key_file) if args.key_file else settings.secret_key_file
+    if key_file is not None:
+        write_secret_file(key_file)
+        print(f"new signing key written to {key_file}; restart the service: every token signed before is refused")
+        return
+    _user_service(args.database_url).rotate_secret()
+    print("new signing key in the database; restart the service: every token signed before is refused")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -295,6 +336,22 @@ def build_parser() -> argparse.ArgumentParser:
     ua.add_argument("--database-url")
     ua.add_argument("--password-stdin", action="store_true")
     ua.set_defaults(handler=cmd_user_add)
+    up = us_sub.add_parser(
+        "set-password",
+        help="set a user's password (password from the prompt, stdin or PAMLAB_NEW_USER_PASSWORD); "
+        "run where the database is, also when the admin password is lost",
+    )
+    up.add_argument("name")
+    up.add_argument("--database-url")
+    up.add_argument("--password-stdin", action="store_true")
+    up.set_defaults(handler=cmd_user_set_password)
+
+    se = sub.add_parser("secret", help="the token-signing key")
+    se_sub = se.add_subparsers(dest="secret_command", required=True)
+    sr = se_sub.add_parser("rotate", help="a new signing key (in PAMLAB_SECRET_KEY_FILE, or the database)")
+    sr.add_argument("--database-url")
+    sr.add_argument("--key-file", help="write the key here (default PAMLAB_SECRET_KEY_FILE)")
+    sr.set_defaults(handler=cmd_secret_rotate)
 
     bn = sub.add_parser("bench", help="simulation speed, side by side with solve_ivp")
     bn.add_argument("--batch-runs", type=int, default=400)

@@ -23,7 +23,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Mount
 
-from app.api import routes, ws
+from app.api import routes, view3d, ws
 from app.api.deps import Services
 from app.auth import Tickets, Tokens
 from app.control.client import ControlClient, ControlUnavailable
@@ -222,7 +222,8 @@ def create_app(settings: Settings) -> FastAPI:
         try:
             client.start()
             if settings.viser_port:
-                view = ArmView(settings.host, settings.viser_port, lambda: pump.latest)
+                # loopback only: browsers reach it through /view3d/, signed in
+                view = ArmView(view3d.LOOPBACK, settings.viser_port, lambda: pump.latest)
                 view.start()
             app.state.services = Services(
                 settings,
@@ -255,6 +256,7 @@ def create_app(settings: Settings) -> FastAPI:
     )
     app.include_router(routes.router)
     app.include_router(ws.router)
+    app.include_router(view3d.router)
 
     @app.exception_handler(RequestValidationError)
     async def _unprocessable(_request: Request, exc: RequestValidationError) -> JSONResponse:

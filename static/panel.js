@@ -109,9 +109,10 @@ document.addEventListener("keydown", (ev) => {
 function connect() {
   if (!pamlab.token) return;
   const proto = location.protocol === "https:" ? "wss" : "ws";
-  const ws = new WebSocket(`${proto}://${location.host}/ws/telemetry?token=${encodeURIComponent(pamlab.token)}&rate_hz=50`);
+  // the token goes in the first message, never in the URL (URLs end up in access logs)
+  const ws = new WebSocket(`${proto}://${location.host}/ws/telemetry?rate_hz=50`);
   pamlab.ws = ws;
-  ws.onopen = () => setLink(true);
+  ws.onopen = () => { ws.send(JSON.stringify({ token: pamlab.token })); setLink(true); };
   ws.onmessage = (ev) => onMessage(JSON.parse(ev.data));
   ws.onclose = () => {
     setLink(false);
@@ -430,7 +431,11 @@ async function pollStatus() {
     }
     renderGains(s.controller, s.gains);
     const frame = $("#view3d");
-    if (s.viser_port && !frame.src) frame.src = `${location.protocol}//${location.hostname}:${s.viser_port}/`;
+    if (s.viser_port && !frame.src) {
+      // the 3D view is served by the web process at /view3d/, signed in by a cookie this call sets
+      const view = await api("/api/view3d/session", { method: "POST" });
+      frame.src = view.path;
+    }
   } catch (err) {
     $("#reason").textContent = `status: ${err.message}`;
   }

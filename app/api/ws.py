@@ -52,7 +52,7 @@ async def telemetry(websocket: WebSocket, ticket: str = "", rate_hz: float = 50.
         if user is None:
             await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="sign in first")
             return
-    guard = asyncio.create_task(_end_with_session(websocket, svc, user))
+    guard = asyncio.create_task(end_with_session(websocket, svc, user))
     sub = svc.hub.subscribe(rate_hz)
     await websocket.send_text(
         json.dumps({"type": "hello", "user": user.username, "role": user.role, "rate_hz": rate_hz})
@@ -71,7 +71,7 @@ async def telemetry(websocket: WebSocket, ticket: str = "", rate_hz: float = 50.
                 wanted = float(json.loads(message)["rate_hz"])
                 if MIN_RATE_HZ <= wanted <= MAX_RATE_HZ:
                     sub.rate_hz = wanted
-    except (WebSocketDisconnect, RuntimeError):  # RuntimeError: closed by _end_with_session meanwhile
+    except (WebSocketDisconnect, RuntimeError):  # RuntimeError: closed by end_with_session meanwhile
         pass
     finally:
         sender.cancel()
@@ -93,7 +93,7 @@ async def _first_message_sign_in(websocket: WebSocket, svc: Services) -> Princip
         return None
 
 
-async def _end_with_session(websocket: WebSocket, svc: Services, user: Principal) -> None:
+async def end_with_session(websocket: WebSocket, svc: Services, user: Principal) -> None:
     """Close the connection once its token expires or its user is removed or given another role."""
     generation, checked = svc.users.generation, time.monotonic()
     while True:

@@ -133,6 +133,10 @@ class MeOut(BaseModel):
     role: Role
 
 
+class View3dOut(BaseModel):
+    path: str  # where the 3D view is served, now that the cookie for it is set
+
+
 class TicketOut(BaseModel):
     ticket: str
     expires_in_s: float

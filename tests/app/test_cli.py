@@ -158,3 +158,76 @@ def test_user_add(capsys, tmp_path, monkeypatch):
     with pytest.raises(SystemExit) as exc:
         main(["user", "add", "pio", "--role", "viewer", "--database-url", url])
     assert exc.value.code == 2
+
+
+def test_user_set_password_is_the_way_back_in(capsys, tmp_path, monkeypatch):
+    from app.db.engine import make_engine, session_factory
+    from app.services.users import UserService
+
+    url = f"sqlite:///{tmp_path / 'users.db'}"
+    monkeypatch.setenv("PAMLAB_NEW_USER_PASSWORD", "forgotten-password")
+    run_cli(capsys, "user", "add", "admin", "--role", "admin", "--database-url", url)
+    monkeypatch.setenv("PAMLAB_NEW_USER_PASSWORD", "remembered-password")
+    assert "changed" in run_cli(capsys, "user", "set-password", "admin", "--database-url", url)
+    users = UserService(session_factory(make_engine(url)))
+    assert users.authenticate("admin", "forgotten-password") is None
+    assert users.authenticate("admin", "remembered-password") is not None
+    with pytest.raises(SystemExit) as exc:
+        main(["user", "set-password", "nobody", "--database-url", url])
+    assert exc.value.code == 2 and "nobody" in capsys.readouterr().err
+
+
+def test_secret_rotate_in_the_database_and_in_a_file(capsys, tmp_path, monkeypatch):
+    from app.db.engine import make_engine, session_factory
+    from app.services.users import UserService
+
+    url = f"sqlite:///{tmp_path / 'keys.db'}"
+    monkeypatch.delenv("PAMLAB_SECRET_KEY", raising=False)
+    monkeypatch.delenv("PAMLAB_SECRET_KEY_FILE", raising=False)
+    monkeypatch.setenv("PAMLAB_NEW_USER_PASSWORD", "some-password")
+    run_cli(capsys, "user", "add", "ada", "--role", "admin", "--database-url", url)
+    users = UserService(session_factory(make_engine(url)))
+    before = users.secret(None)
+    assert "database" in run_cli(capsys, "secret", "rotate", "--database-url", url)
+    assert users.secret(None) != before and len(users.secret(None)) >= 32
+
+    key_file = tmp_path / "keys" / "signing.key"
+    run_cli(capsys, "secret", "rotate", "--key-file", str(key_file))
+    first = users.secret(None, key_file)
+    assert key_file.stat().st_mode & 0o777 == 0o600
+    run_cli(capsys, "secret", "rotate", "--key-file", str(key_file))
+    assert users.secret(None, key_file) != first
+    monkeypatch.setenv("PAMLAB_SECRET_KEY", "x" * 40)
+    with pytest.raises(SystemExit) as exc:
+        main(["secret", "rotate", "--database-url", url])
+    assert exc.value.code == 2
+
+
+@pytest.mark.parametrize(
+    ("env", "needle"),
+    [
+        ({}, "TLS"),
+        ({"PAMLAB_BEHIND_PROXY": "1"}, "admin password"),
+        ({"PAMLAB_ADMIN_PASSWORD": "a-long-password"}, "TLS"),
+    ],
+)
+def test_serve_refuses_an_exposed_address_without_password_and_tls(capsys, tmp_path, monkeypatch, env, needle):
+    for name in ("PAMLAB_ADMIN_PASSWORD", "PAMLAB_BEHIND_PROXY", "PAMLAB_SSL_CERTFILE", "PAMLAB_SSL_KEYFILE"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    url = f"sqlite:///{tmp_path / 'exposed.db'}"
+    with pytest.raises(SystemExit) as exc:
+        main(["serve", "--host", "0.0.0.0", "--database-url", url])
+    assert exc.value.code == 2 and needle in capsys.readouterr().err
+
+
+def test_exposure_is_allowed_with_a_password_and_tls_or_a_proxy():
+    from app.server import exposure_problems
+    from app.settings import Settings
+
+    assert exposure_problems(Settings(host="127.0.0.1"), users_exist=False) == []
+    assert exposure_problems(Settings(host="0.0.0.0", behind_proxy=True), users_exist=True) == []
+    tls = Settings(host="0.0.0.0", ssl_certfile="c.pem", ssl_keyfile="k.pem", admin_password="a-long-password")
+    assert exposure_problems(tls, users_exist=False) == []
+    assert len(exposure_problems(Settings(host="rig.example"), users_exist=False)) == 2

@@ -1,0 +1,131 @@
+"""The 3D view through the web process: viser listens on loopback only, and /view3d/ (its page) and
+/view3d (its WebSocket) are served from there to a signed-in browser.
+
+An iframe cannot send a bearer header, so POST /api/view3d/session puts the caller's token into a cookie
+that only /view3d sees (HttpOnly, SameSite=Strict); every request and connection there is checked against
+it like a bearer token, and the WebSocket is closed when the token expires or its user changes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from contextlib import suppress
+from typing import Annotated
+
+import httpx
+import websockets
+from fastapi import APIRouter, Cookie, HTTPException, Request, Response, WebSocket, WebSocketDisconnect, status
+from fastapi.responses import RedirectResponse
+
+from app.api.deps import Services, ServicesDep, Viewer, principal_from_token
+from app.api.ws import end_with_session, origin_allowed
+from app.auth import Principal
+from app.schemas import api as s
+from app.schemas.api import errors
+
+COOKIE = "pamlab_view3d"
+VIEW_PATH = "/view3d"
+LOOPBACK = "127.0.0.1"
+MAX_MESSAGE_BYTES = 50 * 1024 * 1024  # viser's own limit
+
+router = APIRouter()
+
+
+@router.post("/api/view3d/session", responses=errors(401, 404))
+def view3d_session(request: Request, response: Response, svc: ServicesDep, user: Viewer) -> s.View3dOut:
+    """A cookie for /view3d with the caller's own token, for as long as the token lasts."""
+    if not svc.settings.viser_port:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "the 3D view is off (viser_port 0)")
+    token = request.headers["authorization"].split(" ", 1)[1]
+    response.set_cookie(
+        COOKIE,
+        token,
+        max_age=max(1, int(user.expires_at - time.time())),
+        path=VIEW_PATH,
+        httponly=True,
+        samesite="strict",
+        secure=request.url.scheme == "https",
+    )
+    return s.View3dOut(path=f"{VIEW_PATH}/")
+
+
+def _viewer(svc: Services, token: str | None) -> Principal:
+    if not token:
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "sign in to the panel first")
+    return principal_from_token(svc, token)
+
+
+@router.get(VIEW_PATH, include_in_schema=False)
+def view3d_root() -> RedirectResponse:
+    return RedirectResponse(f"{VIEW_PATH}/")
+
+
+@router.get(VIEW_PATH + "/{path:path}", include_in_schema=False)
+async def view3d_page(request: Request, path: str, pamlab_view3d: Annotated[str | None, Cookie()] = None) -> Response:
+    svc: Services = request.app.state.services
+    await asyncio.to_thread(_viewer, svc, pamlab_view3d)
+    if not svc.settings.viser_port:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "the 3D view is off")
+    async with httpx.AsyncClient(base_url=f"http://{LOOPBACK}:{svc.settings.viser_port}", timeout=10.0) as client:
+        upstream = await client.get(f"/{path}", headers={"accept-encoding": "identity"})
+    return Response(
+        upstream.content,
+        status_code=upstream.status_code,
+        media_type=upstream.headers.get("content-type", "application/octet-stream"),
+        headers={"cache-control": "no-store", "x-frame-options": "SAMEORIGIN"},
+    )
+
+
+@router.websocket(VIEW_PATH)
+async def view3d_socket(websocket: WebSocket, pamlab_view3d: Annotated[str | None, Cookie()] = None) -> None:
+    svc: Services = websocket.app.state.services
+    if not origin_allowed(websocket, svc) or not svc.settings.viser_port:
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="not here")
+        return
+    try:
+        user = await asyncio.to_thread(_viewer, svc, pamlab_view3d)
+    except HTTPException:
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="sign in to the panel first")
+        return
+    offered = websocket.scope.get("subprotocols", [])
+    try:
+        upstream = await websockets.connect(
+            f"ws://{LOOPBACK}:{svc.settings.viser_port}/",
+            subprotocols=[websockets.Subprotocol(p) for p in offered] or None,
+            max_size=MAX_MESSAGE_BYTES,
+            compression=None,
+        )
+    except (OSError, websockets.WebSocketException):
+        await websocket.close(code=status.WS_1011_INTERNAL_ERROR, reason="3D view unavailable")
+        return
+    await websocket.accept(subprotocol=upstream.subprotocol)
+    guard = asyncio.create_task(end_with_session(websocket, svc, user))
+
+    async def to_browser() -> None:
+        async for message in upstream:
+            if isinstance(message, bytes):
+                await websocket.send_bytes(message)
+            else:
+                await websocket.send_text(message)
+        with suppress(RuntimeError):
+            await websocket.close(reason="3D view closed")
+
+    downstream = asyncio.create_task(to_browser())
+    try:
+        while True:
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                break
+            if message.get("bytes") is not None:
+                await upstream.send(message["bytes"])
+            elif message.get("text") is not None:
+                await upstream.send(message["text"])
+    except (WebSocketDisconnect, RuntimeError, websockets.ConnectionClosed):
+        pass
+    finally:
+        guard.cancel()
+        downstream.cancel()
+        await upstream.close()
+        with suppress(RuntimeError):
+            await websocket.close()

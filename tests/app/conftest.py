@@ -48,9 +48,16 @@ class Server:
         return self.token(username, password)
 
 
-def start_server(database_url: str, log: Path, port: int | None = None, viser_port: int = 0) -> Server:
+def start_server(
+    database_url: str, log: Path, port: int | None = None, viser_port: int = 0, env: dict[str, str] | None = None
+) -> Server:
     port = port or free_port()
-    env = {**os.environ, "PAMLAB_ADMIN_PASSWORD": ADMIN_PASSWORD, "PAMLAB_VISER_PORT": str(viser_port)}
+    env = {
+        **os.environ,
+        "PAMLAB_ADMIN_PASSWORD": ADMIN_PASSWORD,
+        "PAMLAB_VISER_PORT": str(viser_port),
+        **(env or {}),
+    }
     out = log.open("ab")
     process = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--database-url", database_url],

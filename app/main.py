@@ -17,11 +17,11 @@ from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
-from fastapi.routing import APIRoute
+from fastapi.routing import APIRoute, iter_route_contexts
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Match, Mount
+from starlette.routing import Match, Mount, compile_path
 
 from app.api import routes, view3d, ws
 from app.api.deps import Services
@@ -267,6 +267,13 @@ def create_app(settings: Settings) -> FastAPI:
         ]
         return JSONResponse({"detail": errors}, status_code=422)
 
+    # every path and its methods, to name them all in a 405 (Starlette names those of one route only)
+    http_routes = [
+        (compile_path(c.path)[0], c.original_route.methods or set())
+        for c in iter_route_contexts(app.routes)
+        if isinstance(c.original_route, APIRoute) and c.path
+    ]
+
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException) -> Response:
         if exc.status_code == 400:  # FastAPI's "error parsing the body": bad input like any other
@@ -275,12 +282,7 @@ def create_app(settings: Settings) -> FastAPI:
         if exc.status_code == 405:
             # Starlette names the methods of the first route of this path only; a client needs all of them
             allowed = sorted(
-                {
-                    method
-                    for route in app.routes
-                    if isinstance(route, APIRoute) and route.path_regex.match(request.url.path)
-                    for method in route.methods or ()
-                }
+                {method for path, methods in http_routes if path.match(request.url.path) for method in methods}
             )
             headers = {"Allow": ", ".join(allowed)}
             return JSONResponse({"detail": "Method Not Allowed"}, status_code=405, headers=headers)

@@ -21,12 +21,17 @@ from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatc
 
 ROLES = ("viewer", "operator", "admin")
 _RANK = {role: i for i, role in enumerate(ROLES)}
-# RFC 9106's second recommended option (t=3, 64 MiB, p=4): argon2-cffi's defaults
-_HASHER = PasswordHasher()
+# OWASP's first Argon2id option (19 MiB, t=2, p=1): one thread, so that a sign-in keeps one core at most
+# and the web process's heartbeat thread its share of the other (RFC 9106's p=4 took four threads and up to
+# a second on a loaded 2-core rig PC)
+_HASHER = PasswordHasher(time_cost=2, memory_cost=19 * 1024, parallelism=1)
+# one hash at a time: a burst of sign-ins queues here instead of taking every core
+_HASHING = threading.Lock()
 
 
 def hash_password(password: str) -> str:
-    return _HASHER.hash(password)
+    with _HASHING:
+        return _HASHER.hash(password)
 
 
 @dataclass(frozen=True)
@@ -36,13 +41,14 @@ class PasswordCheck:
 
 
 def check_password(password: str, stored: str) -> PasswordCheck:
-    if stored.startswith("scrypt$"):
-        return PasswordCheck(_verify_scrypt(password, stored), rehash=True)
-    try:
-        _HASHER.verify(stored, password)
-    except (VerifyMismatchError, VerificationError, InvalidHashError):
-        return PasswordCheck(False, rehash=False)
-    return PasswordCheck(True, rehash=_HASHER.check_needs_rehash(stored))
+    with _HASHING:
+        if stored.startswith("scrypt$"):
+            return PasswordCheck(_verify_scrypt(password, stored), rehash=True)
+        try:
+            _HASHER.verify(stored, password)
+        except (VerifyMismatchError, VerificationError, InvalidHashError):
+            return PasswordCheck(False, rehash=False)
+        return PasswordCheck(True, rehash=_HASHER.check_needs_rehash(stored))
 
 
 def verify_password(password: str, stored: str) -> bool:

@@ -108,7 +108,7 @@ async def view3d_socket(websocket: WebSocket, pamlab_view3d: Annotated[str | Non
                 await websocket.send_bytes(message)
             else:
                 await websocket.send_text(message)
-        with suppress(RuntimeError):
+        with suppress(RuntimeError, OSError, WebSocketDisconnect):
             await websocket.close(reason="3D view closed")
 
     downstream = asyncio.create_task(to_browser())
@@ -127,5 +127,5 @@ async def view3d_socket(websocket: WebSocket, pamlab_view3d: Annotated[str | Non
         guard.cancel()
         downstream.cancel()
         await upstream.close()
-        with suppress(RuntimeError):
+        with suppress(RuntimeError, OSError, WebSocketDisconnect):  # the browser went first
             await websocket.close()

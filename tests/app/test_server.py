@@ -125,6 +125,18 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
         operator.post("/api/runs", content=b"x" * 200_000, headers={"content-type": "application/json"}).status_code
         == 413
     )
+    chunked = operator.post(  # no Content-Length: the body streams in, 10 MB of it
+        "/api/runs", content=(b"x" * 100_000 for _ in range(100)), headers={"content-type": "application/json"}
+    )
+    assert chunked.status_code == 413
+    assert operator.get("/api/runs", params={"until": "0.5"}).status_code == 422  # not a date
+    assert operator.get("/api/runs", params={"since": "2026-12-12T02:26:09"}).status_code == 422  # no offset
+    assert operator.get("/api/runs", params={"offset": 2**63}).status_code == 422
+    assert operator.get(f"/api/runs/{2**63}").status_code == 422
+    assert operator.get("/api/runs/compare", params={"ids": f"1,{2**63}"}).status_code == 422
+    at_the_limit = {"kind": "lift-hold-return", "rest_angle_deg": 10, "hold_angle_deg": 80, "lift_s": 3.5}
+    limit = operator.post("/api/trajectory/preview", json={"trajectory": at_the_limit})
+    assert limit.status_code == 200 and limit.json()["peak_rate_deg_s"] == pytest.approx(20.0)  # inclusive
     preview = operator.post("/api/trajectory/preview", json={"trajectory": {"kind": "lift-hold-return"}}).json()
     assert preview["duration_s"] == 25.0 and preview["angle_deg"][150] == pytest.approx(45.0)
     assert (
@@ -153,6 +165,7 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
     # every command is in the audit log with its outcome; only an admin reads it
     assert operator.get("/api/audit").status_code == 403
     log = admin.get("/api/audit").json()
+    assert all(a["at"].endswith("Z") for a in log)  # UTC, and saying so
     outcomes = {(a["actor"], a["action"], a["outcome"]) for a in log}
     assert ("otto", "start_run", "invalid") in outcomes  # bounds checked in the web process
     assert ("otto", "start_run", "refused") in outcomes  # refused by the control process in ESTOP

@@ -1,6 +1,6 @@
 """The long schemathesis run: all checks, as admin and as viewer, against a fresh `pamlab serve`.
 
-    python bench/fuzz_api.py [--examples 400] [--scenarios 200] [--seed N]
+    python bench/fuzz_api.py [--examples 500] [--scenarios 200] [--seed N]
 
 The CI test (tests/app/test_fuzz.py) runs the same with 30 examples per operation and 20 linked sequences;
 here the default gives about 20 000 cases per role. Prints the cases by status, the count of 5xx and of
@@ -23,7 +23,7 @@ from tests.app.fuzz import Tally, fuzz, fuzz_stateful
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--examples", type=int, default=400, help="per operation and per kind of data")
+    parser.add_argument("--examples", type=int, default=500, help="per operation and per kind of data")
     parser.add_argument("--scenarios", type=int, default=200, help="linked sequences of up to 10 calls")
     parser.add_argument("--seed", type=int, help="other cases than the fixed ones of the CI test")
     args = parser.parse_args()

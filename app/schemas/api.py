@@ -295,7 +295,7 @@ class StatusOut(BaseModel):
 
 class PreviewIn(_In):
     trajectory: TrajectorySpec
-    rate_hz: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 20.0
+    rate_hz: Annotated[float, Field(ge=1.0, le=100, allow_inf_nan=False)] = 20.0  # samples per second
 
 
 class PreviewOut(BaseModel):

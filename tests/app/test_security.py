@@ -14,8 +14,10 @@ import httpx
 import jwt
 import pytest
 import websockets
+from fastapi import FastAPI
 
-from app.auth import check_password, scrypt_hash
+from app.api.deps import ClaimedViewer, Viewer
+from app.auth import Principal, Tokens, check_password, scrypt_hash
 from app.db.engine import make_engine, migrate, session_factory
 from app.services.users import FREE_FAILURES, MAX_BACKOFF_S, SignInThrottle, SignInThrottled, UserService
 from tests.app.conftest import ADMIN_PASSWORD, Server, free_port, start_server, stop_server
@@ -226,3 +228,52 @@ def listening_addresses(port: int) -> set[str]:
 
 def test_throttled_error_names_the_wait():
     assert "retry in 3 s" in str(SignInThrottled(2.2))
+
+
+def test_a_ticket_is_single_use_and_short_lived():
+    from app.auth import TICKET_LIFETIME_S, Tickets
+
+    clock = FakeClock()
+    tickets = Tickets(clock)
+    vera = Principal("vera", "viewer")
+    first, lifetime = tickets.issue(vera)
+    assert lifetime == TICKET_LIFETIME_S
+    assert tickets.take(first) == vera and tickets.take(first) is None
+    late, _ = tickets.issue(vera)
+    clock.now += TICKET_LIFETIME_S + 0.1
+    assert tickets.take(late) is None
+    assert tickets.take("never-issued") is None
+
+
+def test_the_e_stop_signs_in_from_the_token_alone_without_the_database():
+    class NoDatabase:
+        def lookup(self, username: str) -> None:
+            raise AssertionError("the database was read")
+
+    class Services:
+        tokens = Tokens(SECRET_KEY, 5)
+        users = NoDatabase()
+
+    app = FastAPI()
+    app.state.services = Services()
+
+    @app.post("/stop")
+    async def stop(user: ClaimedViewer) -> dict[str, str]:
+        return {"by": user.username}
+
+    @app.get("/read")
+    def read(user: Viewer) -> dict[str, str]:
+        return {"by": user.username}
+
+    token = Services.tokens.issue(Principal("vera", "viewer"))
+
+    async def call(method: str, path: str, token: str | None) -> httpx.Response:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        async with httpx.AsyncClient(transport=httpx.ASGITransport(app), base_url="http://test") as client:
+            return await client.request(method, path, headers=headers)
+
+    assert asyncio.run(call("POST", "/stop", token)).json() == {"by": "vera"}
+    assert asyncio.run(call("POST", "/stop", "forged")).status_code == 401
+    assert asyncio.run(call("POST", "/stop", None)).status_code == 401
+    with pytest.raises(AssertionError, match="database"):
+        asyncio.run(call("GET", "/read", token))  # every other route reads the user

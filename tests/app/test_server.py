@@ -171,6 +171,8 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
     assert ("otto", "start_run", "refused") in outcomes  # refused by the control process in ESTOP
     assert ("vera", "estop", "applied") in outcomes
     assert ("otto", "reset", "applied") in outcomes
+    assert ("-", "POST /api/runs", "invalid") in outcomes  # the 10 MB body, refused before anything read it
+    assert ("vera", "create_run", "denied") in outcomes  # refused at the door: the wrong role
 
 
 async def _first_message(url: str, origin: str | None = None, sign_in: dict | None = None) -> str:

@@ -102,19 +102,26 @@ class Tokens:
         self._key = key
         self._minutes = minutes
 
-    def issue(self, user: Principal) -> str:
+    def issue(self, user: Principal, scope: str | None = None) -> str:
+        """A bearer token for the API; with a scope, a token good for that one use only (and never the API),
+        expiring with the token `user` came from."""
         now = datetime.now(UTC)
-        claims = {
+        expires = now + timedelta(minutes=self._minutes)
+        if scope is not None and math.isfinite(user.expires_at):
+            expires = min(expires, datetime.fromtimestamp(user.expires_at, UTC))
+        claims: dict[str, object] = {
             "sub": user.username,
             "role": user.role,
             "iat": now,
-            "exp": now + timedelta(minutes=self._minutes),
+            "exp": expires,
             "jti": secrets.token_urlsafe(12),
         }
+        if scope is not None:
+            claims["scope"] = scope
         return jwt.encode(claims, self._key, algorithm="HS256")
 
-    def verify(self, token: str) -> Principal:
-        """The user and role the token claims; its signature and expiry checked, nothing else read."""
+    def verify(self, token: str, scope: str | None = None) -> Principal:
+        """The user and role the token claims; its signature, expiry and scope checked, nothing else read."""
         try:
             claims = jwt.decode(token, self._key, algorithms=["HS256"], options={"require": ["exp", "sub"]})
         except jwt.PyJWTError as exc:
@@ -122,6 +129,8 @@ class Tokens:
         role = claims.get("role")
         if role not in ROLES or not isinstance(claims.get("sub"), str) or not isinstance(claims["exp"], int | float):
             raise TokenError("malformed token")
+        if claims.get("scope") != scope:
+            raise TokenError(f"a token for {claims.get('scope') or 'the API'}, not for {scope or 'the API'}")
         return Principal(claims["sub"], role, float(claims["exp"]))
 
 

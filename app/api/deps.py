@@ -42,17 +42,17 @@ def _unauthorised(reason: str) -> HTTPException:
     return HTTPException(status.HTTP_401_UNAUTHORIZED, reason, headers={"WWW-Authenticate": "Bearer"})
 
 
-def claimed_principal(svc: Services, token: str) -> Principal:
+def claimed_principal(svc: Services, token: str, scope: str | None = None) -> Principal:
     """The user and role the token claims, from its signature and expiry alone: no database read."""
     try:
-        return svc.tokens.verify(token)
+        return svc.tokens.verify(token, scope)
     except TokenError:
         raise _unauthorised("invalid or expired token") from None
 
 
-def principal_from_token(svc: Services, token: str) -> Principal:
+def principal_from_token(svc: Services, token: str, scope: str | None = None) -> Principal:
     """The token's user as the database has it now: removed users are refused, a changed role applies at once."""
-    claimed = claimed_principal(svc, token)
+    claimed = claimed_principal(svc, token, scope)
     user = svc.users.lookup(claimed.username)
     if user is None:
         raise _unauthorised("user no longer exists")

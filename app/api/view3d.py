@@ -1,9 +1,10 @@
 """The 3D view through the web process: viser listens on loopback only, and /view3d/ (its page) and
 /view3d (its WebSocket) are served from there to a signed-in browser.
 
-An iframe cannot send a bearer header, so POST /api/view3d/session puts the caller's token into a cookie
-that only /view3d sees (HttpOnly, SameSite=Strict); every request and connection there is checked against
-it like a bearer token, and the WebSocket is closed when the token expires or its user changes.
+An iframe cannot send a bearer header, so POST /api/view3d/session sets a cookie that only /view3d sees
+(HttpOnly, SameSite=Strict): a token scoped to the 3D view (the API refuses it), expiring with the caller's
+own. Every request and connection there is checked against it and the user as the database has it now,
+and the WebSocket is closed when the token expires or its user changes.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from app.schemas import api as s
 from app.schemas.api import errors
 
 COOKIE = "pamlab_view3d"
+SCOPE = "view3d"
 VIEW_PATH = "/view3d"
 LOOPBACK = "127.0.0.1"
 MAX_MESSAGE_BYTES = 50 * 1024 * 1024  # viser's own limit
@@ -34,13 +36,12 @@ router = APIRouter()
 
 @router.post("/api/view3d/session", responses=errors(401, 404))
 def view3d_session(request: Request, response: Response, svc: ServicesDep, user: Viewer) -> s.View3dOut:
-    """A cookie for /view3d with the caller's own token, for as long as the token lasts."""
+    """A cookie for /view3d, for as long as the caller's token lasts."""
     if not svc.settings.viser_port:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "the 3D view is off (viser_port 0)")
-    token = request.headers["authorization"].split(" ", 1)[1]
     response.set_cookie(
         COOKIE,
-        token,
+        svc.tokens.issue(user, scope=SCOPE),
         max_age=max(1, int(user.expires_at - time.time())),
         path=VIEW_PATH,
         httponly=True,
@@ -53,7 +54,7 @@ def view3d_session(request: Request, response: Response, svc: ServicesDep, user:
 def _viewer(svc: Services, token: str | None) -> Principal:
     if not token:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "sign in to the panel first")
-    return principal_from_token(svc, token)
+    return principal_from_token(svc, token, scope=SCOPE)
 
 
 @router.get(VIEW_PATH, include_in_schema=False)

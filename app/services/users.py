@@ -167,6 +167,7 @@ class UserService:
         if wait > 0:
             audit.record(self.sessions, username, "sign_in", request, "throttled", f"retry in {wait:.1f} s")
             raise SignInThrottled(wait)
+        rehash = False
         with self.sessions() as session:
             user = session.scalar(select(m.User).where(m.User.username == username))
             if user is None:

@@ -184,6 +184,7 @@ def test_the_3d_view_is_served_only_through_the_web_process_and_only_signed_in(s
     session = viewer.post("/api/view3d/session")
     assert session.status_code == 200 and session.json()["path"] == "/view3d/"
     cookie = session.cookies["pamlab_view3d"]
+    assert anonymous.get("/api/me", headers={"Authorization": f"Bearer {cookie}"}).status_code == 401  # view only
     set_cookie = session.headers["set-cookie"].lower()
     assert "httponly" in set_cookie and "path=/view3d" in set_cookie and "samesite=strict" in set_cookie
     with httpx.Client(base_url=secure_server.url, cookies={"pamlab_view3d": cookie}) as browser:

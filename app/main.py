@@ -174,6 +174,39 @@ class AuditGuard:
         )
 
 
+SECURITY_HEADERS = [
+    (b"x-content-type-options", b"nosniff"),
+    (b"referrer-policy", b"no-referrer"),
+    (b"x-frame-options", b"SAMEORIGIN"),  # the panel frames the 3D view; nothing else frames either
+]
+
+
+class SecurityHeaders:
+    """Headers a browser needs to keep a page of this service from being sniffed, framed or leaked."""
+
+    def __init__(self, app: Any) -> None:
+        self.app = app
+
+    async def __call__(
+        self,
+        scope: dict[str, Any],
+        receive: Callable[[], Awaitable[dict[str, Any]]],
+        send: Callable[[dict[str, Any]], Awaitable[None]],
+    ) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def with_headers(message: dict[str, Any]) -> None:
+            if message["type"] == "http.response.start":
+                present = {name.lower() for name, _ in message.get("headers", [])}
+                extra = [(name, value) for name, value in SECURITY_HEADERS if name not in present]
+                message = {**message, "headers": [*message.get("headers", []), *extra]}
+            await send(message)
+
+        await self.app(scope, receive, with_headers)
+
+
 class PanelMount(Mount):
     """The panel's static files at /, but never for an API path: there a wrong method stays a 405 naming
     the allowed ones, and an unknown path a 404."""
@@ -313,5 +346,6 @@ def create_app(settings: Settings) -> FastAPI:
         services: Services | None = getattr(app.state, "services", None)
         return services.users.sessions if services is not None else None
 
-    app.add_middleware(AuditGuard, sessions=audit_sessions)  # outermost: it sees the 413s too
+    app.add_middleware(AuditGuard, sessions=audit_sessions)  # it sees the 413s too
+    app.add_middleware(SecurityHeaders)
     return app

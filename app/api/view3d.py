@@ -74,7 +74,7 @@ async def view3d_page(request: Request, path: str, pamlab_view3d: Annotated[str 
         upstream.content,
         status_code=upstream.status_code,
         media_type=upstream.headers.get("content-type", "application/octet-stream"),
-        headers={"cache-control": "no-store", "x-frame-options": "SAMEORIGIN"},
+        headers={"cache-control": "no-store"},
     )
 
 

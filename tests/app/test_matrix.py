@@ -159,7 +159,9 @@ def _audit_row_after(admin, before: int, estop: bool) -> dict | None:  # type: i
 def test_nothing_answers_with_data_without_sign_in_but_health_sign_in_and_the_panel(matrix_server: Server):
     anonymous = matrix_server.client()
     assert anonymous.get("/api/health").status_code == 200
-    assert anonymous.get("/").status_code == 200  # the panel's static files
+    panel = anonymous.get("/")
+    assert panel.status_code == 200  # the panel's static files
+    assert panel.headers["x-content-type-options"] == "nosniff" and panel.headers["x-frame-options"] == "SAMEORIGIN"
     assert anonymous.get("/view3d/").status_code == 401
     assert anonymous.get("/api/nowhere").status_code == 404
     wrong_method = anonymous.delete("/api/status")

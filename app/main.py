@@ -8,24 +8,30 @@ import gc
 import json
 import logging
 import sys
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable, MutableMapping
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
+from fastapi.routing import APIRoute, iter_route_contexts
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.orm import Session, sessionmaker
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match, Mount, compile_path
 
-from app.api import routes, ws
+from app.api import routes, view3d, ws
 from app.api.deps import Services
-from app.auth import Tokens
+from app.auth import Tickets, Tokens
 from app.control.client import ControlClient, ControlUnavailable
 from app.control.process import LoopConfig
 from app.control.ring import TelemetryRing
 from app.control.supervisor import Limits
 from app.db.engine import make_engine, migrate, session_factory
+from app.services import audit
 from app.services.audit import AuditLog
 from app.services.control import ControlService
 from app.services.errors import Conflict, Invalid, NotFound
@@ -74,7 +80,8 @@ def loop_config(settings: Settings) -> LoopConfig:
 
 
 class BodyLimit:
-    """413 for a request body over the limit, declared or streamed."""
+    """413 for a request body over the limit, declared or streamed (chunked): the body is read here, up to
+    the limit, before the app sees any of it, so no parser in the app can turn the overflow into a 400."""
 
     def __init__(self, app: Any, limit: int) -> None:
         self.app = app
@@ -93,24 +100,31 @@ class BodyLimit:
         if declared is not None and declared.isdigit() and int(declared) > self.limit:
             await _too_large(send, self.limit)
             return
-        seen = 0
-
-        async def limited() -> dict[str, Any]:
-            nonlocal seen
+        body = bytearray()
+        while True:
             message = await receive()
-            seen += len(message.get("body", b""))
-            if seen > self.limit:
-                raise _TooLarge
-            return message
+            if message["type"] != "http.request":
+                break  # the client went away: the app will see the disconnect
+            body += message.get("body", b"")
+            if len(body) > self.limit:
+                await _too_large(send, self.limit)
+                return
+            if not message.get("more_body", False):
+                break
+        first: dict[str, Any] | None = (
+            {"type": "http.request", "body": bytes(body), "more_body": False}
+            if message["type"] == "http.request"
+            else message
+        )
 
-        try:
-            await self.app(scope, limited, send)
-        except _TooLarge:
-            await _too_large(send, self.limit)
+        async def replay() -> dict[str, Any]:
+            nonlocal first
+            if first is not None:
+                message, first = first, None
+                return message
+            return await receive()
 
-
-class _TooLarge(Exception):
-    pass
+        await self.app(scope, replay, send)
 
 
 async def _too_large(send: Callable[[dict[str, Any]], Awaitable[None]], limit: int) -> None:
@@ -145,6 +159,109 @@ def _announce_admin_password(password: str) -> None:
     print("\n".join(["", rule, *lines, rule, ""]), file=sys.stderr, flush=True)
 
 
+MUTATING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+# requests that change nothing, though sent as POST: not audited
+UNAUDITED = frozenset({"/api/trajectory/preview", "/api/auth/token", "/api/ws-ticket", "/api/view3d/session"})
+OUTCOMES = {401: "denied", 403: "denied", 413: "invalid", 422: "invalid"}
+ESTOP = "/api/estop"  # audited off the request path (it waits on nothing), except when refused at the door
+
+
+class AuditGuard:
+    """Every request that changes something or tries to has an audit row, committed before its answer is
+    sent: the services write the rows that carry detail; a request that ended before reaching one (no token,
+    wrong role, invalid input, unknown id, body too large) gets its row here."""
+
+    def __init__(self, app: Any, sessions: Callable[[], sessionmaker[Session] | None]) -> None:
+        self.app = app
+        self.sessions = sessions
+
+    async def __call__(
+        self,
+        scope: dict[str, Any],
+        receive: Callable[[], Awaitable[dict[str, Any]]],
+        send: Callable[[dict[str, Any]], Awaitable[None]],
+    ) -> None:
+        path = scope.get("path", "")
+        if (
+            scope["type"] != "http"
+            or scope.get("method") not in MUTATING
+            or not path.startswith("/api/")
+            or path in UNAUDITED
+        ):
+            await self.app(scope, receive, send)
+            return
+        rows = audit.rows_this_request()
+
+        async def audited_send(message: dict[str, Any]) -> None:
+            if message["type"] == "http.response.start" and not rows:
+                code = int(message["status"])
+                if path != ESTOP or code in (401, 403, 413, 422):
+                    await asyncio.to_thread(self._record, scope, code)
+            await send(message)
+
+        await self.app(scope, receive, audited_send)
+
+    def _record(self, scope: dict[str, Any], code: int) -> None:
+        sessions = self.sessions()
+        if sessions is None:
+            return
+        principal = scope.get("state", {}).get("principal")
+        route = scope.get("route")
+        action = getattr(route, "name", None) or f"{scope['method']} {scope['path'][:40]}"
+        outcome = OUTCOMES.get(code, "refused" if code < 500 else "error")
+        audit.record(
+            sessions,
+            principal.username if principal is not None else audit.ANONYMOUS,
+            action,
+            {"method": scope["method"], "path": scope["path"][:200]},
+            outcome,
+            f"HTTP {code}",
+        )
+
+
+SECURITY_HEADERS = [
+    (b"x-content-type-options", b"nosniff"),
+    (b"referrer-policy", b"no-referrer"),
+    (b"x-frame-options", b"SAMEORIGIN"),  # the panel frames the 3D view; nothing else frames either
+]
+
+
+class SecurityHeaders:
+    """Headers a browser needs to keep a page of this service from being sniffed, framed or leaked."""
+
+    def __init__(self, app: Any) -> None:
+        self.app = app
+
+    async def __call__(
+        self,
+        scope: dict[str, Any],
+        receive: Callable[[], Awaitable[dict[str, Any]]],
+        send: Callable[[dict[str, Any]], Awaitable[None]],
+    ) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def with_headers(message: dict[str, Any]) -> None:
+            if message["type"] == "http.response.start":
+                present = {name.lower() for name, _ in message.get("headers", [])}
+                extra = [(name, value) for name, value in SECURITY_HEADERS if name not in present]
+                message = {**message, "headers": [*message.get("headers", []), *extra]}
+            await send(message)
+
+        await self.app(scope, receive, with_headers)
+
+
+class PanelMount(Mount):
+    """The panel's static files at /, but never for an API path: there a wrong method stays a 405 naming
+    the allowed ones, and an unknown path a 404."""
+
+    def matches(self, scope: MutableMapping[str, Any]) -> tuple[Match, MutableMapping[str, Any]]:
+        if scope.get("path", "").startswith(("/api/", "/ws/", "/view3d")):
+            return Match.NONE, {}
+        return super().matches(scope)
+
+
 def create_app(settings: Settings) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -156,8 +273,8 @@ def create_app(settings: Settings) -> FastAPI:
         dt = 1.0 / settings.control_rate_hz
         client = ControlClient(loop_config(settings))
         pump = TelemetryPump(client.reader(), settings.control_rate_hz)
-        audit = AuditLog(sessions)
-        control = ControlService(client, pump, sessions, settings.rest_angle_deg, settings.viser_port, audit)
+        audit_log = AuditLog(sessions)
+        control = ControlService(client, pump, sessions, settings.rest_angle_deg, settings.viser_port, audit_log)
         runs = RunService(sessions, control, dt)
         runs.presence = PresenceWatch(settings.presence_timeout_s, control.current_run, control.hold)
         aborted = runs.mark_interrupted(previous_ring(sessions, client.ring.name))
@@ -184,7 +301,8 @@ def create_app(settings: Settings) -> FastAPI:
             # too, whose heartbeat watch this GIL-holding compile could otherwise starve
             await asyncio.to_thread(runs.warm_up)
             if settings.viser_port:
-                view = ArmView(settings.host, settings.viser_port, lambda: pump.latest)
+                # loopback only: browsers reach it through /view3d/, signed in
+                view = ArmView(view3d.LOOPBACK, settings.viser_port, lambda: pump.latest)
                 await asyncio.to_thread(view.start)
             # A full collection holds the GIL, and with it the event loop that beats the heartbeat: do it
             # now, before there is a control process to watch the heartbeat, and freeze what it leaves
@@ -199,13 +317,14 @@ def create_app(settings: Settings) -> FastAPI:
             background.append(asyncio.create_task(runs.presence.run()))
             app.state.services = Services(
                 settings,
-                Tokens(users.secret(settings.secret_key), settings.token_minutes),
+                Tokens(users.secret(settings.secret_key, settings.secret_key_file), settings.token_minutes),
                 users,
                 PresetService(sessions),
                 control,
                 runs,
                 hub,
-                Health(client, pump, recorder, audit, hub),
+                Health(client, pump, recorder, audit_log, hub),
+                Tickets(),
             )
             print(f"pamlab: serving on http://{settings.host}:{settings.port}", file=sys.stderr, flush=True)
             if generated:
@@ -219,7 +338,7 @@ def create_app(settings: Settings) -> FastAPI:
                 task.cancel()
             pump.stop()
             recorder.stop()
-            audit.stop()
+            audit_log.stop()
             engine.dispose()
 
     app = FastAPI(
@@ -230,6 +349,7 @@ def create_app(settings: Settings) -> FastAPI:
     )
     app.include_router(routes.router)
     app.include_router(ws.router)
+    app.include_router(view3d.router)
 
     @app.exception_handler(RequestValidationError)
     async def _unprocessable(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -239,6 +359,27 @@ def create_app(settings: Settings) -> FastAPI:
             for e in exc.errors()
         ]
         return JSONResponse({"detail": errors}, status_code=422)
+
+    # every path and its methods, to name them all in a 405 (Starlette names those of one route only)
+    http_routes = [
+        (compile_path(c.path)[0], c.original_route.methods or set())
+        for c in iter_route_contexts(app.routes)
+        if isinstance(c.original_route, APIRoute) and c.path
+    ]
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException) -> Response:
+        if exc.status_code == 400:  # FastAPI's "error parsing the body": bad input like any other
+            detail = [{"loc": ["body"], "msg": str(exc.detail), "type": "body_unreadable"}]
+            return JSONResponse({"detail": detail}, status_code=422)
+        if exc.status_code == 405:
+            # Starlette names the methods of the first route of this path only; a client needs all of them
+            allowed = sorted(
+                {method for path, methods in http_routes if path.match(request.url.path) for method in methods}
+            )
+            headers = {"Allow": ", ".join(allowed)}
+            return JSONResponse({"detail": "Method Not Allowed"}, status_code=405, headers=headers)
+        return await http_exception_handler(request, exc)
 
     @app.exception_handler(NotFound)
     async def _not_found(_request: Request, exc: NotFound) -> JSONResponse:
@@ -258,6 +399,13 @@ def create_app(settings: Settings) -> FastAPI:
         return JSONResponse({"detail": str(exc)}, status_code=503)
 
     if (STATIC / "index.html").exists():
-        app.mount("/", StaticFiles(directory=STATIC, html=True), name="panel")
+        app.router.routes.append(PanelMount("/", app=StaticFiles(directory=STATIC, html=True), name="panel"))
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+
+    def audit_sessions() -> sessionmaker[Session] | None:
+        services: Services | None = getattr(app.state, "services", None)
+        return services.users.sessions if services is not None else None
+
+    app.add_middleware(AuditGuard, sessions=audit_sessions)  # it sees the 413s too
+    app.add_middleware(SecurityHeaders)
     return app

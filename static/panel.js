@@ -203,11 +203,12 @@ function cancelEdit(el) {
 }
 
 // ---------------------------------------------------------------- live telemetry
-// How the telemetry WebSocket signs in. Only this function knows (issue 9 changes it to a single-use ticket
-// from POST /api/ws-ticket).
+// How the telemetry WebSocket signs in. Only this function knows.
 async function telemetrySocketUrl() {
   const proto = location.protocol === "https:" ? "wss" : "ws";
-  return `${proto}://${location.host}/ws/telemetry?token=${encodeURIComponent(pamlab.token)}&rate_hz=50`;
+  // a single-use ticket: the bearer token itself never rides in a URL (URLs end up in access logs)
+  const { ticket } = await api("/api/ws-ticket", { method: "POST" });
+  return `${proto}://${location.host}/ws/telemetry?ticket=${encodeURIComponent(ticket)}&rate_hz=50`;
 }
 
 async function connect() {
@@ -221,7 +222,7 @@ async function connect() {
     return;
   }
   pamlab.ws = ws;
-  ws.onopen = () => setLink(true);
+  ws.onopen = () => { ws.send(JSON.stringify({ token: pamlab.token })); setLink(true); };
   ws.onmessage = (ev) => onMessage(JSON.parse(ev.data));
   ws.onclose = () => {
     if (pamlab.ws !== ws) return;
@@ -958,8 +959,11 @@ $("#load-preset").addEventListener("click", async () => {
 
 // ---------------------------------------------------------------- status polling
 // Where the 3D view is served: only this function knows (issue 9 moves it behind the web process, /view3d/).
-function view3dUrl(status) {
-  return status.viser_port ? `${location.protocol}//${location.hostname}:${status.viser_port}/` : null;
+// the 3D view is served by the web process at /view3d/, signed in by a cookie this call sets
+async function view3dUrl(status) {
+  if (!status.viser_port) return null;
+  const view = await api("/api/view3d/session", { method: "POST" });
+  return view.path;
 }
 
 async function pollStatus() {
@@ -979,8 +983,10 @@ async function pollStatus() {
     latchedCause();
     if (changed) renderGains(s.controller, s.gains);
     const frame = $("#view3d");
-    const url = view3dUrl(s);
-    if (url && !frame.src) frame.src = url;
+    if (!frame.src) {
+      const url = await view3dUrl(s);
+      if (url) frame.src = url;
+    }
   } catch (err) {
     if (err.status !== 401) note(`status: ${err.message}`, "error");
   }

@@ -12,7 +12,7 @@ from pamcore.motion import MotionLimitError, MotionLimits, check_motion
 
 JOINT_MIN_DEG = 0.0
 JOINT_MAX_DEG = 100.0
-PAYLOAD_MAX_KG = 50.0
+PAYLOAD_MAX_KG = 45.0  # the rig's rating, as the README states
 RIG_LIMITS = MotionLimits()
 MAX_RATE_DEG_S = math.degrees(RIG_LIMITS.max_rate_rad_s)
 
@@ -23,8 +23,15 @@ Duration = Annotated[float, Field(ge=RIG_LIMITS.min_segment_s, le=600.0, allow_i
 Payload = Annotated[float, Field(ge=0.0, le=PAYLOAD_MAX_KG, allow_inf_nan=False)]
 
 
+def _kind_required(schema: dict[str, Any]) -> None:
+    # the discriminator needs "kind" although each spec has it as a default: say so in the OpenAPI
+    if "kind" in schema.get("properties", {}):
+        schema["required"] = sorted({*schema.get("required", []), "kind"})
+
+
 class _Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict: a JSON boolean or string is not taken for a number
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, json_schema_extra=_kind_required)
 
 
 def _check_rate(trajectory: tr.Trajectory) -> tr.Trajectory:

@@ -1,8 +1,8 @@
-"""The audit trail: who asked for what, and what came of it.
+"""The audit log: who asked for what change, and how it ended.
 
-Most requests commit their row before the response is sent. The e-stop cannot wait for a database: its
-row goes through a queue to a writer thread that retries until the row is stored, and is flushed when
-the service stops, so it is late but never lost.
+Each row is committed before the answer is sent, with one exception: the e-stop cannot wait for a database,
+so its row goes through a queue to a writer thread that retries until the row is stored, and is flushed
+when the service stops: late, but never lost.
 """
 
 from __future__ import annotations
@@ -11,13 +11,70 @@ import logging
 import queue
 import threading
 import time
+from contextvars import ContextVar
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
+from sqlalchemy import event, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import models as m
+
+ANONYMOUS = "-"  # the actor of a request that carried no valid token
+
+
+def record(
+    sessions: sessionmaker[Session],
+    actor: str,
+    action: str,
+    request: dict[str, Any],
+    outcome: str,
+    detail: str | None = None,
+    at: datetime | None = None,
+) -> None:
+    entry = m.AuditEntry(actor=actor[:64], action=action[:64], request=request, outcome=outcome, detail=detail)
+    if at is not None:
+        entry.at = at  # an e-stop's row, written after the fact, keeps the time of the e-stop
+    with sessions.begin() as session:
+        session.add(entry)
+
+
+def audit_log(sessions: sessionmaker[Session], limit: int, offset: int) -> list[dict[str, Any]]:
+    """The newest entries first."""
+    with sessions() as session:
+        rows = session.scalars(select(m.AuditEntry).order_by(m.AuditEntry.id.desc()).limit(limit).offset(offset))
+        return [
+            {
+                "id": a.id,
+                "at": a.at,
+                "actor": a.actor,
+                "action": a.action,
+                "request": a.request,
+                "outcome": a.outcome,
+                "detail": a.detail,
+            }
+            for a in rows
+        ]
+
+
+_rows_this_request: ContextVar[list[int] | None] = ContextVar("audit_rows_this_request", default=None)
+
+
+def rows_this_request() -> list[int]:
+    """A list that fills with the ids of the audit rows written while the current request is handled
+    (threads it hands work to included: they run in a copy of its context, which shares the list)."""
+    rows: list[int] = []
+    _rows_this_request.set(rows)
+    return rows
+
+
+@event.listens_for(m.AuditEntry, "after_insert")
+def _note_row(_mapper: Any, _connection: Any, entry: m.AuditEntry) -> None:
+    rows = _rows_this_request.get()
+    if rows is not None:
+        rows.append(entry.id)
+
 
 log = logging.getLogger("pamlab.audit")
 RETRY_S = 0.5
@@ -55,17 +112,7 @@ class AuditLog:
         return self._later.qsize()
 
     def _store(self, row: AuditRow) -> None:
-        with self._sessions.begin() as session:
-            session.add(
-                m.AuditEntry(
-                    at=row.at,
-                    actor=row.actor,
-                    action=row.action,
-                    request=row.request,
-                    outcome=row.outcome,
-                    detail=row.detail,
-                )
-            )
+        record(self._sessions, row.actor, row.action, row.request, row.outcome, row.detail, at=row.at)
 
     def _run(self) -> None:
         while True:

@@ -37,9 +37,10 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-async def _client(url: str, seconds: float, latencies: list[float]) -> int:
+async def _client(url: str, token: str, seconds: float, latencies: list[float]) -> int:
     received = 0
     async with websockets.connect(url, max_size=None) as ws:
+        await ws.send(json.dumps({"token": token}))  # signed in by the first message
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             try:
@@ -83,11 +84,11 @@ async def _measure(
     latencies: list[float] = []
     rows: list[np.ndarray] = []
     lost: list[int] = []
-    ws_url = base.replace("http", "ws") + f"/ws/telemetry?token={token}&rate_hz=50"
+    ws_url = base.replace("http", "ws") + f"/ws/telemetry?rate_hz=50"
     results = await asyncio.gather(
         _drive(base, token, seconds),
         _read_ring(ring, seconds, rows, lost),
-        *[_client(ws_url, seconds, latencies) for _ in range(clients)],
+        *[_client(ws_url, token, seconds, latencies) for _ in range(clients)],
     )
     return latencies, results[0], sum(results[2:]), np.concatenate(rows), sum(lost)
 

@@ -98,11 +98,12 @@ def cpu_hogs(count: int) -> Iterator[None]:
 
 
 async def websocket_clients(svc: Service, count: int, seconds: float, rate_hz: float = 50.0) -> int:
-    url = svc.base.replace("http", "ws") + f"/ws/telemetry?token={svc.token}&rate_hz={rate_hz}"
+    url = svc.base.replace("http", "ws") + f"/ws/telemetry?rate_hz={rate_hz}"
 
     async def one() -> int:
         received = 0
         async with websockets.connect(url, max_size=None) as ws:
+            await ws.send(json.dumps({"token": svc.token}))  # signed in by the first message
             end = time.monotonic() + seconds
             while time.monotonic() < end:
                 try:

@@ -111,7 +111,8 @@ def test_a_panel_run_holds_when_the_panel_is_gone(server: Server):
 
     token = server.token()
     operator = server.client(token)
-    ws = connect(f"ws://127.0.0.1:{server.url.rsplit(':', 1)[1]}/ws/telemetry?token={token}&rate_hz=5")
+    ticket = operator.post("/api/ws-ticket").json()["ticket"]
+    ws = connect(f"ws://127.0.0.1:{server.url.rsplit(':', 1)[1]}/ws/telemetry?ticket={ticket}&rate_hz=5")
     hello = json.loads(ws.recv())
     run_id = operator.post("/api/runs", json={**RUN, "presence_session": hello["session_id"]}).json()["id"]
     time.sleep(2.5)
@@ -127,14 +128,14 @@ def test_a_panel_run_holds_when_the_panel_is_gone(server: Server):
 
 
 def test_a_websocket_client_that_never_reads_is_closed(server: Server):
-    token = server.token()
+    ticket = server.client(server.token()).post("/api/ws-ticket").json()["ticket"]
     port = int(server.url.rsplit(":", 1)[1])
     lazy = socket.socket()
     lazy.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     lazy.connect(("127.0.0.1", port))
     lazy.sendall(
         (
-            f"GET /ws/telemetry?token={token}&rate_hz=1000 HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+            f"GET /ws/telemetry?ticket={ticket}&rate_hz=1000 HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
             "Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
             "Sec-WebSocket-Version: 13\r\n\r\n"
         ).encode()

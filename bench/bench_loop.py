@@ -84,7 +84,7 @@ async def _measure(
     latencies: list[float] = []
     rows: list[np.ndarray] = []
     lost: list[int] = []
-    ws_url = base.replace("http", "ws") + f"/ws/telemetry?rate_hz=50"
+    ws_url = base.replace("http", "ws") + "/ws/telemetry?rate_hz=50"
     results = await asyncio.gather(
         _drive(base, token, seconds),
         _read_ring(ring, seconds, rows, lost),

@@ -19,7 +19,7 @@ ENV PAMLAB_HOST=0.0.0.0 \
     PAMLAB_PORT=8000 \
     PAMLAB_VISER_PORT=8080 \
     NUMBA_CACHE_DIR=/home/pamlab/.cache/pamlab/numba
-EXPOSE 8000 8080
+EXPOSE 8000
 
 # 503 while a part the service needs (database, control process, recorder) is down
 HEALTHCHECK --interval=10s --timeout=3s --start-period=90s --retries=3 \

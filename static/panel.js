@@ -256,6 +256,8 @@ function onMessage(msg) {
     showRunClock(last);
   } else if (msg.type === "health") {
     showHealth(msg.loop);
+  } else if (msg.type === "driver") {
+    showDriver(msg.info);
   } else if (msg.type === "ack") {
     if (msg.applied && msg.applied.gains) showApplied(msg.applied.controller, msg.applied.gains, msg.seq);
   } else if (msg.type === "event") {
@@ -313,6 +315,16 @@ function showState(state) {
 function showHealth(h) {
   if (!h || !h.period_error_ms) return;
   $("#loop").textContent = `${fmt(h.rate_hz, 0)} Hz · p99 ${fmt(h.period_error_ms.p99, 2)} ms · ${h.overruns} overruns`;
+}
+
+function showDriver(d) {
+  if (!d || !d.name) return;
+  const parts = [d.name, d.address, d.link];
+  if (d.rtt_p99_ms !== undefined && d.rtt_p99_ms !== null) parts.push(`rtt p99 ${fmt(d.rtt_p99_ms, 2)} ms`);
+  if (d.stale_reads !== undefined) parts.push(`${d.stale_reads} stale`);
+  const el = $("#driver");
+  el.textContent = parts.filter((p) => p !== undefined && p !== null).join(" · ");
+  el.classList.toggle("bad", d.link !== undefined && d.link !== "up");
 }
 
 function showRunClock(s) {
@@ -972,6 +984,7 @@ async function pollStatus() {
     const s = await api("/api/status");
     const changed = !pamlab.status || pamlab.status.controller !== s.controller || JSON.stringify(pamlab.status.gains) !== JSON.stringify(s.gains);
     pamlab.status = s;
+    showDriver(s.driver);
     if (!pamlab.connected) {
       showState(s.state);
       $("#angle").textContent = fmt(s.angle_deg, 1);

@@ -57,7 +57,7 @@ class ArmParams:
         p[ix.TENDON_L0] = tendon_length(0.0, p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tendon_vector(theta: float, p: np.ndarray) -> tuple[float, float, float, float]:
     """The crank geometry of physics.md §4.2, written once: the tendon from the anchor A(theta) to the
     guide G as (dx, dy), and the anchor's direction (sin, cos of theta + beta)."""
@@ -66,14 +66,14 @@ def tendon_vector(theta: float, p: np.ndarray) -> tuple[float, float, float, flo
     return p[ix.GUIDE_E] - a * s, p[ix.GUIDE_H] + a * c, s, c
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tendon_length(theta: float, p: np.ndarray) -> float:
     """Distance from the crank anchor A(theta) to the guide G [m]."""
     dx, dy, _, _ = tendon_vector(theta, p)
     return math.sqrt(dx * dx + dy * dy)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def joint_geometry(theta: float, p: np.ndarray) -> tuple[float, float]:
     """(muscle contraction dL [m], tendon moment arm r_perp = -dl/dtheta [m]) at joint angle theta."""
     dx, dy, s, c = tendon_vector(theta, p)
@@ -82,30 +82,30 @@ def joint_geometry(theta: float, p: np.ndarray) -> tuple[float, float]:
     return p[ix.TENDON_L0] - length, (dx * a * c + dy * a * s) / length
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tendon_angle(theta: float, p: np.ndarray) -> float:
     """theta_f [rad]: the tendon's angle to the upper link (the paper's tau = F r_eff cos(theta_f) n)."""
     dx, dy, _, _ = tendon_vector(theta, p)
     return math.atan2(abs(dx), dy)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def total_inertia(payload_kg: float, p: np.ndarray) -> float:
     """I_z + m_pld l_arm^2 [kg m^2] (eq 8)."""
     return p[ix.I_Z] + payload_kg * p[ix.L_ARM] ** 2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def gravity_torque(theta: float, payload_kg: float, p: np.ndarray) -> float:
     return (p[ix.M_ARM] * p[ix.L_COM] + payload_kg * p[ix.L_ARM]) * p[ix.GRAVITY] * math.sin(theta)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def friction_torque(omega: float, p: np.ndarray) -> float:
     return p[ix.VISCOUS_B] * omega + p[ix.COULOMB_TAU] * math.tanh(omega / p[ix.COULOMB_RATE])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_torque(theta: float, omega: float, p: np.ndarray) -> float:
     """Contact torque of the hard stops: a stiff one-sided spring-damper that can only push back."""
     if theta < p[ix.STOP_LOW]:
@@ -115,7 +115,7 @@ def stop_torque(theta: float, omega: float, p: np.ndarray) -> float:
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def required_torque(theta: float, omega: float, alpha: float, payload_kg: float, p: np.ndarray) -> float:
     """Inverse dynamics, eq 8 plus the model's friction: muscle torque that produces this motion [N m]."""
     return total_inertia(payload_kg, p) * alpha + gravity_torque(theta, payload_kg, p) + friction_torque(omega, p)

@@ -66,7 +66,7 @@ class MuscleParams:
         p[ix.EXT_ELASTIC] = self.extension_elastic_scale
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shape(dl: float, p: np.ndarray) -> tuple[float, float, float]:
     """Length L, braid radius R and bladder thickness t [m] at contraction dl (braid and bladder conserved)."""
     length = p[ix.L0] - dl
@@ -77,14 +77,14 @@ def shape(dl: float, p: np.ndarray) -> tuple[float, float, float]:
     return length, radius, thickness
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def force_terms(dl: float, p: np.ndarray) -> tuple[float, float, float]:
     """(ideal braid area, bladder bracket, elastic force F_L + F_T): F = P*ideal + P*bracket + elastic."""
     ideal, bracket, elastic, _, _ = muscle_state(dl, p)
     return ideal, bracket, elastic
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def muscle_state(dl: float, p: np.ndarray) -> tuple[float, float, float, float, float]:
     """Everything the plant needs of the group at contraction dl, from one evaluation of the shape:
     (ideal area, bladder bracket, elastic force [N], air volume [m^3], dV_air/dL [m^2])."""
@@ -104,7 +104,7 @@ def muscle_state(dl: float, p: np.ndarray) -> tuple[float, float, float, float, 
     return ideal, bracket, f_l + f_t, volume, dv_dl
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def branch_scales(extending: float, p: np.ndarray) -> tuple[float, float]:
     """The contraction/extension blend, written once: the scales on the bladder bracket and on F_L + F_T.
 
@@ -113,7 +113,7 @@ def branch_scales(extending: float, p: np.ndarray) -> tuple[float, float]:
     return 1.0 + extending * (p[ix.EXT_BRACKET] - 1.0), 1.0 + extending * (p[ix.EXT_ELASTIC] - 1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def blended_force(
     p_gauge: float, ideal: float, bracket: float, elastic: float, extending: float, p: np.ndarray
 ) -> float:
@@ -122,7 +122,7 @@ def blended_force(
     return p_gauge * (ideal + bracket_scale * bracket) + elastic_scale * elastic
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pressure_from_terms(
     force: float, ideal: float, bracket: float, elastic: float, extending: float, p: np.ndarray
 ) -> float:
@@ -131,33 +131,33 @@ def pressure_from_terms(
     return (force - elastic_scale * elastic) / (ideal + bracket_scale * bracket)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def branch_force(p_gauge: float, dl: float, extending: float, p: np.ndarray) -> float:
     """Force of one muscle [N] before the slack clamp; `extending` blends eq 4 (0) into eq 7 (1)."""
     ideal, bracket, elastic = force_terms(dl, p)
     return blended_force(p_gauge, ideal, bracket, elastic, extending, p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def muscle_force(p_gauge: float, dl: float, extending: float, p: np.ndarray) -> float:
     """Force of one muscle [N]; a tendon cannot push, so never below zero."""
     return max(branch_force(p_gauge, dl, extending, p), 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pressure_for_force(force: float, dl: float, extending: float, p: np.ndarray) -> float:
     """Eq 12 (corrected): gauge pressure [Pa] at which one muscle pulls `force` [N]."""
     ideal, bracket, elastic = force_terms(dl, p)
     return pressure_from_terms(force, ideal, bracket, elastic, extending, p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def air_volume(dl: float, p: np.ndarray) -> float:
     """Air volume of the muscle group plus dead volume [m^3]."""
     return muscle_state(dl, p)[3]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def air_volume_per_length(dl: float, p: np.ndarray) -> float:
     """dV_air/dL [m^2] of the group (L the muscle length); negative: a shorter muscle holds more air."""
     return muscle_state(dl, p)[4]

@@ -17,7 +17,7 @@ from pamcore import layout as ix
 from pamcore.arm import ArmParams, friction_torque, gravity_torque, joint_geometry, stop_torque, total_inertia
 from pamcore.muscle import MuscleParams, blended_force, muscle_state, pressure_from_terms
 from pamcore.params import bounded, check_bounds
-from pamcore.valve import ValveParams, valve_flows
+from pamcore.valve import ValveParams, flows_through, gas_constants, valve_openings
 
 LOW_PRESSURE_THRESHOLD_PA = 0.275e6  # the paper's "model is poor below 40 psi"
 
@@ -103,7 +103,7 @@ def plant_preset(name: str) -> PlantParams:
         raise KeyError(f"unknown plant {name!r}; choose one of {sorted(PLANT_PRESETS)}") from None
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def effective_pressure(p_gauge: float, p: np.ndarray) -> float:
     """Gauge pressure the braid acts with, after the plant's low-pressure deficit (physics.md §2.1)."""
     deficit = p[ix.P_LOW_DEFICIT]
@@ -114,7 +114,7 @@ def effective_pressure(p_gauge: float, p: np.ndarray) -> float:
     return p_gauge
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pressure_for_effective(p_effective: float, p: np.ndarray) -> float:
     """Inverse of effective_pressure [Pa gauge], in closed form.
 
@@ -131,13 +131,13 @@ def pressure_for_effective(p_effective: float, p: np.ndarray) -> float:
     return 2.0 * c / (-b + math.sqrt(b * b - 4.0 * a * c))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def extension_weight(omega: float, p: np.ndarray) -> float:
     """0 while the muscle shortens (theta rising, eq 4), 1 while it lengthens (eq 7), smooth between."""
     return 0.5 * (1.0 - math.tanh(omega / p[ix.HYSTERESIS_RATE]))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def group_torque(
     p_gauge: float,
     extending: float,
@@ -153,7 +153,7 @@ def group_torque(
     return p[ix.N_PAM] * p[ix.FORCE_SCALE] * force * moment_arm
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pressure_for_group_torque(
     torque: float,
     extending: float,
@@ -168,7 +168,7 @@ def pressure_for_group_torque(
     return pressure_for_effective(pressure_from_terms(force, ideal, bracket, elastic, extending, p), p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def joint_torque(theta: float, omega: float, p_gauge: float, p: np.ndarray) -> float:
     """Torque of the muscle group about the joint [N m]."""
     dl, moment_arm = joint_geometry(theta, p)
@@ -176,11 +176,18 @@ def joint_torque(theta: float, omega: float, p_gauge: float, p: np.ndarray) -> f
     return group_torque(p_gauge, extension_weight(omega, p), moment_arm, ideal, bracket, elastic, p)
 
 
-@njit(cache=True)
-def derivative(
-    theta: float, omega: float, pressure: float, u: float, payload_kg: float, p: np.ndarray
+@njit(cache=True, error_model="numpy")
+def _derivative(
+    theta: float,
+    omega: float,
+    pressure: float,
+    fill_cda: float,
+    vent_cda: float,
+    gas: tuple[float, float, float],
+    payload_kg: float,
+    p: np.ndarray,
 ) -> tuple[float, float, float]:
-    """Right-hand side of the plant ODE for a held valve command u [V]."""
+    """Right-hand side with the valve's openings and the gas constants of the step already worked out."""
     dl, moment_arm = joint_geometry(theta, p)
     ideal, bracket, elastic, volume, dv_dl = muscle_state(dl, p)
     extending = extension_weight(omega, p)
@@ -189,7 +196,7 @@ def derivative(
     alpha = net / total_inertia(payload_kg, p)
     # dL/dtheta = -r_perp: the muscle shortens as the joint flexes
     volume_rate = -dv_dl * moment_arm * omega
-    inflow, outflow = valve_flows(u, pressure, p)
+    inflow, outflow = flows_through(fill_cda, vent_cda, pressure, gas[0], gas[1], gas[2], p)
     rt = p[ix.GAS_R] * p[ix.TEMPERATURE]
     dp = (
         rt / volume * (p[ix.ALPHA_IN] * inflow - p[ix.ALPHA_OUT] * outflow)
@@ -198,16 +205,28 @@ def derivative(
     return omega, alpha, dp
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def derivative(
+    theta: float, omega: float, pressure: float, u: float, payload_kg: float, p: np.ndarray
+) -> tuple[float, float, float]:
+    """Right-hand side of the plant ODE for a held valve command u [V]."""
+    fill_cda, vent_cda = valve_openings(u, p)
+    return _derivative(theta, omega, pressure, fill_cda, vent_cda, gas_constants(p), payload_kg, p)
+
+
+@njit(cache=True, error_model="numpy")
 def rk4_step(
     theta: float, omega: float, pressure: float, u: float, payload_kg: float, dt: float, p: np.ndarray
 ) -> tuple[float, float, float]:
-    """One classical Runge-Kutta step of length dt [s]."""
-    k1 = derivative(theta, omega, pressure, u, payload_kg, p)
+    """One classical Runge-Kutta step of length dt [s]. The command is held over the step, so the valve's
+    openings (its area table) and the gas constants are worked out once, not at each of the four stages."""
+    fo, vo = valve_openings(u, p)
+    gas = gas_constants(p)
+    k1 = _derivative(theta, omega, pressure, fo, vo, gas, payload_kg, p)
     h = 0.5 * dt
-    k2 = derivative(theta + h * k1[0], omega + h * k1[1], pressure + h * k1[2], u, payload_kg, p)
-    k3 = derivative(theta + h * k2[0], omega + h * k2[1], pressure + h * k2[2], u, payload_kg, p)
-    k4 = derivative(theta + dt * k3[0], omega + dt * k3[1], pressure + dt * k3[2], u, payload_kg, p)
+    k2 = _derivative(theta + h * k1[0], omega + h * k1[1], pressure + h * k1[2], fo, vo, gas, payload_kg, p)
+    k3 = _derivative(theta + h * k2[0], omega + h * k2[1], pressure + h * k2[2], fo, vo, gas, payload_kg, p)
+    k4 = _derivative(theta + dt * k3[0], omega + dt * k3[1], pressure + dt * k3[2], fo, vo, gas, payload_kg, p)
     w = dt / 6.0
     return (
         theta + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),

@@ -33,7 +33,7 @@ def delay_steps(plant: PlantParams, dt: float) -> int:
     return round(plant.valve_delay_s / dt)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sense_angle(theta: float, noise: float, sigma: float, quantum: float) -> float:
     value = theta + sigma * noise
     if quantum > 0.0:
@@ -41,7 +41,7 @@ def sense_angle(theta: float, noise: float, sigma: float, quantum: float) -> flo
     return value
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sense(
     theta: float, pressure_abs: float, noise_angle: float, noise_pressure: float, sensors: np.ndarray
 ) -> tuple[float, float]:
@@ -51,7 +51,7 @@ def sense(
     return theta_m, p_m
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def delayed_command(queue: np.ndarray, tick: int, u: float) -> float:
     """Put tick's command into the delay line (a ring of delay + 1 slots) and return the one that
     reaches the orifice now: the command of delay ticks ago, or the closed centre before there was one."""

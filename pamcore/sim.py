@@ -50,7 +50,7 @@ CHANNELS = (
 ) = range(len(CHANNELS))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _run(
     plant: np.ndarray,
     model: np.ndarray,
@@ -106,7 +106,7 @@ def _run(
         theta, omega, pressure = rk4_step(theta, omega, pressure, u_valve, payload[i], dt, plant)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _run_batch(
     plant: np.ndarray,
     model: np.ndarray,

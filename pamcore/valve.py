@@ -66,18 +66,18 @@ class ValveParams:
         p[ix.TABLE_START + ix.TABLE_MAX : ix.TABLE_START + ix.TABLE_MAX + n] = self.table_fraction
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def critical_ratio(gamma: float) -> float:
     return (2.0 / (gamma + 1.0)) ** (gamma / (gamma - 1.0))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def choked_coefficient(gamma: float) -> float:
     """C2 of eq 2."""
     return (2.0 / (gamma + 1.0)) ** (1.0 / (gamma - 1.0)) * math.sqrt(gamma / (gamma + 1.0))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def subsonic_coefficient(ratio: float, gamma: float) -> float:
     """C1 of eq 2 with the corrected exponent (gamma+1)/gamma."""
     root = ratio ** (1.0 / gamma)  # r^(2/g) - r^((g+1)/g) = root^2 - ratio * root
@@ -85,7 +85,7 @@ def subsonic_coefficient(ratio: float, gamma: float) -> float:
     return math.sqrt(max(radicand, 0.0))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def flow_coefficient(ratio: float, gamma: float) -> float:
     """C of eq 1 (corrected): choked below the critical ratio, subsonic above."""
     if ratio <= critical_ratio(gamma):
@@ -93,7 +93,7 @@ def flow_coefficient(ratio: float, gamma: float) -> float:
     return subsonic_coefficient(ratio, gamma)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def orifice_mass_flow(cd_area: float, p_from: float, p_to: float, gas_r: float, temp: float, gamma: float) -> float:
     """Signed mass flow [kg/s] from `p_from` to `p_to` (absolute pressures) through C_d*A."""
     if p_from >= p_to:
@@ -103,7 +103,27 @@ def orifice_mass_flow(cd_area: float, p_from: float, p_to: float, gas_r: float, 
     return -orifice_mass_flow(cd_area, p_to, p_from, gas_r, temp, gamma)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _coefficient(ratio: float, gamma: float, critical: float, choked: float) -> float:
+    """flow_coefficient with the critical ratio and the choked constant given (computed once per step)."""
+    if ratio <= critical:
+        return choked
+    return subsonic_coefficient(ratio, gamma)
+
+
+@njit(cache=True, error_model="numpy")
+def _orifice_flow(
+    cd_area: float, p_from: float, p_to: float, root: float, gamma: float, critical: float, choked: float
+) -> float:
+    """orifice_mass_flow with sqrt(2/RT), the critical ratio and the choked constant given; same operations."""
+    if p_from >= p_to:
+        if p_from <= 0.0:
+            return 0.0
+        return cd_area * p_from * root * _coefficient(p_to / p_from, gamma, critical, choked)
+    return -_orifice_flow(cd_area, p_to, p_from, root, gamma, critical, choked)
+
+
+@njit(cache=True, error_model="numpy")
 def area_fraction(u_abs: float, p: np.ndarray) -> float:
     """Open area of one path as a fraction of A_max, for a command magnitude |u| [V] (linear in the table)."""
     n = int(p[ix.TABLE_COUNT])
@@ -118,7 +138,7 @@ def area_fraction(u_abs: float, p: np.ndarray) -> float:
     return p[f0 + n - 1]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def command_for_fraction(fraction: float, p: np.ndarray) -> float:
     """Inverse of the table: the smallest |u| [V] that opens `fraction` of A_max.
 
@@ -137,27 +157,56 @@ def command_for_fraction(fraction: float, p: np.ndarray) -> float:
     return us[n - 1]
 
 
-@njit(cache=True)
-def valve_flows(u: float, p_muscle_abs: float, p: np.ndarray) -> tuple[float, float]:
-    """Mass flows (into the muscles, out of the muscles) [kg/s], each >= 0, for command u [V]."""
+@njit(cache=True, error_model="numpy")
+def valve_openings(u: float, p: np.ndarray) -> tuple[float, float]:
+    """C_d * A of the fill and of the vent path [m^2] for command u [V] (leak included)."""
     u = min(max(u, -COMMAND_LIMIT_V), COMMAND_LIMIT_V)
     leak = p[ix.LEAK_FRACTION]
     fill_fraction = leak + (area_fraction(u, p) if u > 0.0 else 0.0)
     vent_fraction = leak + (area_fraction(-u, p) if u < 0.0 else 0.0)
     cda = p[ix.CD] * p[ix.A_MAX]
-    r, temp, gamma = p[ix.GAS_R], p[ix.TEMPERATURE], p[ix.GAMMA]
+    return cda * fill_fraction, cda * vent_fraction
+
+
+@njit(cache=True, error_model="numpy")
+def gas_constants(p: np.ndarray) -> tuple[float, float, float]:
+    """(sqrt(2/RT), critical ratio, choked C2): what every orifice flow of a step shares."""
+    gamma = p[ix.GAMMA]
+    return math.sqrt(2.0 / (p[ix.GAS_R] * p[ix.TEMPERATURE])), critical_ratio(gamma), choked_coefficient(gamma)
+
+
+@njit(cache=True, error_model="numpy")
+def flows_through(
+    fill_cda: float,
+    vent_cda: float,
+    p_muscle_abs: float,
+    root: float,
+    critical: float,
+    choked: float,
+    p: np.ndarray,
+) -> tuple[float, float]:
+    """Mass flows (into, out of the muscles) [kg/s], each >= 0, through given openings (valve_openings)."""
+    gamma = p[ix.GAMMA]
     fill = 0.0
     vent = 0.0
-    if fill_fraction > 0.0:
-        fill = orifice_mass_flow(cda * fill_fraction, p[ix.P_SUPPLY_ABS], p_muscle_abs, r, temp, gamma)
-    if vent_fraction > 0.0:
-        vent = orifice_mass_flow(cda * vent_fraction, p_muscle_abs, p[ix.P_ATM], r, temp, gamma)
+    if fill_cda > 0.0:
+        fill = _orifice_flow(fill_cda, p[ix.P_SUPPLY_ABS], p_muscle_abs, root, gamma, critical, choked)
+    if vent_cda > 0.0:
+        vent = _orifice_flow(vent_cda, p_muscle_abs, p[ix.P_ATM], root, gamma, critical, choked)
     inflow = max(fill, 0.0) + max(-vent, 0.0)
     outflow = max(vent, 0.0) + max(-fill, 0.0)
     return inflow, outflow
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def valve_flows(u: float, p_muscle_abs: float, p: np.ndarray) -> tuple[float, float]:
+    """Mass flows (into the muscles, out of the muscles) [kg/s], each >= 0, for command u [V]."""
+    fill_cda, vent_cda = valve_openings(u, p)
+    root, critical, choked = gas_constants(p)
+    return flows_through(fill_cda, vent_cda, p_muscle_abs, root, critical, choked, p)
+
+
+@njit(cache=True, error_model="numpy")
 def command_for_mass_flow(mdot: float, p_muscle_abs: float, p: np.ndarray) -> float:
     """Eq 14 (with the sqrt(2/RT) factor restored) and the inverse table: u [V] for a desired flow."""
     r, temp, gamma = p[ix.GAS_R], p[ix.TEMPERATURE], p[ix.GAMMA]

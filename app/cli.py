@@ -1,4 +1,4 @@
-"""`pamlab` command line: statics, simulate, reproduce, bench.
+"""`pamlab` command line: statics, simulate, reproduce, tune, bench.
 
 Bad arguments print a message naming the argument and exit with code 2.
 """
@@ -192,6 +192,12 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     print(f"report written to {path}")
 
 
+def cmd_tune(args: argparse.Namespace) -> None:
+    from app.tuning.cli import run_tune
+
+    _print(run_tune(args, UsageError), args.json)
+
+
 def cmd_bench(args: argparse.Namespace) -> None:
     from app.bench import run_benchmarks
 
@@ -320,6 +326,12 @@ def build_parser() -> argparse.ArgumentParser:
     ua.add_argument("--database-url")
     ua.add_argument("--password-stdin", action="store_true")
     ua.set_defaults(handler=cmd_user_add)
+
+    tu = sub.add_parser("tune", help="a tuning job by simulation: grid sweep, Optuna optimisation, robust study")
+    from app.tuning.cli import add_arguments
+
+    add_arguments(tu)
+    tu.set_defaults(handler=cmd_tune)
 
     bn = sub.add_parser("bench", help="simulation speed, side by side with solve_ivp")
     bn.add_argument("--batch-runs", type=int, default=400)

@@ -1,0 +1,110 @@
+"""Where tuning runs: a local Dask cluster of low-priority worker processes beside the service (default),
+or an existing cluster named by PAMLAB_DASK_SCHEDULER=tcp://host:port.
+
+Environment:
+- PAMLAB_DASK_SCHEDULER: address of an existing scheduler; its workers need pamlab installed.
+- PAMLAB_DASK_WORKERS: worker processes of the local cluster (default: the machine's cores).
+- PAMLAB_DASK_NICE: niceness added to each local worker (default 10).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from distributed import WorkerPlugin
+
+DEFAULT_NICE = 10
+
+
+@dataclass(frozen=True)
+class ClusterConfig:
+    scheduler: str | None = None
+    workers: int = max(1, os.cpu_count() or 1)
+    nice: int = DEFAULT_NICE
+
+    @staticmethod
+    def from_env() -> ClusterConfig:
+        workers = os.environ.get("PAMLAB_DASK_WORKERS")
+        return ClusterConfig(
+            scheduler=os.environ.get("PAMLAB_DASK_SCHEDULER") or None,
+            workers=int(workers) if workers else max(1, os.cpu_count() or 1),
+            nice=int(os.environ.get("PAMLAB_DASK_NICE", DEFAULT_NICE)),
+        )
+
+
+def lower_priority(nice: int) -> None:
+    """Raise the niceness of every thread of this process (Linux sets it per thread; threads started
+    later inherit it from the thread that starts them), and give numba one thread: a worker process is
+    one core's worth of work."""
+    if nice > 0:
+        try:
+            tids = [int(t) for t in os.listdir("/proc/self/task")]
+        except OSError:
+            tids = [0]
+        for tid in tids:
+            try:
+                current = os.getpriority(os.PRIO_PROCESS, tid)
+                os.setpriority(os.PRIO_PROCESS, tid, min(19, max(current, nice)))
+            except OSError:
+                pass
+    import numba
+
+    numba.set_num_threads(1)
+
+
+class LowPriority(WorkerPlugin):
+    """A Dask worker plugin: lower_priority at worker start, then a tiny batch to load the compiled kernels."""
+
+    name = "pamlab-low-priority"
+
+    def __init__(self, nice: int) -> None:
+        self.nice = nice
+
+    def setup(self, worker: Any) -> None:
+        lower_priority(self.nice)
+        warm_up()
+
+
+def warm_up() -> None:
+    """Load (or compile) the scored batch kernel with one 0.2-s run."""
+    from pamcore.batch import score_runs
+    from pamcore.controllers import make_controller
+    from pamcore.plant import default_plant
+    from pamcore.trajectory import steps
+
+    c = make_controller("fuzzy")
+    short = steps(initial_deg=10.0, steps_deg=[(0.1, 11.0)], duration_s=0.2, ramp_s=0.05)
+    score_runs(c.kind, c.model_vector, c.gain_vector[None, :], [default_plant()], np.zeros(1, int), np.ones(1), short)
+
+
+def connect(config: ClusterConfig) -> tuple[Any, Any]:
+    """(client, local cluster or None). Blocks while the cluster starts: call it from a worker thread."""
+    from distributed import Client, LocalCluster
+
+    if config.scheduler:
+        client = Client(config.scheduler, timeout=30)
+        return client, None
+    cluster = LocalCluster(
+        n_workers=config.workers,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=40,
+        # the workers inherit this environment: one numba thread each from the start
+        env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
+    )
+    client = Client(cluster)
+    client.register_plugin(LowPriority(config.nice), name=LowPriority.name)
+    return client, cluster
+
+
+def close(client: Any, cluster: Any) -> None:
+    try:
+        client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,72 @@
+"""One tuning job from its row to its result: checked, stored point by point, finished with a status.
+The command line and the service both run jobs through here."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from typing import Any
+
+from app.schemas.tuning import TuningSpec
+from app.tuning import jobs
+from app.tuning.jobs import Cancelled, Progress
+from app.tuning.spec import Plan, plan
+from app.tuning.store import TuningStore, optuna_storage
+from app.tuning.work import Executor
+
+log = logging.getLogger("pamlab.tuning")
+
+
+class StoreSink:
+    """Points into the database as each chunk completes; progress to a callback."""
+
+    def __init__(self, store: TuningStore, job_id: int, on_progress: Callable[[int, Progress], None] | None) -> None:
+        self.store = store
+        self.job_id = job_id
+        self.on_progress = on_progress
+        self._elapsed = 0.0
+
+    def points(self, rows: list[dict[str, Any]]) -> None:
+        self.store.add_points(self.job_id, rows, self._elapsed)
+
+    def progress(self, progress: Progress) -> None:
+        self._elapsed = progress.elapsed_s
+        if self.on_progress is not None:
+            self.on_progress(self.job_id, progress)
+
+    def set_j(self, j: dict[int, float]) -> None:
+        self.store.set_j(self.job_id, j)
+
+
+def submit(store: TuningStore, operator: str, spec: TuningSpec) -> tuple[int, Plan]:
+    """Check the spec (Invalid if it is refused: then nothing is stored) and queue the job."""
+    checked = plan(spec)
+    return store.create(operator, spec.model_dump(mode="json"), checked.runs_total), checked
+
+
+def execute(
+    store: TuningStore,
+    job_id: int,
+    checked: Plan,
+    executor: Executor,
+    database_url: str,
+    cancelled: Callable[[], bool] = lambda: False,
+    on_progress: Callable[[int, Progress], None] | None = None,
+) -> str:
+    """Run a queued job to its end; returns its final status (completed, cancelled or failed)."""
+    optuna = checked.spec.kind == "optuna"
+    study_name = f"pamlab-tuning-{job_id}" if optuna else None
+    store.start(job_id, study_name)
+    sink = StoreSink(store, job_id, on_progress)
+    try:
+        storage = optuna_storage(database_url) if optuna else None
+        result = jobs.run(checked, executor, sink, cancelled, storage, study_name)
+    except Cancelled:
+        store.finish(job_id, "cancelled", "cancelled", None, sink._elapsed)
+        return "cancelled"
+    except Exception as exc:  # a job's failure is the job's, not the service's
+        log.exception("tuning job %s failed", job_id)
+        store.finish(job_id, "failed", f"{type(exc).__name__}: {exc}", None, sink._elapsed)
+        return "failed"
+    store.finish(job_id, "completed", None, result, result.get("elapsed_s", sink._elapsed))
+    return "completed"

@@ -1,0 +1,53 @@
+"""The same job on a Dask cluster of two worker processes over TCP gives the local run's numbers exactly."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from app.schemas.tuning import TuningSpec
+from app.tuning import jobs
+from app.tuning.cluster import ClusterConfig, close, connect
+from app.tuning.spec import plan
+from app.tuning.work import DaskExecutor, LocalExecutor
+from tests.app.tuning.conftest import SHORT
+
+
+@pytest.fixture(scope="module")
+def client():
+    c, cluster = connect(ClusterConfig(workers=2, nice=5))
+    yield c
+    close(c, cluster)
+
+
+def test_two_workers_over_tcp_give_the_local_results_exactly(client):
+    workers = client.scheduler_info()["workers"]
+    assert len(workers) == 2 and all(addr.startswith("tcp://") for addr in workers)
+    # the workers run at lower priority, with one numba thread each
+    seen = client.run(lambda: (os.getpriority(os.PRIO_PROCESS, 0), __import__("numba").get_num_threads()))
+    assert all(nice >= 5 and threads == 1 for nice, threads in seen.values())
+    spec = TuningSpec.model_validate(
+        {
+            "kind": "robust",
+            "controller": "ff+pid",
+            "gains": [
+                {"name": "k_p", "low": 2.0, "high": 6.0, "points": 3},
+                {"name": "k_i", "low": 1.0, "high": 3.0, "points": 2},
+            ],
+            "payloads_kg": [11.0, 34.0],
+            "draws": 2,
+            "trajectory": SHORT,
+        }
+    )
+    checked = plan(spec)
+    local, remote = jobs.NullSink(), jobs.NullSink()
+    a = jobs.run(checked, LocalExecutor(), local)
+    executor = DaskExecutor(client)
+    assert executor.workers == 2
+    b = jobs.run(checked, executor, remote)
+    assert len(a["candidates"]) == 6
+    for key in ("mean_j", "worst_j", "mean_nu", "mean_omega", "worst_rms_error_deg"):
+        assert np.array_equal([c[key] for c in a["candidates"]], [c[key] for c in b["candidates"]]), key
+    assert a["best_mean"] == b["best_mean"]

@@ -2,6 +2,8 @@
 
 - single_run_ms: one 25-s closed-loop lift-hold-return (ff+fuzzy, 23 kg) at 1 ms, median of repeats.
 - batch_400_s: 400 fuzzy gain sets x 25 s in one batched call (all cores).
+- kernel_runs_per_s / job_runs_per_s: 25-s fuzzy runs per second of the scored batch kernel alone and of a
+  tuning grid job around it, in this process (app.tuning.bench).
 - solve_ivp_ratio: a 25-s open-loop valve profile integrated by scipy's solve_ivp (RK45, rtol 1e-6) over
   pamcore's compiled RK4 at 1 ms on the same equations and the same profile.
 """
@@ -83,7 +85,9 @@ def _timed(fn: Any, repeats: int) -> float:
     return statistics.median(times)
 
 
-def run_benchmarks(batch_runs: int = 400) -> dict[str, Any]:
+def run_benchmarks(batch_runs: int = 400, tuning_runs: int = 100) -> dict[str, Any]:
+    from app.tuning.bench import tuning_figures
+
     trajectory = lift_hold_return()
     controller = make_controller("ff+fuzzy")
     simulate(controller, trajectory, 23.0)  # compile (or load the cache) outside the timing
@@ -118,4 +122,5 @@ def run_benchmarks(batch_runs: int = 400) -> dict[str, Any]:
         "open_loop_rk4_ms": rk4_s * 1e3,
         "open_loop_solve_ivp_ms": ivp_s * 1e3,
         "solve_ivp_ratio": ivp_s / rk4_s,
+        **tuning_figures(tuning_runs),
     }

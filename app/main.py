@@ -19,6 +19,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from app.api import routes, ws
+from app.api import tuning as tuning_routes
 from app.api.deps import Services
 from app.auth import Tokens
 from app.control.client import ControlClient, ControlUnavailable
@@ -35,6 +36,7 @@ from app.services.presence import PresenceWatch
 from app.services.recorder import Recorder
 from app.services.runs import RunService, note_ring, previous_ring
 from app.services.telemetry import TelemetryPump
+from app.services.tuning import TuningService
 from app.services.users import PresetService, UserService
 from app.settings import Settings
 from app.simulation import json_safe
@@ -165,6 +167,10 @@ def create_app(settings: Settings) -> FastAPI:
         client.on_new_ring(follow_ring)
         pump.add_sink(recorder.on_rows)
         pump.add_sink(hub.on_rows)
+        # tuning: its own job thread and Dask cluster (started in the background), never the control process
+        tuning = TuningService(sessions, settings.database_url, hub.broadcast, audit=audit)
+        tuning.start()
+        app.state.tuning = tuning
         recorder.start()
         pump.start()
         view: ArmView | None = None
@@ -195,6 +201,7 @@ def create_app(settings: Settings) -> FastAPI:
             if view is not None:
                 view.stop()
             await asyncio.to_thread(client.stop)
+            await asyncio.to_thread(tuning.stop)
             for task in background:
                 task.cancel()
             pump.stop()
@@ -210,6 +217,7 @@ def create_app(settings: Settings) -> FastAPI:
     )
     app.include_router(routes.router)
     app.include_router(ws.router)
+    app.include_router(tuning_routes.router)
 
     @app.exception_handler(RequestValidationError)
     async def _unprocessable(_request: Request, exc: RequestValidationError) -> JSONResponse:

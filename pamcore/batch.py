@@ -150,7 +150,8 @@ def score_measured(
     out[MAX_DEG] = np.degrees(worst)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+# nogil: a thread that runs a batch leaves the rest of its process running
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def _scored_batch(
     plant_rows: np.ndarray,
     sensor_rows: np.ndarray,

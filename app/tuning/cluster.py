@@ -94,8 +94,6 @@ def connect(config: ClusterConfig) -> tuple[Any, Any]:
         host="127.0.0.1",
         dashboard_address=None,
         silence_logs=40,
-        # the workers inherit this environment: one numba thread each from the start
-        env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"},
     )
     client = Client(cluster)
     client.register_plugin(LowPriority(config.nice), name=LowPriority.name)

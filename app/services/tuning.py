@@ -1,0 +1,222 @@
+"""Tuning jobs in the service: queued in the database, run one at a time by a job thread on the Dask
+cluster, progress kept in memory for REST and pushed to the WebSocket hub.
+
+Nothing here runs a simulation in the web process: the job thread only cuts chunks, waits for the
+cluster's results and writes them down. The local cluster is started from a thread whose niceness is
+raised first, so its scheduler thread, nannies and workers all run at low priority from their first
+instruction (on Linux a child inherits the niceness of the thread that starts it).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.auth import Principal
+from app.schemas.tuning import TuningSpec
+from app.services.audit import AuditLog
+from app.services.errors import Conflict, Invalid
+from app.tuning.cluster import ClusterConfig, close, connect
+from app.tuning.jobs import Progress
+from app.tuning.runner import execute, submit
+from app.tuning.spec import Plan
+from app.tuning.store import TuningStore
+from app.tuning.work import DaskExecutor
+
+log = logging.getLogger("pamlab.tuning")
+PUSH_PERIOD_S = 0.2  # progress messages on the WebSocket, at most this often per job
+CLUSTER_WAIT_S = 120.0
+
+
+@dataclass
+class _Active:
+    cancel: threading.Event = field(default_factory=threading.Event)
+    progress: Progress | None = None
+    last_push: float = 0.0
+
+
+class TuningService:
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        database_url: str,
+        broadcast: Any,
+        config: ClusterConfig | None = None,
+        audit: AuditLog | None = None,
+    ) -> None:
+        self.store = TuningStore(sessions)
+        self.database_url = database_url
+        self.broadcast = broadcast  # TelemetryHub.broadcast: thread-safe
+        self.config = config or ClusterConfig.from_env()
+        self.audit = audit
+        self._queue: queue.Queue[tuple[int, Plan] | None] = queue.Queue()
+        self._active: dict[int, _Active] = {}
+        self._lock = threading.Lock()
+        self._client: Any = None
+        self._cluster: Any = None
+        self._ready = threading.Event()
+        self._cluster_error: str | None = None
+        self._threads: list[threading.Thread] = []
+        self.interrupted: list[int] = []
+        self._stopping = False
+
+    # lifecycle -------------------------------------------------------------------------------------
+    def start(self) -> None:
+        self.interrupted = self.store.mark_interrupted()
+        if self.interrupted:
+            log.warning("tuning jobs the last service left unfinished, marked interrupted: %s", self.interrupted)
+        for target, name in ((self._start_cluster, "tuning-cluster"), (self._run_jobs, "tuning-jobs")):
+            t = threading.Thread(target=target, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def _start_cluster(self) -> None:
+        if not self.config.scheduler and self.config.workers <= 0:
+            self._cluster_error = "no tuning cluster (PAMLAB_DASK_WORKERS=0)"
+            self._ready.set()
+            return
+        try:
+            if not self.config.scheduler and self.config.nice > 0:
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self.config.nice)
+            self._client, self._cluster = connect(self.config)
+        except Exception as exc:
+            log.exception("the tuning cluster did not start")
+            self._cluster_error = f"the tuning cluster did not start: {exc}"
+        self._ready.set()
+
+    def stop(self) -> None:
+        """Jobs still running end `interrupted` with the points they have; queued ones are marked so at the
+        next start."""
+        self._stopping = True
+        for active in list(self._active.values()):
+            active.cancel.set()
+        self._queue.put(None)
+        for t in self._threads:
+            t.join(timeout=10)
+        if self._client is not None:
+            try:
+                close(self._client, self._cluster)
+            except Exception:  # shutting down: nothing to do about a cluster that will not close
+                log.exception("closing the tuning cluster")
+
+    def health(self) -> dict[str, Any]:
+        workers = None
+        if self._client is not None:
+            try:
+                workers = len(self._client.scheduler_info(n_workers=-1)["workers"])
+            except Exception:
+                workers = 0
+        return {
+            "ready": self._ready.is_set() and self._cluster_error is None,
+            "workers": workers,
+            "scheduler": self.config.scheduler or "local",
+            "error": self._cluster_error,
+            "queued": self._queue.qsize(),
+        }
+
+    # requests --------------------------------------------------------------------------------------
+    def submit(self, user: Principal, spec: TuningSpec) -> dict[str, Any]:
+        request = spec.model_dump(mode="json")
+        try:
+            job_id, checked = submit(self.store, user.username, spec)
+        except Invalid as exc:
+            if self.audit is not None:
+                self.audit.later(user.username, "tuning_submit", request, "invalid", str(exc))
+            raise
+        if self.audit is not None:
+            self.audit.later(user.username, "tuning_submit", request, "applied", f"job {job_id}")
+        with self._lock:
+            self._active[job_id] = _Active()
+        self._queue.put((job_id, checked))
+        self._push(job_id, "queued", None, force=True)
+        return self.get(job_id)
+
+    def cancel(self, user: Principal, job_id: int) -> dict[str, Any]:
+        self.store.check_cancellable(job_id)
+        with self._lock:
+            active = self._active.get(job_id)
+        if active is None:
+            raise Conflict(f"tuning job {job_id} is not running in this service")
+        active.cancel.set()
+        if self.audit is not None:
+            self.audit.later(user.username, "tuning_cancel", {"job_id": job_id}, "applied", None)
+        return self.get(job_id)
+
+    def get(self, job_id: int, points: bool = False) -> dict[str, Any]:
+        out = self.store.get(job_id, with_points=points)
+        with self._lock:
+            active = self._active.get(job_id)
+        if active is not None and active.progress is not None and out["status"] in ("queued", "running"):
+            out["progress"] = active.progress.as_dict()
+        return out
+
+    def list(self, limit: int = 50, offset: int = 0) -> dict[str, Any]:
+        result = self.store.list(limit, offset)
+        with self._lock:
+            live = {k: v.progress for k, v in self._active.items() if v.progress is not None}
+        for job in result["jobs"]:
+            if job["id"] in live and job["status"] in ("queued", "running"):
+                job["progress"] = live[job["id"]].as_dict()
+        return result
+
+    # job thread ------------------------------------------------------------------------------------
+    def _run_jobs(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            job_id, checked = item
+            active = self._active[job_id]
+            try:
+                self._run_one(job_id, checked, active)
+            finally:
+                with self._lock:
+                    self._active.pop(job_id, None)
+
+    def _run_one(self, job_id: int, checked: Plan, active: _Active) -> None:
+        if active.cancel.is_set():
+            self.store.finish(job_id, "cancelled", "cancelled before it started", None, 0.0)
+            self._push(job_id, "cancelled", None, force=True)
+            return
+        if not self._ready.wait(CLUSTER_WAIT_S) or self._client is None:
+            reason = self._cluster_error or "the tuning cluster is not ready"
+            self.store.finish(job_id, "failed", reason, None, 0.0)
+            self._push(job_id, "failed", None, force=True)
+            return
+
+        def progress(jid: int, p: Progress) -> None:
+            active.progress = p
+            self._push(jid, "running", p)
+
+        status = execute(
+            self.store, job_id, checked, DaskExecutor(self._client), self.database_url, active.cancel.is_set, progress
+        )
+        if status == "cancelled" and self._stopping:
+            status = "interrupted"
+            elapsed = active.progress.elapsed_s if active.progress is not None else 0.0
+            self.store.finish(job_id, status, "the service stopped during the job", None, elapsed)
+        self._push(job_id, status, active.progress, force=True)
+
+    def _push(self, job_id: int, status: str, progress: Progress | None, force: bool = False) -> None:
+        now = time.monotonic()
+        with self._lock:
+            active = self._active.get(job_id)
+        if active is not None and not force:
+            done = progress is not None and progress.done >= progress.total
+            if now - active.last_push < PUSH_PERIOD_S and not done:
+                return
+            active.last_push = now
+        message: dict[str, Any] = {"type": "tuning", "job_id": job_id, "status": status}
+        if progress is not None:
+            message["progress"] = progress.as_dict()
+        try:
+            self.broadcast(message)
+        except Exception:  # a closed hub (shutting down) must not fail the job
+            log.debug("tuning progress not pushed", exc_info=True)

@@ -1,0 +1,101 @@
+"""Payload adaptation in the control process: the online payload estimate and the payload-scheduled gains,
+as one object the loop asks once per tick. The numerics are pamcore's (payload_estimate, gain_schedule);
+this only puts them together in the order a tick needs them. It is not yet called by app/control/loop.py:
+the plug-in points are listed below, for the loop's owner.
+
+Per tick, after the driver read and before the controller update::
+
+    out = self.adaptive.tick(theta, pressure, self.dt, self.model_payload_kg, self.controller)
+    # out.model_payload_kg: the payload to put in Measurement(...) for the feedforward this tick
+    # out.gains: a new gain set to hand over bumplessly with self.controller.set_gains(out.gains), or None
+    # out.events: [(kind, data)] to record with self._event(kind, wall, "schedule", data)
+    # out.estimate_kg / sigma_kg / confidence: for the telemetry row (three new ring columns)
+
+At a run start (_start_run), after the controller is built: ``self.adaptive = Adaptive.for_run(...)`` with
+the run's schedule (or None) and feed option, then ``controller.set_gains(self.adaptive.initial_gains(typed))``
+when there is a schedule. Nothing here allocates per tick beyond pamcore's estimator step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from pamcore.controllers.base import Controller
+from pamcore.controllers.gains import Gains
+from pamcore.gain_schedule import GainSchedule, GainScheduler
+from pamcore.payload_estimate import EstimatorParams, FeedPolicy, PayloadEstimator, fed_payload
+from pamcore.plant import PlantParams
+
+
+@dataclass
+class TickAdaptation:
+    model_payload_kg: float
+    gains: Gains | None
+    events: list[tuple[str, dict[str, Any]]]
+    estimate_kg: float
+    sigma_kg: float
+    confidence: float
+
+
+@dataclass
+class Adaptive:
+    """The estimator always runs (its figures are recorded); feed: the feedforward and the schedule use
+    the estimate (FeedPolicy) instead of the typed payload; schedule: gains follow that payload."""
+
+    estimator: PayloadEstimator
+    typed_kg: float
+    feed: bool = False
+    policy: FeedPolicy = field(default_factory=FeedPolicy)
+    scheduler: GainScheduler | None = None
+    told_kg: float = math.nan
+    latched_kg: float = math.nan
+    recorded_kg: float = math.nan  # the estimate last recorded as an event
+    record_step_kg: float = 1.0  # a used estimate that moves this far is recorded again
+
+    @staticmethod
+    def for_run(
+        model: PlantParams,
+        typed_kg: float,
+        *,
+        feed: bool = False,
+        schedule: GainSchedule | None = None,
+        params: EstimatorParams | None = None,
+        policy: FeedPolicy | None = None,
+    ) -> Adaptive:
+        return Adaptive(
+            PayloadEstimator(model, params),
+            typed_kg,
+            feed,
+            policy or FeedPolicy(),
+            GainScheduler(schedule) if schedule is not None else None,
+            told_kg=typed_kg,
+        )
+
+    def initial_gains(self, payload_kg: float) -> Gains | None:
+        return self.scheduler.start_at(payload_kg) if self.scheduler is not None else None
+
+    def tick(
+        self, theta_m: float, pressure_m: float, dt: float, typed_kg: float, controller: Controller | None = None
+    ) -> TickAdaptation:
+        """One tick: estimate, the payload the model is told, and any scheduled gain step."""
+        del controller  # the loop applies the gains itself (set_gains), so its own bookkeeping stays in one place
+        estimate = self.estimator.step(theta_m, pressure_m, dt)
+        events: list[tuple[str, dict[str, Any]]] = []
+        if self.feed:
+            self.told_kg, self.latched_kg = fed_payload(
+                self.policy, typed_kg, self.told_kg, self.latched_kg, estimate, dt
+            )
+            latched = self.latched_kg
+            if math.isfinite(latched) and not abs(latched - self.recorded_kg) < self.record_step_kg:
+                self.recorded_kg = latched
+                events.append(("payload_estimate_used", {"estimate_kg": latched, "confidence": estimate[2]}))
+        else:
+            self.told_kg = typed_kg
+        gains = None
+        if self.scheduler is not None:
+            gains, event = self.scheduler.step(self.told_kg, dt)
+            if event is not None:
+                events.append((event.pop("kind"), event))
+        return TickAdaptation(self.told_kg, gains, events, *estimate)

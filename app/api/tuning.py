@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, Request, status
 
 from app.api.deps import Operator, Viewer
-from app.schemas.tuning import JobList, JobOut, TuningSpec
+from app.schemas.tuning import JobList, JobOut, ScheduleIn, ScheduleOut, TuningSpec
 from app.services.tuning import TuningService
 
 router = APIRouter(prefix="/api/tuning", tags=["tuning"])
@@ -38,6 +38,21 @@ def list_jobs(
 @router.get("/cluster")
 def cluster(svc: TuningDep, _user: Viewer) -> dict[str, object]:
     return svc.health()
+
+
+@router.post("/schedules", status_code=status.HTTP_201_CREATED)
+def save_schedule(svc: TuningDep, user: Operator, body: ScheduleIn) -> ScheduleOut:
+    return ScheduleOut(**svc.schedules.save(user, body))
+
+
+@router.get("/schedules")
+def list_schedules(svc: TuningDep, _user: Viewer) -> list[ScheduleOut]:
+    return [ScheduleOut(**r) for r in svc.schedules.latest()]
+
+
+@router.get("/schedules/{name}")
+def schedule_versions(svc: TuningDep, _user: Viewer, name: str) -> list[ScheduleOut]:
+    return [ScheduleOut(**r) for r in svc.schedules.versions(name)]
 
 
 @router.get("/{job_id}")

@@ -108,3 +108,40 @@ class JobOut(BaseModel):
 class JobList(BaseModel):
     total: int
     jobs: list[JobOut]
+
+
+class SchedulePoint(_In):
+    payload_kg: Payload
+    gains: dict[GainName, Finite | None] = Field(max_length=20)
+
+
+class ScheduleIn(_In):
+    """A payload schedule by hand (points) or from a finished job's best gains per payload (from_job)."""
+
+    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[\w .+-]+$")]
+    controller: ControllerName | None = None
+    points: list[SchedulePoint] | None = Field(None, min_length=1, max_length=20)
+    from_job: int | None = Field(None, ge=1)
+    metric: Literal["j", "mean_j", "worst_j"] = Field("j", description="which optimum of the job per payload")
+    slew_s: Annotated[float, Field(ge=0.0, le=60.0, allow_inf_nan=False)] = 1.0
+
+    @model_validator(mode="after")
+    def _one_source(self) -> ScheduleIn:
+        if (self.points is None) == (self.from_job is None):
+            raise ValueError("give either points or from_job")
+        if self.points is not None and self.controller is None:
+            raise ValueError("a schedule by hand names its controller")
+        return self
+
+
+class ScheduleOut(BaseModel):
+    id: int
+    name: str
+    version: int
+    controller: str
+    payloads_kg: list[float]
+    gains: list[dict[str, float | None]]
+    slew_s: float
+    source_job_id: int | None
+    created_by: str
+    created_at: datetime

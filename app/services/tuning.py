@@ -23,6 +23,7 @@ from app.auth import Principal
 from app.schemas.tuning import TuningSpec
 from app.services.audit import AuditLog
 from app.services.errors import Conflict, Invalid
+from app.services.schedules import ScheduleService
 from app.tuning.cluster import ClusterConfig, close, connect
 from app.tuning.jobs import Progress
 from app.tuning.runner import execute, submit
@@ -52,6 +53,7 @@ class TuningService:
         audit: AuditLog | None = None,
     ) -> None:
         self.store = TuningStore(sessions)
+        self.schedules = ScheduleService(sessions)
         self.database_url = database_url
         self.broadcast = broadcast  # TelemetryHub.broadcast: thread-safe
         self.config = config or ClusterConfig.from_env()

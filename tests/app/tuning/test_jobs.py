@@ -238,3 +238,11 @@ def test_a_restart_marks_unfinished_jobs_interrupted(store, sessions):
 def test_plan_counts_runs():
     assert plan(fuzzy_spec(kind="robust", draws=4, payloads_kg=[11, 23])).runs_total == 9 * 2 * 4
     assert plan(fuzzy_spec(kind="optuna", trials=10, payloads_kg=[11, 23])).runs_total == 11 * 2
+
+
+@pytest.mark.parametrize("controller", ["fuzzy", "pid"])
+def test_a_schedule_tuned_at_11_23_45_kg_does_at_least_as_well_at_34_kg_as_the_best_fixed_gains(controller):
+    from app.tuning.bench import schedule_vs_fixed
+
+    out = schedule_vs_fixed(controller, side=5)
+    assert out["j_scheduled"] <= out["j_best_fixed"], out

@@ -70,6 +70,9 @@
         </div>
         <div id="tune-pareto" class="plot"></div>
       </div>
+      <div class="card"><h3>Time responses of the best gains (measured angle)</h3>
+        <div id="tune-responses" class="plot" data-testid="tune-responses"></div>
+      </div>
     </div>
   </div>`;
   document.body.appendChild(view);
@@ -215,10 +218,24 @@
       table.innerHTML = r.best ? `<tr><td>best J</td><td>${JSON.stringify(r.best.gains)} (${num(r.best.j)})</td></tr>` :
         `<tr><td>Pareto front</td><td>${front.size} trials</td></tr>`;
     }
+    showResponses(job);
     const best = bestGains(job);
     const operator = pamlab.user && ["operator", "admin"].includes(pamlab.user.role);
     q("#tune-apply").disabled = !best || !operator;
     q("#tune-preset").disabled = !best || !operator;
+  }
+
+  async function showResponses(job) {
+    const el = q("#tune-responses");
+    if (window.Plotly) Plotly.purge(el);
+    el.innerHTML = "";
+    try {
+      const r = await api(`/api/tuning/${job.id}/responses`);
+      const traces = [{ x: r.t, y: r.theta_desired_deg, name: "desired", line: { color: "#000", dash: "dot" } }]
+        .concat(Object.entries(r.series).map(([label, y]) => ({ x: r.t, y, name: label })));
+      Plotly.newPlot(el, traces, { height: 300, margin: { l: 45, r: 10, t: 10, b: 40 }, xaxis: { title: { text: "time [s]" } },
+        yaxis: { title: { text: `angle [deg] at ${r.payload_kg} kg` } }, legend: { orientation: "h" } }, { displayModeBar: false, responsive: true });
+    } catch (err) { el.textContent = err.message; }
   }
 
   q("#tune-apply").addEventListener("click", async () => {

@@ -65,6 +65,16 @@ def get_job(
     return JobOut(**svc.get(job_id, points))
 
 
+@router.get("/{job_id}/responses")
+def job_responses(
+    svc: TuningDep,
+    _user: Viewer,
+    job_id: int,
+    payload_kg: Annotated[float | None, Query(ge=0, le=50, allow_inf_nan=False)] = None,
+) -> dict[str, object]:
+    return svc.responses(job_id, payload_kg)
+
+
 @router.post("/{job_id}/cancel")
 def cancel_job(svc: TuningDep, user: Operator, job_id: int) -> JobOut:
     return JobOut(**svc.cancel(user, job_id))

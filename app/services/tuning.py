@@ -29,7 +29,7 @@ from app.tuning.jobs import Progress
 from app.tuning.runner import execute, submit
 from app.tuning.spec import Plan
 from app.tuning.store import TuningStore
-from app.tuning.work import DaskExecutor
+from app.tuning.work import DaskExecutor, time_responses
 
 log = logging.getLogger("pamlab.tuning")
 PUSH_PERIOD_S = 0.2  # progress messages on the WebSocket, at most this often per job
@@ -158,6 +158,38 @@ class TuningService:
         if active is not None and active.progress is not None and out["status"] in ("queued", "running"):
             out["progress"] = active.progress.as_dict()
         return out
+
+    def responses(self, job_id: int, payload_kg: float | None = None) -> dict[str, Any]:
+        """Time responses of the job's best gains (per metric for a grid), simulated on the cluster."""
+        job = self.store.get(job_id)
+        result = job["result"]
+        if job["status"] != "completed" or result is None:
+            raise Conflict(f"tuning job {job_id} is {job['status']}, not completed")
+        spec = TuningSpec.model_validate(job["spec"])
+        base = {**spec.fixed_gains}
+        payloads = result["payloads_kg"]
+        payload = payloads[0] if payload_kg is None else payload_kg
+        if result["kind"] == "grid":
+            per = next((p for p in result["per_payload"] if p["payload_kg"] == payload), None)
+            if per is None:
+                raise Invalid("payload_kg", f"the job ran at {payloads} kg")
+            sets = {f"best {m}": {**base, **per["best"][m]["gains"]} for m in ("nu", "omega", "j")}
+        elif result["kind"] == "robust":
+            sets = {"best mean J": {**base, **result["best_mean"]["gains"]}}
+            sets["best worst-case J"] = {**base, **result["best_worst_case"]["gains"]}
+        else:
+            best = result.get("best") or (result.get("pareto") or [None])[0]
+            if best is None:
+                raise Conflict(f"tuning job {job_id} has no best trial")
+            sets = {"best": {**base, **best["gains"]}}
+        if not self._ready.wait(CLUSTER_WAIT_S) or self._client is None:
+            raise Conflict(self._cluster_error or "the tuning cluster is not ready")
+        from pamcore.plant import plant_preset
+
+        future = self._client.submit(
+            time_responses, spec.controller, sets, payload, spec.trajectory.to_pamcore(), plant_preset(spec.plant)
+        )
+        return future.result(timeout=60)
 
     def list(self, limit: int = 50, offset: int = 0) -> dict[str, Any]:
         result = self.store.list(limit, offset)

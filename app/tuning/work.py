@@ -147,3 +147,25 @@ class DaskExecutor:
         finally:
             self.client.cancel([f for f in futures if not f.done()])
         return True
+
+
+def time_responses(
+    controller: str,
+    gain_sets: dict[str, dict[str, float | None]],
+    payload_kg: float,
+    trajectory: Trajectory,
+    plant: PlantParams,
+    every: int = 20,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """The measured angle [deg] of one run per labelled gain set (the paper's Fig 8d), every n-th tick."""
+    from pamcore.controllers import make_controller
+    from pamcore.sim import simulate
+
+    out: dict[str, Any] = {"payload_kg": payload_kg, "series": {}}
+    for label, gains in gain_sets.items():
+        r = simulate(make_controller(controller, gains), trajectory, payload_kg, plant=plant, seed=seed)
+        out["t"] = r.t[::every].tolist()
+        out["theta_desired_deg"] = np.degrees(r.theta_desired[::every]).tolist()
+        out["series"][label] = np.degrees(r.theta_measured[::every]).tolist()
+    return out

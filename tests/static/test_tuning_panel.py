@@ -43,6 +43,8 @@ def test_a_sweep_from_the_panel(browser: Browser, tuning_server: Server):  # noq
     expect(page.locator("#tune-maps .js-plotly-plot")).to_have_count(3)
     expect(page.locator("#map-j .contour")).to_have_count(1)
     expect(page.get_by_test_id("tune-best")).to_contain_text("23 kg")
+    expect(page.locator("#tune-responses.js-plotly-plot")).to_have_count(1, timeout=30_000)
+    expect(page.locator("#tune-responses")).to_contain_text("best omega")
     page.screenshot(path=str(SHOTS / "tuning.png"), full_page=True)
     page.click("[data-testid=tune-apply]")
     expect(page.get_by_test_id("tune-applied")).to_contain_text("applied at tick", timeout=10_000)

@@ -9,6 +9,7 @@ import json
 import time
 
 import numpy as np
+import pytest
 import websockets
 
 from app.report.study import fuzzy_grid
@@ -111,6 +112,11 @@ def test_tuning_jobs_through_the_service(database_url, tmp_path, monkeypatch):
         np.testing.assert_allclose(job["result"]["per_payload"][0]["maps"]["j"], grid.j, rtol=1e-9)
         with_points = operator.get(f"/api/tuning/{job['id']}", params={"points": True}).json()
         assert len(with_points["points"]) == 16 and all(p["j"] is not None for p in with_points["points"])
+
+        responses = operator.get(f"/api/tuning/{job['id']}/responses").json()
+        assert sorted(responses["series"]) == ["best j", "best nu", "best omega"]
+        assert len(responses["t"]) == len(responses["series"]["best j"]) == 25_000 // 20
+        assert max(responses["theta_desired_deg"]) == pytest.approx(80.0, abs=0.1)
 
         big = operator.post("/api/tuning", json=BIG).json()
         cancelled = operator.post(f"/api/tuning/{big['id']}/cancel")

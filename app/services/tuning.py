@@ -2,15 +2,13 @@
 cluster, progress kept in memory for REST and pushed to the WebSocket hub.
 
 Nothing here runs a simulation in the web process: the job thread only cuts chunks, waits for the
-cluster's results and writes them down. The local cluster is started from a thread whose niceness is
-raised first, so its scheduler thread, nannies and workers all run at low priority from their first
-instruction (on Linux a child inherits the niceness of the thread that starts it).
+cluster's results and writes them down. The local cluster runs in its own niced process
+(app.tuning.cluster), so nothing of it competes for the web process's GIL.
 """
 
 from __future__ import annotations
 
 import logging
-import os
 import queue
 import threading
 import time
@@ -85,8 +83,6 @@ class TuningService:
             self._ready.set()
             return
         try:
-            if not self.config.scheduler and self.config.nice > 0:
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self.config.nice)
             self._client, self._cluster = connect(self.config)
         except Exception as exc:
             log.exception("the tuning cluster did not start")

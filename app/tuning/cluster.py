@@ -1,6 +1,11 @@
 """Where tuning runs: a local Dask cluster of low-priority worker processes beside the service (default),
 or an existing cluster named by PAMLAB_DASK_SCHEDULER=tcp://host:port.
 
+The local cluster (scheduler, nannies, workers) lives in its own process, started niced, so every thread
+of it runs at low priority from the start and none of them shares a GIL with the web process: a niced
+thread inside the web process could hold the GIL while the kernel keeps it waiting for a core, and stall
+the event loop's heartbeat to the control process. The cluster process ends when its parent does.
+
 Environment:
 - PAMLAB_DASK_SCHEDULER: address of an existing scheduler; its workers need pamlab installed.
 - PAMLAB_DASK_WORKERS: worker processes of the local cluster (default: the machine's cores).
@@ -10,7 +15,11 @@ Environment:
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import threading
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -81,14 +90,42 @@ def warm_up() -> None:
 
 
 def connect(config: ClusterConfig) -> tuple[Any, Any]:
-    """(client, local cluster or None). Blocks while the cluster starts: call it from a worker thread."""
-    from distributed import Client, LocalCluster
+    """(client, local cluster process or None). Blocks while the cluster starts: call it from a thread."""
+    from distributed import Client
 
     if config.scheduler:
-        client = Client(config.scheduler, timeout=30)
-        return client, None
+        return Client(config.scheduler, timeout=30), None
+    root = str(Path(__file__).resolve().parents[2])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.tuning.cluster", "--workers", str(config.workers), "--nice", str(config.nice)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        env=env,
+        cwd=root,
+    )
+    assert proc.stdout is not None
+    line = proc.stdout.readline().decode().strip()
+    if not line.startswith("tcp://"):
+        proc.kill()
+        raise RuntimeError(f"the local tuning cluster did not start (exit {proc.wait()})")
+    try:
+        return Client(line, timeout=30), proc
+    except Exception:
+        proc.kill()
+        raise
+
+
+def serve_local(workers: int, nice: int) -> None:
+    """The local cluster's process: niced first, then the cluster; prints the scheduler's address and runs
+    until its parent exits or closes its stdin."""
+    from distributed import Client, LocalCluster
+
+    if nice > 0:
+        os.nice(nice)
+    parent = os.getppid()
     cluster = LocalCluster(
-        n_workers=config.workers,
+        n_workers=workers,
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
@@ -96,8 +133,21 @@ def connect(config: ClusterConfig) -> tuple[Any, Any]:
         silence_logs=40,
     )
     client = Client(cluster)
-    client.register_plugin(LowPriority(config.nice), name=LowPriority.name)
-    return client, cluster
+    client.register_plugin(LowPriority(nice), name=LowPriority.name)
+    print(cluster.scheduler_address, flush=True)
+    closed = threading.Event()
+
+    def watch_stdin() -> None:
+        sys.stdin.read()
+        closed.set()
+
+    threading.Thread(target=watch_stdin, daemon=True).start()
+    try:
+        while not closed.wait(0.5) and os.getppid() == parent:
+            pass
+    finally:
+        client.close()
+        cluster.close()
 
 
 def close(client: Any, cluster: Any) -> None:
@@ -105,4 +155,19 @@ def close(client: Any, cluster: Any) -> None:
         client.close()
     finally:
         if cluster is not None:
-            cluster.close()
+            try:
+                cluster.stdin.close()
+                cluster.wait(20)
+            except (OSError, subprocess.TimeoutExpired):
+                cluster.kill()
+                cluster.wait(5)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="pamlab's local tuning cluster (started by the service)")
+    parser.add_argument("--workers", type=int, required=True)
+    parser.add_argument("--nice", type=int, default=DEFAULT_NICE)
+    args = parser.parse_args()
+    serve_local(args.workers, args.nice)

@@ -38,7 +38,7 @@ def fig5_spec(side: int = 21) -> TuningSpec:
     )
 
 
-def tuning_figures(runs: int = 100) -> dict[str, Any]:
+def tuning_figures(runs: int = 100, repeats: int = 3) -> dict[str, Any]:
     side = max(2, math.isqrt(runs))
     checked = plan(fig5_spec(side))
     controller = checked.controller(checked.base)
@@ -46,12 +46,14 @@ def tuning_figures(runs: int = 100) -> dict[str, Any]:
     n = rows.shape[0]
     args = (controller.kind, controller.model_vector, rows, [checked.plant], np.zeros(n, int), np.full(n, 23.0))
     score_runs(*args[:2], rows[:1], *args[3:4], np.zeros(1, int), np.full(1, 23.0), checked.trajectory)  # load
-    start = time.perf_counter()
-    score_runs(*args, checked.trajectory)
-    kernel_s = time.perf_counter() - start
-    start = time.perf_counter()
-    jobs.run(checked, LocalExecutor())
-    job_s = time.perf_counter() - start
+    kernel_s = job_s = math.inf
+    for _ in range(repeats):  # interleaved, best of each: a shared machine's bursts hit both alike
+        start = time.perf_counter()
+        score_runs(*args, checked.trajectory)
+        kernel_s = min(kernel_s, time.perf_counter() - start)
+        start = time.perf_counter()
+        jobs.run(checked, LocalExecutor())
+        job_s = min(job_s, time.perf_counter() - start)
     return {"tuning_runs": n, "kernel_runs_per_s": n / kernel_s, "job_runs_per_s": n / job_s}
 
 

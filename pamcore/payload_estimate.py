@@ -200,6 +200,24 @@ def fed_payload(
     return told_kg + min(max(goal - told_kg, -step), step), latched_kg
 
 
+def handover(controller: Any, reference: Any, measurement: Any, old_kg: float, new_kg: float) -> None:
+    """Bumpless change of the payload the feedforward is told: a PID's integral gives up what the
+    feedforward gains (both in volts, at this tick's reference and measurement), so the command does not
+    step and the integral does not have to unwind what it held for the payload the model lacked."""
+    from pamcore.controllers import kernel as k
+
+    if old_kg == new_kg or not (k.uses_feedforward(controller.kind) and k.uses_pid(controller.kind)):
+        return
+    km, model = controller.gain_vector[k.G_KM], controller.model_vector
+    args = (reference.theta, reference.omega, reference.alpha, measurement.pressure_gauge)
+    u_old, _ = k.feedforward(km, model, *args, old_kg)
+    u_new, _ = k.feedforward(km, model, *args, new_kg)
+    limit = controller.gain_vector[k.G_INTEGRAL_LIMIT]
+    state = controller.state
+    state[k.S_INTEGRAL] = min(max(state[k.S_INTEGRAL] - (u_new - u_old), -limit), limit)
+    state[k.S_OUTPUT] -= u_new - u_old
+
+
 @dataclass(frozen=True)
 class EstimatedRun:
     t: np.ndarray
@@ -222,6 +240,7 @@ def simulate_with_estimate(
     params: EstimatorParams | None = None,
     dt: float = 1e-3,
     seed: int = 0,
+    bumpless: bool = True,
 ) -> EstimatedRun:
     """One closed-loop run, tick by tick as the control process runs it, with the estimator beside the
     controller; feed: tell the feedforward the estimate (FeedPolicy) instead of the typed payload."""
@@ -246,12 +265,14 @@ def simulate_with_estimate(
     for i in range(ticks):
         theta_m, p_m = sense(theta, pressure, noise[i, 0], noise[i, 1], sensors)
         estimates[i] = estimator.step(theta_m, p_m, dt)
+        reference = Reference(theta_d[i], omega_d[i], alpha_d[i])
         if feed:
+            before = told_kg
             told_kg, latched = fed_payload(policy, typed_kg, told_kg, latched, tuple(estimates[i]), dt)
+            if bumpless:
+                handover(controller, reference, Measurement(theta_m, p_m, before), before, told_kg)
         told[i] = told_kg
-        command = controller.update(
-            t[i], dt, Reference(theta_d[i], omega_d[i], alpha_d[i]), Measurement(theta_m, p_m, told_kg)
-        )
+        command = controller.update(t[i], dt, reference, Measurement(theta_m, p_m, told_kg))
         u_valve = delayed_command(queue, i, command.u)
         out_theta[i], out_meas[i] = theta, theta_m
         theta, omega, pressure = rk4_step(theta, omega, pressure, u_valve, payload_kg, dt, packed)

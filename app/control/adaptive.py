@@ -5,7 +5,7 @@ the plug-in points are listed below, for the loop's owner.
 
 Per tick, after the driver read and before the controller update::
 
-    out = self.adaptive.tick(theta, pressure, self.dt, self.model_payload_kg, self.controller)
+    out = self.adaptive.tick(theta, pressure, self.dt, self.model_payload_kg, self.controller, reference)
     # out.model_payload_kg: the payload to put in Measurement(...) for the feedforward this tick
     # out.gains: a new gain set to hand over bumplessly with self.controller.set_gains(out.gains), or None
     # out.events: [(kind, data)] to record with self._event(kind, wall, "schedule", data)
@@ -22,10 +22,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from pamcore.controllers.base import Controller
+from pamcore.controllers.base import Controller, Measurement, Reference
 from pamcore.controllers.gains import Gains
 from pamcore.gain_schedule import GainSchedule, GainScheduler
-from pamcore.payload_estimate import EstimatorParams, FeedPolicy, PayloadEstimator, fed_payload
+from pamcore.payload_estimate import EstimatorParams, FeedPolicy, PayloadEstimator, fed_payload, handover
 from pamcore.plant import PlantParams
 
 
@@ -77,11 +77,19 @@ class Adaptive:
         return self.scheduler.start_at(payload_kg) if self.scheduler is not None else None
 
     def tick(
-        self, theta_m: float, pressure_m: float, dt: float, typed_kg: float, controller: Controller | None = None
+        self,
+        theta_m: float,
+        pressure_m: float,
+        dt: float,
+        typed_kg: float,
+        controller: Controller | None = None,
+        reference: Reference | None = None,
     ) -> TickAdaptation:
-        """One tick: estimate, the payload the model is told, and any scheduled gain step."""
-        del controller  # the loop applies the gains itself (set_gains), so its own bookkeeping stays in one place
+        """One tick: estimate, the payload the model is told, and any scheduled gain step. With the
+        controller and this tick's reference, a change of the told payload is handed over bumplessly
+        (pamcore.payload_estimate.handover); the loop applies scheduled gains itself (set_gains)."""
         estimate = self.estimator.step(theta_m, pressure_m, dt)
+        before = self.told_kg
         events: list[tuple[str, dict[str, Any]]] = []
         if self.feed:
             self.told_kg, self.latched_kg = fed_payload(
@@ -93,6 +101,8 @@ class Adaptive:
                 events.append(("payload_estimate_used", {"estimate_kg": latched, "confidence": estimate[2]}))
         else:
             self.told_kg = typed_kg
+        if controller is not None and reference is not None and math.isfinite(before):
+            handover(controller, reference, Measurement(theta_m, pressure_m, before), before, self.told_kg)
         gains = None
         if self.scheduler is not None:
             gains, event = self.scheduler.step(self.told_kg, dt)

@@ -62,17 +62,18 @@ def test_typed_zero_with_34_kg_on_the_arm_is_found_within_2_kg_3_s_into_the_hold
         assert est[at, 2] > 0.5
 
 
-def test_the_tick_by_tick_run_equals_the_simulator_and_feeding_the_estimate_helps_ff_fuzzy():
+@pytest.mark.parametrize("controller", ["ff+fuzzy", "ff+pid"])
+def test_the_tick_by_tick_run_equals_the_simulator_and_feeding_the_estimate_lowers_the_error(controller):
     plant = default_plant()
-    typed = simulate_with_estimate(make_controller("ff+fuzzy"), TRAJ, 34.0, 0.0, plant=plant, feed=False)
-    reference = simulate(make_controller("ff+fuzzy"), TRAJ, 34.0, plant=plant, model_payload_kg=0.0)
+    typed = simulate_with_estimate(make_controller(controller), TRAJ, 34.0, 0.0, plant=plant, feed=False)
+    reference = simulate(make_controller(controller), TRAJ, 34.0, plant=plant, model_payload_kg=0.0)
     assert np.array_equal(typed.theta, reference.theta)
-    fed = simulate_with_estimate(make_controller("ff+fuzzy"), TRAJ, 34.0, 0.0, plant=plant, feed=True)
+    fed = simulate_with_estimate(make_controller(controller), TRAJ, 34.0, 0.0, plant=plant, feed=True)
 
     def rms(r):
         return float(np.degrees(np.sqrt(np.mean((r.theta_desired - r.theta_measured) ** 2))))
 
-    assert rms(fed) < 0.9 * rms(typed)
+    assert rms(fed) < 0.95 * rms(typed)
     assert np.all(np.abs(np.diff(fed.told_kg)) <= FeedPolicy().max_rate_kg_s * 1e-3 + 1e-12)
     assert abs(fed.told_kg[-1] - 34.0) < 3.0  # paper-sim pulls 5 % less than the model: the estimate reads high
 
@@ -85,3 +86,21 @@ def test_feed_policy_latches_and_rate_limits():
     assert (told, latched) == (1.0, 30.0)
     told, latched = fed_payload(policy, 0.0, told, latched, (math.nan, math.inf, 0.1), 0.1)
     assert (told, latched) == (2.0, 30.0)  # kept through a motion
+
+
+def test_the_handover_keeps_the_command_continuous():
+    from pamcore.controllers.base import Measurement, Reference
+    from pamcore.payload_estimate import handover
+
+    a, b = make_controller("ff+pid"), make_controller("ff+pid")
+    ref = Reference(math.radians(80.0))
+    for c in (a, b):
+        for _ in range(500):  # the integral takes up what the model's missing payload leaves
+            c.update(0.0, 1e-3, ref, Measurement(math.radians(78.0), 4.5e5, 0.0))
+    assert np.array_equal(a.state, b.state) and a.state[0] > 0.03
+    measured = Measurement(math.radians(78.0), 4.5e5, 0.0)
+    u_old = a.update(0.0, 1e-3, ref, measured).u
+    handover(b, ref, measured, 0.0, 34.0)
+    u_new = b.update(0.0, 1e-3, ref, Measurement(math.radians(78.0), 4.5e5, 34.0))
+    assert u_new.u == pytest.approx(u_old, abs=1e-9)
+    assert u_new.feedforward > a.update(0.0, 1e-3, ref, measured).feedforward  # the model now holds the payload

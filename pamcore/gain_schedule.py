@@ -87,17 +87,23 @@ class GainScheduler:
     applied: dict[str, float] = field(default_factory=dict)
     _handed: dict[str, float] = field(default_factory=dict)
     _moving: bool = False
+    resolution_kg: float = 0.05  # the scheduled gains are looked up again when the payload moves this far
+    _steps: dict[str, float] = field(default_factory=dict)  # the visible step of each gain
+    _target_for: float = math.nan  # the payload the cached target is for
+    _target: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.applied:
             self.applied = _values(self.schedule.gains[0])
         self._handed = dict(self.applied)
+        self._steps = {name: self.schedule.step_fraction * self._scale(name) for name in self.applied}
 
     def start_at(self, payload_kg: float) -> Gains:
         """Begin on the schedule's gains for this payload (at the start of a run, with no move)."""
         gains = self.schedule.at(payload_kg)
         self.applied = _values(gains)
         self._handed = dict(self.applied)
+        self._target, self._target_for = dict(self.applied), payload_kg
         self._moving = False
         return gains
 
@@ -107,7 +113,12 @@ class GainScheduler:
         return max(max(finite, default=1.0), 1e-9)
 
     def step(self, payload_kg: float, dt: float) -> tuple[Gains | None, dict[str, Any] | None]:
-        target = _values(self.schedule.at(payload_kg))
+        if not abs(payload_kg - self._target_for) < self.resolution_kg:
+            self._target = _values(self.schedule.at(payload_kg))
+            self._target_for = payload_kg
+        elif not self._moving and self.applied == self._target:
+            return None, None  # settled on an unchanged target: nothing to do this tick
+        target = self._target
         tau = self.schedule.slew_s
         alpha = 1.0 if tau <= 0 else dt / (tau + dt)
         event: dict[str, Any] | None = None
@@ -118,17 +129,13 @@ class GainScheduler:
                 self.applied[name] = goal
             else:
                 self.applied[name] = now + alpha * (goal - now)
-            step = self.schedule.step_fraction * self._scale(name)
-            if not self._close(self.applied[name], goal, step):
+            if not self._close(self.applied[name], goal, self._steps[name]):
                 far = True
         if far and not self._moving:
             self._moving = True
             event = {"kind": "schedule_move", "payload_kg": payload_kg, "target": _json(target)}
         handed = None
-        differs = any(
-            not self._close(self.applied[n], self._handed[n], self.schedule.step_fraction * self._scale(n))
-            for n in target
-        )
+        differs = any(not self._close(self.applied[n], self._handed[n], self._steps[n]) for n in target)
         if self._moving and not far:
             # settle exactly on the target
             self.applied = dict(target)

@@ -13,7 +13,7 @@ Per tick, after the driver read and before the controller update::
 
 At a run start (_start_run), after the controller is built: ``self.adaptive = Adaptive.for_run(...)`` with
 the run's schedule (or None) and feed option, then ``controller.set_gains(self.adaptive.initial_gains(typed))``
-when there is a schedule. Nothing here allocates per tick beyond pamcore's estimator step.
+when there is a schedule. Its cost per tick is measured in the report of issue 10 (tens of microseconds).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`pamlab` command line: statics, simulate, reproduce, bench, serve, user, rig-emulator.
+"""`pamlab` command line: statics, simulate, reproduce, tune, bench, serve, user, secret, rig-emulator.
 
 Bad arguments print a message naming the argument and exit with code 2.
 """
@@ -190,6 +190,12 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
 
     path = write_report(Path(args.out), quick=args.quick, sim_plant=args.sim_plant, rig_plant=args.rig_plant)
     print(f"report written to {path}")
+
+
+def cmd_tune(args: argparse.Namespace) -> None:
+    from app.tuning.cli import run_tune
+
+    _print(run_tune(args, UsageError), args.json)
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
@@ -418,6 +424,12 @@ def build_parser() -> argparse.ArgumentParser:
     sr.add_argument("--database-url")
     sr.add_argument("--key-file", help="write the key here (default PAMLAB_SECRET_KEY_FILE)")
     sr.set_defaults(handler=cmd_secret_rotate)
+
+    tu = sub.add_parser("tune", help="a tuning job by simulation: grid sweep, Optuna optimisation, robust study")
+    from app.tuning.cli import add_arguments
+
+    add_arguments(tu)
+    tu.set_defaults(handler=cmd_tune)
 
     bn = sub.add_parser("bench", help="simulation speed, side by side with solve_ivp")
     bn.add_argument("--batch-runs", type=int, default=400)

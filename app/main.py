@@ -24,6 +24,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Mount, compile_path
 
 from app.api import routes, view3d, ws
+from app.api import tuning as tuning_routes
 from app.api.deps import Services
 from app.auth import Tickets, Tokens
 from app.control.client import ControlClient, ControlUnavailable
@@ -41,6 +42,7 @@ from app.services.presence import PresenceWatch
 from app.services.recorder import Recorder
 from app.services.runs import RunService, note_ring, previous_ring
 from app.services.telemetry import TelemetryPump
+from app.services.tuning import TuningService
 from app.services.users import PresetService, UserService
 from app.settings import Settings
 from app.simulation import json_safe
@@ -208,7 +210,7 @@ class AuditGuard:
         principal = scope.get("state", {}).get("principal")
         route = scope.get("route")
         action = getattr(route, "name", None) or f"{scope['method']} {scope['path'][:40]}"
-        outcome = OUTCOMES.get(code, "refused" if code < 500 else "error")
+        outcome = "applied" if code < 300 else OUTCOMES.get(code, "refused" if code < 500 else "error")
         audit.record(
             sessions,
             principal.username if principal is not None else audit.ANONYMOUS,
@@ -292,6 +294,10 @@ def create_app(settings: Settings) -> FastAPI:
         client.on_new_ring(follow_ring)
         pump.add_sink(recorder.on_rows)
         pump.add_sink(hub.on_rows)
+        # tuning: its own job thread and Dask cluster (started in the background), never the control process
+        tuning = TuningService(sessions, settings.database_url, hub.broadcast, audit=audit_log)
+        tuning.start()
+        app.state.tuning = tuning
         recorder.start()
         pump.start()
         view: ArmView | None = None
@@ -334,6 +340,7 @@ def create_app(settings: Settings) -> FastAPI:
             if view is not None:
                 view.stop()
             await asyncio.to_thread(client.stop)
+            await asyncio.to_thread(tuning.stop)
             for task in background:
                 task.cancel()
             pump.stop()
@@ -350,6 +357,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.include_router(routes.router)
     app.include_router(ws.router)
     app.include_router(view3d.router)
+    app.include_router(tuning_routes.router)
 
     @app.exception_handler(RequestValidationError)
     async def _unprocessable(_request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -126,10 +126,10 @@ class TuningService:
             job_id, checked = submit(self.store, user.username, spec)
         except Invalid as exc:
             if self.audit is not None:
-                self.audit.later(user.username, "tuning_submit", request, "invalid", str(exc))
+                self.audit.now(user.username, "tuning_submit", request, "invalid", str(exc))
             raise
         if self.audit is not None:
-            self.audit.later(user.username, "tuning_submit", request, "applied", f"job {job_id}")
+            self.audit.now(user.username, "tuning_submit", request, "applied", f"job {job_id}")
         with self._lock:
             self._active[job_id] = _Active()
         self._queue.put((job_id, checked))
@@ -144,7 +144,7 @@ class TuningService:
             raise Conflict(f"tuning job {job_id} is not running in this service")
         active.cancel.set()
         if self.audit is not None:
-            self.audit.later(user.username, "tuning_cancel", {"job_id": job_id}, "applied", None)
+            self.audit.now(user.username, "tuning_cancel", {"job_id": job_id}, "applied", None)
         return self.get(job_id)
 
     def get(self, job_id: int, points: bool = False) -> dict[str, Any]:

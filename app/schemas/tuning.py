@@ -19,7 +19,7 @@ JobStatus = Literal["queued", "running", "completed", "cancelled", "failed", "in
 
 
 class _In(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)  # a boolean is not a gain
 
 
 class GainAxis(_In):
@@ -121,7 +121,7 @@ class ScheduleIn(_In):
     name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[\w .+-]+$")]
     controller: ControllerName | None = None
     points: list[SchedulePoint] | None = Field(None, min_length=1, max_length=20)
-    from_job: int | None = Field(None, ge=1)
+    from_job: int | None = Field(None, ge=1, le=2**31 - 1)
     metric: Literal["j", "mean_j", "worst_j"] = Field("j", description="which optimum of the job per payload")
     slew_s: Annotated[float, Field(ge=0.0, le=60.0, allow_inf_nan=False)] = 1.0
 

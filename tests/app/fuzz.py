@@ -19,7 +19,7 @@ from schemathesis.core.failures import FailureGroup
 # for PATCH, the controller now active), a trajectory's rate limit and rising waypoint times. A
 # schema-valid request may fairly be refused there with a 422 that names the field; everywhere else it
 # may not.
-STATEFUL_RULES = r"^/api/(controller|controller/gains|presets|runs|trajectory/preview)$"
+STATEFUL_RULES = r"^/api/(controller|controller/gains|presets|runs|trajectory/preview|tuning|tuning/schedules)$"
 VALID_ALSO_REFUSED_WITH = ["2xx", "3xx", "401", "403", "404", "409", "422", "429", "5xx"]
 
 

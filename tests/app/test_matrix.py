@@ -53,10 +53,26 @@ NEEDS: dict[tuple[str, str], str] = {
     ("GET", "/view3d/{path:path}"): COOKIE,
     ("WS", "/ws/telemetry"): "viewer",  # tests/app/test_server.py
     ("WS", "/view3d"): COOKIE,
+    ("POST", "/api/tuning"): "operator",
+    ("GET", "/api/tuning"): "viewer",
+    ("GET", "/api/tuning/cluster"): "viewer",
+    ("POST", "/api/tuning/schedules"): "operator",
+    ("GET", "/api/tuning/schedules"): "viewer",
+    ("GET", "/api/tuning/schedules/{name}"): "viewer",
+    ("GET", "/api/tuning/{job_id}"): "viewer",
+    ("GET", "/api/tuning/{job_id}/responses"): "viewer",
+    ("POST", "/api/tuning/{job_id}/cancel"): "operator",
 }
 
 STEPS = {"initial_angle_deg": 10.0, "steps": [{"time_s": 0.5, "angle_deg": 10.0}], "duration_s": 1.0}
-PATHS = {"{run_id}": "1", "{preset_id}": "1", "{username}": "nobody", "{path:path}": ""}
+PATHS = {
+    "{run_id}": "1",
+    "{preset_id}": "1",
+    "{username}": "nobody",
+    "{path:path}": "",
+    "{job_id}": "1",
+    "{name}": "matrix",
+}
 BODIES = {
     ("POST", "/api/auth/token"): {"data": {"username": "admin", "password": ADMIN_PASSWORD}},
     ("PUT", "/api/controller"): {"json": {"controller": "ff+fuzzy", "gains": {}}},
@@ -68,6 +84,12 @@ BODIES = {
     ("PUT", "/api/presets"): {"json": {"name": "matrix", "controller": "pid", "gains": {"k_p": 1.0}}},
     ("POST", "/api/users"): {"json": {"username": "matrix-{role}", "password": "a-long-password", "role": "viewer"}},
     ("PATCH", "/api/users/{username}"): {"json": {"role": "viewer"}},
+    ("POST", "/api/tuning"): {
+        "json": {"controller": "pid", "gains": [{"name": "k_p", "low": 4.0, "high": 5.0, "points": 2}]}
+    },
+    ("POST", "/api/tuning/schedules"): {
+        "json": {"name": "matrix", "controller": "pid", "points": [{"payload_kg": 10.0, "gains": {"k_p": 4.0}}]}
+    },
 }
 QUERIES = {("GET", "/api/runs/compare"): {"ids": "1"}}
 

@@ -13,7 +13,9 @@ from app.schemas.api import ControllerName
 from app.schemas.motion import Finite, LiftHoldReturnSpec, Payload, TrajectorySpec
 
 GainName = Annotated[str, Field(min_length=1, max_length=40)]
-Range = tuple[Finite, Finite]
+StrictFinite = Annotated[float, Field(strict=True, allow_inf_nan=False)]  # a boolean is not a number here
+# a JSON array arrives as a list: the pair itself is not strict, its numbers are
+Range = Annotated[tuple[StrictFinite, StrictFinite], Field(strict=False)]
 JobKind = Literal["grid", "optuna", "robust"]
 JobStatus = Literal["queued", "running", "completed", "cancelled", "failed", "interrupted"]
 

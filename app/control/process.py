@@ -177,6 +177,13 @@ def run(
     warm_up(period, config)
     for module in config.driver_modules:
         importlib.import_module(module)
+    # A full collection walks every object numpy, scipy and numba brought in: a hundred milliseconds and
+    # more, at a moment of the allocator's choosing. Collect now, before the rig is opened (a device
+    # watchdog counts from its first exchange), freeze what is left, and from here on collect only the
+    # young generation, between ticks, on a schedule.
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     try:
         driver = make_driver(
             config.driver,
@@ -211,12 +218,6 @@ def run(
     normal_exit = "shut down by the web process"
     exit_reason = normal_exit
     try:
-        # A full collection walks every object numpy, scipy and numba brought in: a hundred milliseconds
-        # and more, at a moment of the allocator's choosing. Freeze what exists now and collect only the
-        # young generation, between ticks, on a schedule.
-        gc.collect()
-        gc.freeze()
-        gc.disable()
         next_gc = time.monotonic() + GC_PERIOD_S
         loop.emit(
             c.Event(

@@ -46,7 +46,8 @@ def _wait(client, job_id: int, seconds: float = 120.0) -> dict:
 
 async def _tuning_messages(url: str, token: str, stop: asyncio.Event) -> list[dict]:
     out = []
-    async with websockets.connect(f"{url}/ws/telemetry?token={token}&rate_hz=1") as ws:
+    async with websockets.connect(f"{url}/ws/telemetry?rate_hz=1") as ws:
+        await ws.send(json.dumps({"token": token}))  # signed in by the first message
         while not stop.is_set():
             try:
                 message = json.loads(await asyncio.wait_for(ws.recv(), timeout=0.5))

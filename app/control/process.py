@@ -110,17 +110,28 @@ def warm_up(period: float, config: LoopConfig) -> None:
         c.EStop("warm-up"),
         c.Reset("warm-up"),
     ]
+    beat = 0
+
+    def tick(commands: list[c.Envelope]) -> None:
+        nonlocal beat
+        beat += 1
+        loop.tick(
+            t=0.0, wall=0.0, heartbeat=float(beat), period_error=0.0, exec_time=0.0, overran=False, commands=commands
+        )
+
+    # each controller through a whole (short) lift-hold-return: the return takes other branches than the lift
+    # (extension instead of contraction, venting instead of filling), compiled on their first call
+    short = lift_hold_return(
+        rest_deg=config.rest_angle_deg, rest_s=0.03, lift_s=0.1, hold_s=0.03, return_s=0.1, final_rest_s=0.03
+    )
+    for k, name in enumerate(CONTROLLERS):
+        tick([c.Envelope(k, c.StartRun(0, short, name, {}, 23.0, "warm-up"))])
+        for _ in range(round(short.duration_s / period) + 5):
+            tick([])
     for k, command in enumerate(script):
-        for i in range(20):
-            loop.tick(
-                t=0.0,
-                wall=0.0,
-                heartbeat=float(k * 20 + i),
-                period_error=0.0,
-                exec_time=0.0,
-                overran=False,
-                commands=[c.Envelope(k, command)] if i == 0 else [],
-            )
+        tick([c.Envelope(k, command)])
+        for _ in range(19):
+            tick([])
     quiet.setLevel(level)
 
 

@@ -107,7 +107,11 @@ class RigDevice:
 
     # -- one device cycle -------------------------------------------------------------------------
     def step(self, now_s: float) -> None:
-        """One sensor sample and one plant step of dt; now_s is the device clock (for the watchdog)."""
+        """One sensor sample and one plant step of dt; now_s is the device clock (kept with a trip).
+
+        The watchdog counts the device's own scans, as a PLC's does: 50 ms is 100 scans at 2 kHz. A scan
+        the device did not run (the emulator's own process held up, on a PC that stalled) is not a scan
+        in which the controller failed to show; a controller that stalls while the device scans is."""
         t = self.steps * self.dt
         while self.payload_schedule and self.payload_schedule[0].at_s <= t:
             change = self.payload_schedule.pop(0)
@@ -115,8 +119,8 @@ class RigDevice:
         u_cmd, watchdog, _ = self._command()
         if watchdog != self._last_watchdog:
             self._last_watchdog = watchdog
-            self._last_alive_s = now_s
-        silent_s = now_s - self._last_alive_s
+            self._last_alive_s = t
+        silent_s = t - self._last_alive_s
         if self._reset_requested:
             self._reset_requested = False
             self._try_reset(u_cmd, silent_s)

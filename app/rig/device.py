@@ -85,6 +85,7 @@ class RigDevice:
         self._reset_requested = False
         self._last_watchdog = 0  # the register's power-up value: only a change counts as a live controller
         self._last_alive_s = -math.inf
+        self._scans = 0
         self.applied_v = 0.0
         self._angle_rad, self._pressure_pa = self.rest_angle_rad, 0.0
         self.payload_schedule = sorted(self.payload_schedule, key=lambda p: p.at_s)
@@ -106,21 +107,25 @@ class RigDevice:
         return self.register_map.decode_command(self.bank.words[base : base + r.COMMAND_COUNT])
 
     # -- one device cycle -------------------------------------------------------------------------
-    def step(self, now_s: float) -> None:
+    def step(self, now_s: float, scan: bool = True) -> None:
         """One sensor sample and one plant step of dt; now_s is the device clock (kept with a trip).
 
-        The watchdog counts the device's own scans, as a PLC's does: 50 ms is 100 scans at 2 kHz. A scan
-        the device did not run (the emulator's own process held up, on a PC that stalled) is not a scan
-        in which the controller failed to show; a controller that stalls while the device scans is."""
+        The watchdog counts the device's own scans (a step with its I/O), as a PLC's does: 50 ms is 100
+        scans at 2 kHz. When the emulator's process was held up it runs the plant's missed steps at once to
+        keep real time; those are not scans (scan=False): no request could arrive between them, so they
+        are not time in which the controller failed to show."""
         t = self.steps * self.dt
+        if scan:
+            self._scans += 1
+        scan_s = self._scans * self.dt
         while self.payload_schedule and self.payload_schedule[0].at_s <= t:
             change = self.payload_schedule.pop(0)
             self.rig.change_payload(change.payload_kg, change.ramp_s)
         u_cmd, watchdog, _ = self._command()
         if watchdog != self._last_watchdog:
             self._last_watchdog = watchdog
-            self._last_alive_s = t
-        silent_s = t - self._last_alive_s
+            self._last_alive_s = scan_s
+        silent_s = scan_s - self._last_alive_s
         if self._reset_requested:
             self._reset_requested = False
             self._try_reset(u_cmd, silent_s)

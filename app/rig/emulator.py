@@ -108,8 +108,8 @@ class Emulator:
                 self.overruns += 1
                 steps += due - 1  # skip the backlog: the plant does not fast-forward through a stall
                 due = 1
-            for _ in range(due):
-                self.device.step(time.monotonic())
+            for k in range(due):
+                self.device.step(time.monotonic(), scan=k == due - 1)  # a catch-up burst is one scan
             steps += max(due, 0)
             if self.http is not None:
                 for request in self.http.pending():

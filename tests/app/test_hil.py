@@ -53,14 +53,25 @@ def emulator(tmp_path: Path):
     emu.stop()
 
 
+# This machine's virtual CPUs stall now and then for up to ~170 ms (a plain SCHED_FIFO sleeper sees it, a few
+# times a minute): one process then runs while the other is frozen. A rig's PLC and PC do not, and there the
+# faults below are right; for the 25-s comparison the link is given room for them: stale reads for 200 ms
+# and a device watchdog of 250 ms. The fault tests further down keep the real limits.
+STALL_ROOM = {"PAMLAB_STALE_READS": "100"}
+
+
 def test_a_23_kg_lift_hold_return_over_modbus_tracks_like_the_simulator(
-    emulator: EmulatorProcess, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ):
-    hil = _serve(monkeypatch, tmp_path, "hil", "modbus", PAMLAB_MODBUS_PORT=str(emulator.port))
+    emulator = start_emulator("--payload-kg", "23", "--watchdog-ms", "250", log=tmp_path / "emulator.log")
     try:
-        run = _run_to_completion(hil)
+        hil = _serve(monkeypatch, tmp_path, "hil", "modbus", PAMLAB_MODBUS_PORT=str(emulator.port), **STALL_ROOM)
+        try:
+            run = _run_to_completion(hil)
+        finally:
+            stop_server(hil)
     finally:
-        stop_server(hil)
+        emulator.stop()
     sim = _serve(monkeypatch, tmp_path, "sim", "sim")
     try:
         reference = _run_to_completion(sim)

@@ -298,6 +298,7 @@ def create_app(settings: Settings) -> FastAPI:
         tuning = TuningService(sessions, settings.database_url, hub.broadcast, audit=audit_log)
         tuning.start()
         app.state.tuning = tuning
+        runs.schedules = tuning.schedules
         recorder.start()
         pump.start()
         view: ArmView | None = None

@@ -253,6 +253,8 @@ function onMessage(msg) {
     $("#angle").textContent = fmt(last.angle_deg, 1);
     $("#pressure").textContent = fmt(last.pressure_kpa, 0);
     $("#payload").textContent = fmt(last.payload_kg, 1);
+    $("#payload-estimate").textContent =
+      last.payload_estimate_kg === null ? "—" : `${fmt(last.payload_estimate_kg, 1)} ± ${fmt(last.payload_estimate_sigma_kg, 1)}`;
     showRunClock(last);
   } else if (msg.type === "health") {
     showHealth(msg.loop);

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pamcore.controllers.gains import GainChanges
+from pamcore.gain_schedule import GainSchedule
 from pamcore.trajectory import Trajectory
 
 
@@ -17,6 +18,8 @@ class StartRun:
     gains: GainChanges
     payload_kg: float
     actor: str
+    feed_estimate: bool = False  # the feedforward and the schedule use the online estimate, not the typed payload
+    schedule: GainSchedule | None = None  # gains scheduled on that payload, tick by tick
 
 
 @dataclass(frozen=True)

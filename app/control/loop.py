@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from app.control import commands as c
+from app.control.adaptive import Adaptive
 from app.control.drivers import Driver, DriverFault, PayloadDriver, Sample, StaleRead
 from app.control.ring import FIELDS, INDEX
 from app.control.supervisor import LATCHED, MOVING, RECOVERY_MARGIN_RAD, Limits, State, Supervisor, Trip
@@ -26,6 +27,7 @@ from app.simulation import json_safe
 from pamcore.controllers import Controller, Measurement, Reference, make_controller
 from pamcore.controllers.gains import GainChanges, with_changes
 from pamcore.params import ParameterError
+from pamcore.plant import nominal_model
 from pamcore.trajectory import Segment, Trajectory
 
 log = logging.getLogger("pamlab.control")
@@ -71,6 +73,10 @@ class ControlLoop:
         self.seq = first_seq
         self.reference: ActiveReference | None = None
         self.model_payload_kg = 0.0
+        self.typed_payload_kg = 0.0
+        # the payload estimate runs whatever the state (its figures are recorded); a run may feed it to the
+        # model and to a gain schedule
+        self.adaptive = Adaptive.for_run(nominal_model(), 0.0)
         self.shutdown = False
         self._payload_driver = driver if isinstance(driver, PayloadDriver) else None
         self._row = np.zeros(len(FIELDS))
@@ -154,9 +160,14 @@ class ControlLoop:
                 f"starts at {math.degrees(start):.1f} deg: lower or move it there first",
             )
         controller = self._build(cmd.controller, cmd.gains)
+        adaptive = Adaptive.for_run(controller.model, cmd.payload_kg, feed=cmd.feed_estimate, schedule=cmd.schedule)
+        scheduled = adaptive.initial_gains(cmd.payload_kg)
+        if scheduled is not None:
+            controller.set_gains(scheduled)
         if self._payload_driver is not None:
             self._payload_driver.attach_payload(cmd.payload_kg)
-        self.model_payload_kg = cmd.payload_kg
+        self.model_payload_kg = self.typed_payload_kg = cmd.payload_kg
+        self.adaptive = adaptive
         self.controller = controller
         controller.align(0.0, Reference(start), self._measurement())
         self.reference = ActiveReference(cmd.trajectory, self.tick_count, cmd.run_id)
@@ -315,6 +326,7 @@ class ControlLoop:
                 self._end_run("stopped", trip.reason, "supervisor", wall)
                 self._set_state(trip.state, trip.reason, "supervisor", wall)
 
+        self._adapt(theta, pressure, reference, wall)
         u = self.driver.safe_output_v
         if self.supervisor.state in MOVING and self.reference is not None and reference is not None:
             command = self.controller.update(t, self.dt, reference, Measurement(theta, pressure, self.model_payload_kg))
@@ -347,6 +359,33 @@ class ControlLoop:
             self._finish_reference(theta, row[INDEX["theta_d"]], wall)
         if self.tick_count % max(1, round(DRIVER_INFO_PERIOD_S / self.dt)) == 0:
             self._event("driver_info", wall, "control", self.driver.info())
+
+    def _adapt(self, theta: float, pressure: float, reference: Reference | None, wall: float) -> None:
+        """The payload estimate every tick; during a run, the payload the model is told and the scheduled
+        gains (handed over bumplessly, recorded as events)."""
+        row = self._row
+        row[INDEX["payload_model_kg"]] = self.model_payload_kg
+        if not (math.isfinite(theta) and math.isfinite(pressure)):
+            return
+        in_run = self.supervisor.state == State.RUNNING and reference is not None and self._run_id() is not None
+        out = self.adaptive.tick(
+            theta,
+            pressure,
+            self.dt,
+            self.typed_payload_kg,
+            self.controller if in_run else None,
+            reference if in_run else None,
+        )
+        if in_run:
+            self.model_payload_kg = out.model_payload_kg
+            if out.gains is not None:
+                self.controller.set_gains(out.gains)
+            for kind, data in out.events:
+                self._event(kind, wall, "schedule", json_safe(data))
+        row[INDEX["payload_model_kg"]] = self.model_payload_kg
+        row[INDEX["payload_estimate_kg"]] = out.estimate_kg
+        row[INDEX["payload_estimate_sigma_kg"]] = out.sigma_kg
+        row[INDEX["payload_estimate_confidence"]] = out.confidence
 
     def _read(self, wall: float) -> tuple[float, float]:
         """This tick's angle and pressure; a stale tick keeps the last sample and counts toward FAULT."""

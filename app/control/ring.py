@@ -31,6 +31,10 @@ FIELDS = (
     "i_term",
     "d_term",
     "payload_kg",  # simulator: the payload on the arm; hardware: the controller's assumed payload
+    "payload_model_kg",  # the payload the controller's model is told: typed, or the estimate when fed
+    "payload_estimate_kg",  # online estimate from angle and pressure (NaN until it has one)
+    "payload_estimate_sigma_kg",
+    "payload_estimate_confidence",  # 0..1
     "period_error",  # actual minus nominal period [s]
     "exec_time",  # tick computation [s]
     "overrun",

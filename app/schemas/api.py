@@ -171,6 +171,11 @@ class AckOut(BaseModel):
     applied: dict[str, Any]
 
 
+class ScheduleRef(_In):
+    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[\w .+-]+$")]
+    version: Annotated[int, Field(ge=1, le=MAX_ID)] | None = Field(None, description="default: the latest")
+
+
 class RunCreate(_In):
     trajectory: TrajectorySpec = Field(default_factory=LiftHoldReturnSpec)
     payload_kg: Payload
@@ -181,6 +186,10 @@ class RunCreate(_In):
         description="operator presence: the session id a WebSocket's hello gave; with that connection gone for "
         "longer than the presence timeout the arm holds. Omitted: the run declares it needs no presence watch.",
     )
+    feed_payload_estimate: bool = Field(
+        False, description="the feedforward (and a schedule) use the online payload estimate, not payload_kg"
+    )
+    schedule: ScheduleRef | None = Field(None, description="gains scheduled on the payload, tick by tick")
 
 
 class EventOut(BaseModel):

@@ -20,6 +20,10 @@ UNITS = (
     ("i_term", "i_term_v", 1.0),
     ("d_term", "d_term_v", 1.0),
     ("payload_kg", "payload_kg", 1.0),
+    ("payload_model_kg", "payload_model_kg", 1.0),
+    ("payload_estimate_kg", "payload_estimate_kg", 1.0),
+    ("payload_estimate_sigma_kg", "payload_estimate_sigma_kg", 1.0),
+    ("payload_estimate_confidence", "payload_estimate_confidence", 1.0),
     ("period_error", "period_error_ms", 1e3),
     ("exec_time", "exec_time_ms", 1e3),
 )

@@ -30,6 +30,7 @@ log = logging.getLogger("pamlab.recorder")
 # every ring field but the two a stored run implies: its id, and overruns (period_error shows them)
 RECORDED = tuple(name for name in FIELDS if name not in ("run_id", "overrun"))
 _COLUMNS = [INDEX[name] for name in RECORDED]
+_RECORDED_INDEX = {name: k for k, name in enumerate(RECORDED)}
 CURVATURE_CUTOFF_HZ = 5.0
 RECORDED_EVENTS = (
     "run_started",
@@ -43,6 +44,9 @@ RECORDED_EVENTS = (
     "exited",
     "control_lost",
     "control_restarted",
+    "payload_estimate_used",
+    "schedule_move",
+    "schedule_settled",
 )
 
 
@@ -62,8 +66,17 @@ def chunk(run_id: int, rows: np.ndarray) -> m.TelemetryChunk:
 
 
 def decode(stored: m.TelemetryChunk) -> np.ndarray:
+    """A stored chunk in today's columns (RECORDED), matched by name: a chunk written before a column was
+    added reads NaN there, and one it had that is gone is dropped."""
     names = stored.columns.split(",")
-    return np.frombuffer(zlib.decompress(stored.data), dtype="<f8").reshape(stored.count, len(names))
+    rows = np.frombuffer(zlib.decompress(stored.data), dtype="<f8").reshape(stored.count, len(names))
+    if tuple(names) == RECORDED:
+        return rows
+    out = np.full((stored.count, len(RECORDED)), np.nan)
+    for k, name in enumerate(names):
+        if name in _RECORDED_INDEX:
+            out[:, _RECORDED_INDEX[name]] = rows[:, k]
+    return out
 
 
 def load_samples(session: Session, run_id: int) -> np.ndarray:

@@ -30,6 +30,8 @@ from app.services.errors import Invalid, NotFound
 from app.services.mcap_export import mcap_pieces
 from app.services.presence import PresenceWatch
 from app.services.recorder import RECORDED, chunk, load_samples, run_metrics
+from app.services.schedules import ScheduleService
+from pamcore.gain_schedule import GainSchedule
 from pamcore.metrics import W_NU, W_OMEGA, combined_score
 from pamcore.motion import peak_rates, sampled_peak_rate
 from pamcore.plant import nominal_model
@@ -59,6 +61,7 @@ class RunService:
         self._unconfirmed: dict[int, int] = {}  # envelope id of a start not acknowledged in time -> run id
         self._lock = threading.Lock()
         self.presence: PresenceWatch | None = None
+        self.schedules: ScheduleService | None = None
 
     def create(self, user: Principal, spec: RunCreate) -> dict[str, Any]:
         request = spec.model_dump(mode="json")
@@ -69,6 +72,11 @@ class RunService:
             self.control.audit_invalid(user, "start_run", request, exc)
             raise
         trajectory = spec.trajectory.to_pamcore()
+        try:
+            schedule = self._schedule(spec)
+        except Invalid as exc:
+            self.control.audit_invalid(user, "start_run", request, exc)
+            raise
         with self.sessions.begin() as session:
             run = m.Run(
                 status="pending",
@@ -89,7 +97,16 @@ class RunService:
                 user,
                 "start_run",
                 {**request, "run_id": run_id},
-                c.StartRun(run_id, trajectory, spec.controller, spec.gains, spec.payload_kg, user.username),
+                c.StartRun(
+                    run_id,
+                    trajectory,
+                    spec.controller,
+                    spec.gains,
+                    spec.payload_kg,
+                    user.username,
+                    feed_estimate=spec.feed_payload_estimate,
+                    schedule=schedule,
+                ),
             )
         except ControlUnavailable as exc:
             if exc.envelope_id is None:  # never reached the loop: nothing to keep
@@ -142,6 +159,24 @@ class RunService:
                 run.status_reason = reason
                 if status != "pending":
                     run.ended_at = datetime.now(UTC)
+
+    def _schedule(self, spec: RunCreate) -> GainSchedule | None:
+        """The stored schedule a run names, checked against the run's controller."""
+        if spec.schedule is None:
+            return None
+        name, version = spec.schedule.name, spec.schedule.version
+        try:
+            if self.schedules is None:
+                raise NotFound("gain schedules")
+            rows = self.schedules.versions(name)
+            row = rows[-1] if version is None else next((r for r in rows if r["version"] == version), None)
+            if row is None:
+                raise NotFound(f"gain schedule {name!r} version {version}")
+            if row["controller"] != spec.controller:
+                raise Invalid("schedule", f"{name!r} schedules {row['controller']}, not {spec.controller}")
+            return self.schedules.schedule(name, version)
+        except NotFound as exc:
+            raise Invalid("schedule.name", f"{exc} not found") from None
 
     @staticmethod
     def _check_holdable(spec: RunCreate) -> None:

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import ipaddress
-import logging
 
 import uvicorn
 
+from app.logs import log_to_stderr
 from app.main import create_app
 from app.settings import Settings
-
-LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"  # as the control process writes its log
 
 
 def is_loopback(host: str) -> bool:
@@ -43,11 +41,7 @@ def exposure_problems(settings: Settings, users_exist: bool) -> list[str]:
 def serve(settings: Settings) -> None:
     # the web process's own log: state changes, faults, command outcomes and runs (INFO and up); only
     # pamlab's loggers, so the libraries' chatter stays at their own defaults
-    handler = logging.StreamHandler()
-    handler.setFormatter(logging.Formatter(LOG_FORMAT))
-    ours = logging.getLogger("pamlab")
-    ours.setLevel(logging.INFO)
-    ours.addHandler(handler)
+    log_to_stderr("web")
     uvicorn.run(
         create_app(settings),
         host=settings.host,

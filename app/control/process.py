@@ -34,6 +34,7 @@ from app.control.drivers.sim import SimulatorDriver
 from app.control.loop import ControlLoop
 from app.control.ring import Heartbeat, TelemetryRing
 from app.control.supervisor import Limits, State, Trip
+from app.logs import log_to_stderr
 
 PR_SET_TIMERSLACK = 29
 MAX_COMMANDS_PER_TICK = 16
@@ -178,7 +179,7 @@ def run(
     generation: Generation = Generation(),
 ) -> None:
     """Entry point of the spawned process."""
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    log_to_stderr("control")
     # its own process group: a Ctrl-C meant for the web process reaches it only as the web's Shutdown
     os.setpgid(0, 0)
     signals = _Signals()

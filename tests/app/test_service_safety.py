@@ -49,7 +49,8 @@ def test_a_web_process_stopped_for_2_s_holds_within_the_bound_and_stays_held(ser
     ring.close()
     wall, state = rows[:, INDEX["wall"]], rows[:, INDEX["state"]]
     held = np.nonzero((wall >= stopped_at) & (state == State.HOLD))[0]
-    assert held.size, "never held"
+    seen = {State(int(k)).name for k in np.unique(state[wall >= stopped_at])}
+    assert held.size, f"never held: states {seen}, {len(rows)} rows, {operator.get('/api/status').json()['reason']}"
     delay = wall[held[0]] - stopped_at
     assert 0.9 < delay < 1.6  # the 1-s bound, counted in loop ticks; generous above for a loaded machine
     assert np.all(state[held[0] :] == State.HOLD) and np.all(rows[held[0] :, INDEX["u"]] == 0.0)

@@ -480,9 +480,11 @@ class ControlLoop:
         self.reference = None
 
     def _fault(self, reason: str, wall: float, actor: str = "driver") -> None:
+        before = self.supervisor.state
         self._end_run("failed", reason, actor, wall)
         self._set_state(State.FAULT, reason, actor, wall)
-        self._event("driver_info", wall, "control", self._driver_info())  # the link as it is now, not a second ago
+        if self.supervisor.state != before:  # a lost link faults every tick: say how it looks once, at the trip
+            self._event("driver_info", wall, "control", self._driver_info())
 
     def _set_state(self, state: State, reason: str, actor: str, wall: float, run_id: int | None = None) -> None:
         """The one way the state changes: applied, then recorded as a state event."""

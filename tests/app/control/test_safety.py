@@ -255,3 +255,14 @@ def test_the_reference_never_moves_faster_than_the_rate_limit():
     desired = np.array([r[INDEX["theta_d"]] for r in bench.rows if r[INDEX["run_id"]] == 1])
     limit = bench.loop.supervisor.limits.max_rate_rad_s
     assert np.max(np.abs(np.diff(desired))) / DT == pytest.approx(limit, rel=1e-6)
+
+
+def test_a_lasting_driver_fault_is_reported_once_not_every_tick():
+    bench = Bench()
+    bench.start()
+    bench.driver.read_error = DriverFault("link down")
+    bench.step(500)
+    trips = [e for e in bench.events("state") if e.data["new"] == "FAULT"]
+    assert len(trips) == 1
+    infos_after = [e for e in bench.events("driver_info") if e.tick >= trips[0].tick]
+    assert len(infos_after) <= 2  # the one at the trip, and at most one of the once-a-second reports

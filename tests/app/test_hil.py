@@ -57,7 +57,8 @@ def emulator(tmp_path: Path):
 # times a minute): one process then runs while the other is frozen. A rig's PLC and PC do not, and there the
 # faults below are right; for the 25-s comparison the link is given room for them: stale reads for 200 ms
 # and a device watchdog of 250 ms. The fault tests further down keep the real limits.
-STALL_ROOM = {"PAMLAB_STALE_READS": "100"}
+# after such a stall the angle's change spans more time than its ticks say, so the over-speed check too
+STALL_ROOM = {"PAMLAB_STALE_READS": "100", "PAMLAB_MAX_SPEED_DEG_S": "300"}
 
 
 def test_a_23_kg_lift_hold_return_over_modbus_tracks_like_the_simulator(

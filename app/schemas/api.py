@@ -230,7 +230,8 @@ class RunList(BaseModel):
 
 class LowerIn(_In):
     target_angle_deg: Angle | None = None
-    rate_deg_s: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] = 5.0
+    # from 0.1 deg/s: a slower lowering never ends (and 5e-324 deg/s is 0 rad/s)
+    rate_deg_s: Annotated[float, Field(ge=0.1, le=10.0, allow_inf_nan=False)] = 5.0
 
 
 class SimPayloadIn(_In):

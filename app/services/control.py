@@ -101,8 +101,11 @@ class ControlService:
                 self.controller.gains = dict(applied["gains"])
 
     # -- commands -------------------------------------------------------------------------------------
-    def command(self, user: Principal, action: str, request: dict[str, Any], command: c.Command) -> c.Ack:
-        """Send one command; audit it with its outcome; a refusal in this state is a Conflict."""
+    def command(
+        self, user: Principal, action: str, request: dict[str, Any], command: c.Command, field: str = "gains"
+    ) -> c.Ack:
+        """Send one command; audit it with its outcome; a refusal in this state is a Conflict, one of the
+        request's values (`field`) an Invalid."""
         try:
             ack = self.client.send(command)
         except Exception as exc:
@@ -114,7 +117,7 @@ class ControlService:
             return ack
         self._audit(user, action, request, "refused", ack.error)
         if ack.code == "invalid":
-            raise Invalid("gains", ack.error or "refused")
+            raise Invalid(field, ack.error or "refused")
         raise Conflict(ack.error or "refused in this state")
 
     def audit_invalid(self, user: Principal, action: str, request: dict[str, Any], error: Invalid) -> None:
@@ -175,7 +178,7 @@ class ControlService:
         target = self.rest_angle_deg if target_deg is None else target_deg
         request = {"target_angle_deg": target, "rate_deg_s": rate_deg_s}
         return self.command(
-            user, "lower", request, c.Lower(math.radians(target), math.radians(rate_deg_s), user.username)
+            user, "lower", request, c.Lower(math.radians(target), math.radians(rate_deg_s), user.username), "rate_deg_s"
         )
 
     def sim_payload(self, user: Principal, payload_kg: float, ramp_s: float) -> c.Ack:

@@ -134,6 +134,8 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
     assert operator.patch("/api/controller/gains", json={"gains": {}}).status_code == 422
     assert operator.post("/api/sim/payload", json={"payload_kg": -1}).status_code == 422
     assert operator.post("/api/lower", json={"rate_deg_s": 50}).status_code == 422
+    crawl = operator.post("/api/lower", json={"rate_deg_s": 5e-324})  # 0 rad/s: a lowering that never ends
+    assert crawl.status_code == 422 and crawl.json()["detail"][0]["loc"] == ["body", "rate_deg_s"]
     assert (
         operator.post("/api/runs", content=b"x" * 200_000, headers={"content-type": "application/json"}).status_code
         == 413

@@ -84,6 +84,7 @@ class ControlLoop:
         self._last_theta = math.nan
         self._last_pressure = math.nan
         self._last_sample: Sample | None = None
+        self._fault_link: Any = None  # the link state the last driver_info of a fault showed
         self._read_deadline_s = READ_DEADLINE_FRACTION * dt
         if initial is not None:
             self._set_state(initial.state, initial.reason, "control", 0.0)
@@ -166,6 +167,9 @@ class ControlLoop:
             controller.set_gains(scheduled)
         if self._payload_driver is not None:
             self._payload_driver.attach_payload(cmd.payload_kg)
+            # the muscles now hold the person: align to that pressure, not to the last tick's (an empty arm's),
+            # or the integral starts off by the difference and the arm sags through the rest phase
+            self._read(wall)
         self.model_payload_kg = self.typed_payload_kg = cmd.payload_kg
         self.adaptive = adaptive
         self.controller = controller
@@ -311,7 +315,7 @@ class ControlLoop:
         row[INDEX["pressure"]] = pressure
         row[INDEX["payload_kg"]] = self._payload_kg()
         self.supervisor.beat(heartbeat)
-        self.supervisor.observe(theta)
+        self.supervisor.observe(theta, self._sample_time_s())
 
         reference = None
         finished = False
@@ -415,6 +419,13 @@ class ControlLoop:
         self._last_theta, self._last_pressure = sample.theta, sample.pressure_gauge
         return sample.theta, sample.pressure_gauge
 
+    def _sample_time_s(self) -> float:
+        """When the last sample was taken: on the device's clock where the driver has one, else on the loop's."""
+        last = self._last_sample
+        if last is not None and last.device_time_s is not None:
+            return last.device_time_s
+        return self.tick_count * self.dt
+
     def _driver_info(self) -> dict[str, Any]:
         try:
             return self.driver.info()
@@ -483,8 +494,12 @@ class ControlLoop:
         before = self.supervisor.state
         self._end_run("failed", reason, actor, wall)
         self._set_state(State.FAULT, reason, actor, wall)
-        if self.supervisor.state != before:  # a lost link faults every tick: say how it looks once, at the trip
-            self._event("driver_info", wall, "control", self._driver_info())
+        # a lost link faults every tick: say how it looks at the trip, and again only when its link state moves
+        # (stale reads trip first while the socket still looks up; its loss shows a few ticks later)
+        info = self._driver_info()
+        if self.supervisor.state != before or info.get("link") != self._fault_link:
+            self._fault_link = info.get("link")
+            self._event("driver_info", wall, "control", info)
 
     def _set_state(self, state: State, reason: str, actor: str, wall: float, run_id: int | None = None) -> None:
         """The one way the state changes: applied, then recorded as a state event."""

@@ -30,6 +30,7 @@ MOVING = (State.RUNNING, State.LOWERING)
 # a later trip may only escalate: HOLD < FAULT < ESTOP
 _SEVERITY = {State.HOLD: 1, State.FAULT: 2, State.ESTOP: 3}
 RECOVERY_MARGIN_RAD = math.radians(2.0)  # a recovery lowering may not rise more than this above its start
+_CLOCK_EPSILON_S = 1e-9  # sample times are sums of periods: rounding must not decide whether a window is full
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,7 +72,7 @@ class Supervisor:
     _last_beat: float = math.nan
     _silent_ticks: int = 0
     _following_ticks: int = 0
-    _angles: deque[float] = field(default_factory=deque)
+    _angles: deque[tuple[float, float]] = field(default_factory=deque)  # (sample time [s], angle [rad])
     _last_reference: float | None = None
 
     def trip(self, state: State, reason: str) -> bool:
@@ -137,20 +138,30 @@ class Supervisor:
                 )
         return None
 
-    def observe(self, theta: float) -> None:
-        """Every tick, whatever the state: the measured speed is the angle's change over the window."""
-        window = max(1, round(self.limits.speed_window_s / self.limits.tick_s))
-        angles = self._angles
-        if not math.isfinite(theta):
-            angles.clear()
+    def observe(self, theta: float, time_s: float) -> None:
+        """Every tick, whatever the state: the measured speed is the angle's change over the window, timed
+        by the sample's own clock (the device's, where the driver has one). Counted in ticks, a stall of
+        the loop would put a long real interval into one tick and read as a burst of speed."""
+        samples = self._angles
+        if not (math.isfinite(theta) and math.isfinite(time_s)):
+            samples.clear()
             self.speed = None
             return
-        angles.append(theta)
-        if len(angles) <= window:
-            self.speed = None
-            return
-        angles.popleft()
-        self.speed = (theta - angles[0]) / (window * self.limits.tick_s)
+        if samples and time_s <= samples[-1][0]:
+            if time_s == samples[-1][0]:
+                return  # the same sample again (a stale read): nothing new about the speed
+            samples.clear()  # the device's clock restarted or wrapped
+        samples.append((time_s, theta))
+        horizon = time_s - self.limits.speed_window_s + _CLOCK_EPSILON_S
+        while len(samples) > 1 and samples[1][0] <= horizon:
+            samples.popleft()
+        oldest_s, oldest = samples[0]
+        # a full deque means samples closer together than the ticks: the span is shorter, the figure higher
+        filled = oldest_s <= horizon or len(samples) >= self._max_samples()
+        self.speed = (theta - oldest) / (time_s - oldest_s) if filled and time_s > oldest_s else None
+
+    def _max_samples(self) -> int:
+        return 4 * max(1, round(self.limits.speed_window_s / self.limits.tick_s)) + 2
 
     def check_reading(self, theta: float, pressure: float, ceiling_rad: float | None = None) -> str | None:
         """The reason the sensor readings are not to be trusted or the arm is out of range, if any.

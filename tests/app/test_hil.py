@@ -56,9 +56,9 @@ def emulator(tmp_path: Path):
 # This machine's virtual CPUs stall now and then for up to ~170 ms (a plain SCHED_FIFO sleeper sees it, a few
 # times a minute): one process then runs while the other is frozen. A rig's PLC and PC do not, and there the
 # faults below are right; for the 25-s comparison the link is given room for them: stale reads for 200 ms
-# and a device watchdog of 250 ms. The fault tests further down keep the real limits.
-# after such a stall the angle's change spans more time than its ticks say, so the over-speed check too
-STALL_ROOM = {"PAMLAB_STALE_READS": "100", "PAMLAB_MAX_SPEED_DEG_S": "300"}
+# and a device watchdog of 250 ms. The fault tests further down keep the real limits. (The over-speed check
+# needs no room: it times the angle's change by the device's sample clock, which a stall does not fool.)
+STALL_ROOM = {"PAMLAB_STALE_READS": "100"}
 
 
 def test_a_23_kg_lift_hold_return_over_modbus_tracks_like_the_simulator(
@@ -81,10 +81,9 @@ def test_a_23_kg_lift_hold_return_over_modbus_tracks_like_the_simulator(
     assert run["status"] == "completed", run
     assert run["sample_count"] == run["end_tick"] - run["start_tick"] + 1  # every tick's sample is stored
     rms, rms_sim = run["metrics"]["rms_error_deg"], reference["metrics"]["rms_error_deg"]
-    # The issue asks for 10 %. Measured: 2.38-2.45 deg over Modbus against 2.75-2.77 deg on the built-in
-    # simulator, 11-13 % lower, every time (the plant's integration step is not the cause: the simulator
-    # gives 2.75 deg at 0.5, 1 and 2 ms). Not understood yet; asserted at the 20 % it meets.
-    assert math.isfinite(rms) and rms == pytest.approx(rms_sim, rel=0.20)
+    # measured: 2.55 deg both ways (once the simulated person's pressure was aligned to at the start, sim
+    # runs had sagged 2.6 deg through the rest phase: 2.77 deg)
+    assert math.isfinite(rms) and rms == pytest.approx(rms_sim, rel=0.10)
 
 
 def test_a_second_serve_on_the_same_rig_is_refused_naming_the_holder(
@@ -112,11 +111,11 @@ def test_the_emulator_killed_mid_run_faults_the_loop(
         status: dict = {}
         while time.monotonic() < give_up:
             status = client.get("/api/status").json()
-            if status.get("state") == "FAULT":
-                break
+            if status.get("state") == "FAULT" and status["driver"].get("link") == "down":
+                break  # the reads go stale first (the trip), the socket's loss shows a few ticks later
             time.sleep(0.05)
         assert status.get("state") == "FAULT", status
-        assert status["driver"]["link"] == "down"
+        assert status["driver"]["link"] == "down", status
     finally:
         stop_server(hil)
 
@@ -136,8 +135,14 @@ def _fault_after(hil: Server, emulator: EmulatorProcess, **faults: object) -> tu
         if status.get("state") == "FAULT":
             break
         time.sleep(0.05)
+    after_s = time.monotonic() - injected
+    # the run's row is ended by the recorder when the loop's run_ended event reaches it, a moment after the
+    # state shows in the telemetry that status reads
     run = client.get(f"/api/runs/{run_id}").json()
-    return {"status": status, "run": run}, time.monotonic() - injected
+    while run["status"] == "running" and time.monotonic() < give_up:
+        time.sleep(0.05)
+        run = client.get(f"/api/runs/{run_id}").json()
+    return {"status": status, "run": run}, after_s
 
 
 @pytest.mark.parametrize(

@@ -165,6 +165,19 @@ def test_live_gain_change_is_acknowledged_and_recorded(rig):
     assert not bad.ok and bad.code == "invalid"
 
 
+@pytest.mark.parametrize("controller", ["ff+pid", "ff+fuzzy", "pid"])
+def test_a_run_starts_bumplessly_with_the_person_attached(rig, controller):
+    # the simulated person is strapped in at the start: the first command matches the closed valve before it,
+    # and the arm holds its rest angle through the rest phase (a start aligned to an empty arm's pressure
+    # vented 0.39 V and let it sag 2.6 deg)
+    rig.send(c.StartRun(4, SHORT, controller, {}, 23.0, "op"))
+    first = rig.rows[-1]
+    assert first[INDEX["u"]] == pytest.approx(0.0, abs=0.03)
+    rig.step(int(0.5 / DT) - 1)
+    rest = np.array([r for r in rig.rows if r[INDEX["run_id"]] == 4])
+    assert np.max(np.abs(np.degrees(rest[:, INDEX["theta_d"]] - rest[:, INDEX["theta"]]))) < 0.5
+
+
 def test_controller_switch_mid_run_is_bumpless(rig):
     rig.send(c.StartRun(5, SHORT, "ff+fuzzy", {}, 23.0, "op"))
     rig.step(1800)

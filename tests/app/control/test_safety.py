@@ -192,6 +192,36 @@ def test_over_speed_holds():
     bench.assert_ended(State.HOLD, "over-speed", "stopped")
 
 
+def test_over_speed_is_timed_by_the_devices_clock():
+    bench = Bench()
+    bench.start()
+    base = bench.rows[-1][INDEX["theta"]]
+    # the device's clock runs at half the loop's ticks (its samples 0.5 ms apart in its time): the fall of
+    # 75 deg/s counted in ticks is 150 deg/s
+    bench.driver.override = lambda s, k: Sample(
+        base - math.radians(75.0) * (k - 2020) * DT, s.pressure_gauge, k, 10.0 + 0.5 * k * DT
+    )
+    bench.step(200)
+    bench.assert_ended(State.HOLD, "over-speed: 150 deg/s", "stopped")
+
+
+def test_a_stall_between_two_device_samples_is_not_over_speed():
+    bench = Bench()
+    bench.start()
+    base, first = bench.rows[-1][INDEX["theta"]], len(bench.driver.commands)
+    stall_s = 0.17  # the loop did not run for 170 ms (this VM's worst): one tick, 170 ms of the device's clock
+
+    def rising(sample: Sample, k: int) -> Sample:
+        device_s = (k - first) * DT + (stall_s if k - first >= 100 else 0.0)
+        return Sample(base + math.radians(30.0) * device_s, sample.pressure_gauge, k, 10.0 + device_s)
+
+    bench.driver.override = rising
+    bench.step(300)
+    # counted in ticks, the 5.1 deg of the stall would fall into one tick of a 50-tick window: 131 deg/s
+    assert bench.state == State.RUNNING, bench.loop.supervisor.reason
+    assert bench.loop.supervisor.speed == pytest.approx(math.radians(30.0), rel=1e-6)
+
+
 def test_a_frozen_sensor_faults_after_the_stated_number_of_stale_reads():
     bench = Bench(Limits(stale_reads=10))
     bench.start()
@@ -266,3 +296,20 @@ def test_a_lasting_driver_fault_is_reported_once_not_every_tick():
     assert len(trips) == 1
     infos_after = [e for e in bench.events("driver_info") if e.tick >= trips[0].tick]
     assert len(infos_after) <= 2  # the one at the trip, and at most one of the once-a-second reports
+
+
+def test_a_link_lost_after_its_stale_trip_is_reported_when_it_goes(monkeypatch):
+    bench = Bench(Limits(stale_reads=10))
+    bench.start()
+    link = {"link": "up"}
+    monkeypatch.setattr(bench.driver, "info", lambda: {"name": "spy", **link})
+    bench.driver.read_error = StaleRead("no reply")  # the device went silent: the socket still looks up
+    bench.step(10)
+    assert bench.state == State.FAULT
+    trip_tick = bench.loop.tick_count
+    bench.step(5)
+    link["link"] = "down"  # the operating system now says the peer is gone
+    bench.driver.read_error = DriverFault("connection reset")
+    bench.step(5)
+    shown = [e.data["link"] for e in bench.events("driver_info") if e.tick >= trip_tick - 1]
+    assert shown == ["up", "down"]

@@ -13,6 +13,7 @@ const pamlab = (window.pamlab = {
   samplesSeen: 0,
   controllers: {},
   presets: [],
+  schedules: [], // the newest version of every stored gain schedule (GET /api/tuning/schedules)
   status: null,
   stateName: "UNKNOWN",
   stateInfo: null, // the last state change seen: {state, reason, actor, wall}
@@ -667,7 +668,50 @@ function runGainSources(controller) {
     out.push({ key: `preset:${p.id}`, label: `preset “${p.name}” (${p.created_by})`, gains: { ...defaultsOf(controller), ...p.gains } });
   }
   out.push({ key: "defaults", label: `defaults of ${controller}`, gains: defaultsOf(controller) });
+  // stored schedules of this controller: the run's gains then follow the payload; never the default choice
+  for (const s of pamlab.schedules.filter((x) => x.controller === controller)) {
+    out.push({ key: `schedule:${s.id}`, label: `schedule “${s.name}” v${s.version}`, schedule: s, gains: {} });
+  }
   return out;
+}
+
+async function loadSchedules() {
+  try {
+    pamlab.schedules = await api("/api/tuning/schedules");
+  } catch (err) {
+    if (err.status !== 401) note(`gain schedules: ${err.message}`, "error");
+  }
+  refreshRunGains();
+}
+pamlab.loadSchedules = loadSchedules; // the Tuning view calls it after it stores one
+
+const hasFeedforward = (controller) => controller.startsWith("ff");
+
+// what the payload option does in this run, in words: the feedforward's payload and a schedule's
+function payloadNote(controller, chosen, typedKg, feed) {
+  const typed = `the typed ${fmt(typedKg, 1)} kg`;
+  if (chosen.schedule) {
+    return feed
+      ? ` It starts at the gains for ${typed}; once the online payload estimate is confident, the gains follow it` +
+          (hasFeedforward(controller) ? ", and so does the feedforward." : ".")
+      : ` It reads ${typed} all run (no online estimate): the gains stay at the schedule's values for that payload.`;
+  }
+  if (!feed) return "";
+  return hasFeedforward(controller)
+    ? ` The feedforward uses the online payload estimate instead of ${typed} once the estimate is confident.`
+    : ` ${controller} has no feedforward: the online payload estimate is only recorded in this run.`;
+}
+
+function renderSchedule(schedule, controller) {
+  const schema = pamlab.controllers[controller]?.gains || {};
+  const names = Object.keys(schema).length ? Object.keys(schema) : Object.keys(schedule.gains[0] || {});
+  // the gains that differ between the points (the scheduled ones) in bold
+  const varies = (g) => new Set(schedule.gains.map((point) => gainText(point[g]))).size > 1;
+  $("#run-schedule").innerHTML = `<caption class="hint">payload → gains, read-only; bold: the gains that change</caption>` +
+    `<tr><th class="text">gain</th>${schedule.payloads_kg.map((m) => `<th class="num">${fmt(m, 1)} kg</th>`).join("")}</tr>` +
+    names.map((g) => `<tr class="${varies(g) ? "varies" : ""}"><td class="text">${esc(g)} <small>${esc(schema[g]?.unit || "")}</small></td>` +
+      schedule.gains.map((point, i) => `<td class="num" data-testid="run-schedule-${esc(g)}-${i}">${gainText(point[g])}</td>`).join("") +
+      "</tr>").join("");
 }
 
 const chosenSource = {}; // controller -> the source the operator picked for it
@@ -690,13 +734,25 @@ function refreshRunGains() {
     select.innerHTML = sources.map((s) => `<option value="${esc(s.key)}">${esc(s.label)}</option>`).join("");
   }
   select.value = chosen.key;
+  const form = $("#run-form");
+  const payloadText = payloadNote(controller, chosen, Number(form.payload_kg.value), form.feed_payload_estimate.checked);
+  const hint = $("#run-gains-hint");
+  $("#run-gains").hidden = Boolean(chosen.schedule);
+  $("#run-schedule-box").hidden = !chosen.schedule;
+  if (chosen.schedule) {
+    const s = chosen.schedule;
+    renderSchedule(s, controller);
+    hint.textContent = `The gains follow the payload: ${chosen.label} of ${controller}, linear between these points, ` +
+      `held beyond them, each move eased in over ${gainText(s.slew_s)} s.${payloadText}`;
+    hint.classList.remove("warn");
+    return;
+  }
   const schema = pamlab.controllers[controller]?.gains || {};
   const names = Object.keys(schema);
   $("#run-gains").innerHTML = `<tr><th class="text">gain</th><th class="num">value</th><th class="text">unit</th></tr>` +
     names.map((g) => `<tr><td class="text">${esc(g)}</td><td class="num" data-testid="run-gain-${esc(g)}">${gainText(chosen.gains[g])}</td><td class="text">${esc(schema[g].unit)}</td></tr>`).join("");
   const pendingHere = chosen.key === "active" && Object.keys(pamlab.pending).length;
-  const hint = $("#run-gains-hint");
-  hint.textContent = `The run uses exactly these gains: the ${chosen.label}.` +
+  hint.textContent = `The run uses exactly these gains: the ${chosen.label}.${payloadText}` +
     (pendingHere ? " Changes pending in Gains are not applied and not in this run: apply or discard them first." : "");
   hint.classList.toggle("warn", Boolean(pendingHere));
 }
@@ -707,18 +763,27 @@ $("#run-gains-source").addEventListener("change", (ev) => {
   refreshRunGains();
 });
 $("#run-form").controller.addEventListener("change", refreshRunGains);
+$("#run-form").feed_payload_estimate.addEventListener("change", refreshRunGains);
+$("#run-form").payload_kg.addEventListener("input", refreshRunGains);
 
 $("#run-form").addEventListener("submit", async (ev) => {
   ev.preventDefault();
   const form = ev.target;
   const controller = form.controller.value;
   const chosen = currentRunGains();
-  const body = { trajectory: trajectorySpec(form), payload_kg: Number(form.payload_kg.value), controller, gains: chosen.gains };
+  const feed = form.feed_payload_estimate.checked;
+  const body = {
+    trajectory: trajectorySpec(form), payload_kg: Number(form.payload_kg.value), controller, gains: chosen.gains,
+    feed_payload_estimate: feed,
+  };
+  // a schedule sets every gain at the start and as the payload moves: no typed gains go with it
+  if (chosen.schedule) body.schedule = { name: chosen.schedule.name, version: chosen.schedule.version };
   if (pamlab.sessionId) body.presence_session = pamlab.sessionId; // the arm holds if this panel's link is gone
   try {
     const run = await api("/api/runs", { method: "POST", body });
     $("#run-error").textContent = "";
-    note(`run ${run.id} started: ${controller} with the ${chosen.label}`, "ok");
+    const using = chosen.schedule ? chosen.label : `the ${chosen.label}`;
+    note(`run ${run.id} started: ${controller} with ${using}${feed ? ", on the online payload estimate" : ""}`, "ok");
   } catch (err) {
     $("#run-error").textContent = err.message;
   }
@@ -1191,6 +1256,7 @@ $$("#tabs button[data-view]").forEach((b) => b.addEventListener("click", () => {
   $$("#tabs button[data-view]").forEach((x) => x.classList.toggle("active", x === b));
   $$(".view").forEach((v) => { if (v.id !== "signin") v.hidden = v.id !== b.dataset.view; });
   if (b.dataset.view === "history") loadRuns();
+  if (b.dataset.view === "control") loadSchedules(); // one may have been stored meanwhile (Tuning, another panel)
 }));
 
 function debounce(fn, ms) {
@@ -1222,6 +1288,7 @@ async function start() {
   connect();
   await pollStatus();
   await loadPresets();
+  await loadSchedules();
   updatePreview();
 }
 

@@ -1,6 +1,7 @@
 // pamlab panel, Tuning view: set up a grid sweep, an Optuna optimisation or a robust study; follow its
 // progress; see the nu, omega and J maps as contour plots (Plotly) like the paper's Fig 5 and the Pareto
-// front of a two-objective study; apply the best gains to the live controller or save them as a preset.
+// front of a two-objective study; apply the best gains to the live controller, save them as a preset, or store a
+// job's best gains per payload as a gain schedule that runs can follow.
 // Self-contained: it adds its own tab and view, and uses panel.js's api() and window.pamlab.
 "use strict";
 
@@ -60,6 +61,11 @@
           <button type="button" id="tune-preset" disabled>Save as preset</button>
         </div>
         <p id="tune-applied" class="hint" data-testid="tune-applied"></p>
+        <div class="buttons">
+          <input id="tune-schedule-name" data-testid="tune-schedule-name" data-needs="operator" placeholder="schedule name" maxlength="64">
+          <button type="button" id="tune-schedule" data-testid="tune-schedule" disabled>Save as schedule</button>
+        </div>
+        <p id="tune-schedule-result" class="hint" data-testid="tune-schedule-result"></p>
       </div>
       <div class="card"><h3>Jobs</h3><table id="tune-jobs"></table></div>
     </div>
@@ -158,6 +164,24 @@
     const eta = p.eta_s !== null && p.eta_s !== undefined ? `, ${num(p.eta_s, 1)} s left` : "";
     q("#tune-progress").textContent = `job ${job.id} ${job.status}: ${p.points_done} / ${p.points_total} points ${rate}${eta}`;
     q("#tune-cancel").disabled = !["queued", "running"].includes(job.status);
+    scheduleButton(job);
+  }
+
+  // a schedule from a job: its best gains at each of its payloads (grid: J's optimum, robust: mean J's)
+  const SCHEDULE_METRIC = { grid: "j", robust: "mean_j" };
+  function scheduleButton(job) {
+    const b = q("#tune-schedule");
+    const out = q("#tune-schedule-result");
+    if (out.dataset.job && out.dataset.job !== String(job.id)) { out.textContent = ""; delete out.dataset.job; }
+    const operator = pamlab.user && ["operator", "admin"].includes(pamlab.user.role);
+    const payloads = (job.spec && job.spec.payloads_kg) || [];
+    let why = "";
+    if (!operator) why = "viewer accounts may watch and press STOP only";
+    else if (job.status !== "completed") why = `job ${job.id} is ${job.status}: a schedule comes from a completed job`;
+    else if (payloads.length < 2) why = "a schedule needs a job at more than one payload";
+    else if (!(job.kind in SCHEDULE_METRIC)) why = "an Optuna job has one optimum over its payloads, not one per payload";
+    b.disabled = Boolean(why);
+    b.title = why || `store job ${job.id}'s best gains at ${payloads.join(", ")} kg as a new version of the named schedule`;
   }
 
   function contour(el, title, x, y, z, xName, yName, best) {
@@ -259,6 +283,24 @@
       await api("/api/presets", { method: "PUT", body: { name, controller: current.controller, gains: { ...(current.spec.fixed_gains || {}), ...bestGains(current) } } });
       q("#tune-applied").textContent = `saved as preset ${name}`;
     } catch (err) { q("#tune-applied").textContent = err.message; }
+  });
+
+  q("#tune-schedule").addEventListener("click", async () => {
+    if (!current) return;
+    const out = q("#tune-schedule-result");
+    out.dataset.job = String(current.id);
+    const name = q("#tune-schedule-name").value.trim();
+    try {
+      const s = await api("/api/tuning/schedules", {
+        method: "POST", body: { name, from_job: current.id, metric: SCHEDULE_METRIC[current.kind] },
+      });
+      out.className = "ok-text";
+      out.textContent = `stored as schedule “${s.name}” v${s.version}: ${s.controller} at ${s.payloads_kg.map((m) => num(m, 1)).join(", ")} kg (from job ${s.source_job_id})`;
+      if (pamlab.loadSchedules) pamlab.loadSchedules(); // the run form offers it at once
+    } catch (err) {
+      out.className = "error";
+      out.textContent = err.message;
+    }
   });
 
   async function loadJobs() {

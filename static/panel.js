@@ -1147,6 +1147,11 @@ function eventLabel(e) {
   if (e.kind === "payload_change") return `${d.old_kg}→${d.new_kg} kg over ${d.ramp_s} s${by}`;
   if (e.kind === "controller_switched") return `${d.old?.controller ?? ""}→${d.new?.controller ?? ""}${by}`;
   if (e.kind === "control_lost" || e.kind === "control_restarted") return `${d.reason || ""}${by}`;
+  // the loop's own records of a schedule and of the estimate (the run record itself names neither)
+  const gainList = (g) => Object.entries(g || {}).map(([k, v]) => `${k} ${gainText(v)}`).join(", ");
+  if (e.kind === "schedule_move") return `toward the gains for ${fmt(d.payload_kg, 1)} kg: ${gainList(d.target)}`;
+  if (e.kind === "schedule_settled") return `at the gains for ${fmt(d.payload_kg, 1)} kg: ${gainList(d.gains)}`;
+  if (e.kind === "payload_estimate_used") return `${fmt(d.estimate_kg, 1)} kg (confidence ${fmt(d.confidence, 2)})`;
   return by.trim();
 }
 

@@ -364,6 +364,7 @@ def test_a_viewer_is_read_only_but_may_stop(browser: Browser, panel_server: Serv
         "preset-name",
         "save-preset",
         "run-gains-source",
+        "run-feed-estimate",
     ]
     for test_id in forbidden:
         expect(page.get_by_test_id(test_id)).to_be_disabled()

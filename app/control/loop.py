@@ -85,6 +85,7 @@ class ControlLoop:
         self._last_pressure = math.nan
         self._last_sample: Sample | None = None
         self._fault_link: Any = None  # the link state the last driver_info of a fault showed
+        self._liveness = {"web_silent": False, "loop_late": False}
         self._read_deadline_s = READ_DEADLINE_FRACTION * dt
         if initial is not None:
             self._set_state(initial.state, initial.reason, "control", 0.0)
@@ -329,6 +330,7 @@ class ControlLoop:
             if trip:
                 self._end_run("stopped", trip.reason, "supervisor", wall)
                 self._set_state(trip.state, trip.reason, "supervisor", wall)
+        self._watch_liveness(wall)
 
         self._adapt(theta, pressure, reference, wall)
         u = self.driver.safe_output_v
@@ -363,6 +365,18 @@ class ControlLoop:
             self._finish_reference(theta, row[INDEX["theta_d"]], wall)
         if self.tick_count % max(1, round(DRIVER_INFO_PERIOD_S / self.dt)) == 0:
             self._event("driver_info", wall, "control", self.driver.info())
+
+    def _watch_liveness(self, wall: float) -> None:
+        """A silent web process or a late loop, recorded when it starts and when it ends, in every state:
+        at rest it trips nothing (the valve is at centre already), but it is never unrecorded."""
+        sup = self.supervisor
+        now = {"web_silent": sup.silent_web(), "loop_late": sup.late_loop()}
+        if now == self._liveness:
+            return
+        self._liveness = now
+        data = {**now, "heartbeat_silent_s": sup.heartbeat_silent_s, "overruns_in_a_row": sup.overruns_in_a_row}
+        log.warning("liveness: %s in %s", ", ".join(f"{k} {v}" for k, v in data.items()), sup.state.name)
+        self._event("liveness", wall, "supervisor", {**data, "state": sup.state.name})
 
     def _adapt(self, theta: float, pressure: float, reference: Reference | None, wall: float) -> None:
         """The payload estimate every tick; during a run, the payload the model is told and the scheduled

@@ -39,9 +39,9 @@ class Limits:
     angle_max_deg: float = bounded(108.0, "deg", 90.0, 130.0, "above this the arm is out of range: HOLD")
     pressure_min_pa: float = bounded(-30e3, "Pa", -101e3, 0.0, "gauge; lower readings are a sensor fault")
     pressure_max_pa: float = bounded(0.9e6, "Pa", 1e5, 2e6, "gauge; over-pressure trips to HOLD")
-    heartbeat_timeout_s: float = bounded(1.0, "s", 0.05, 10.0, "web process alive but silent this long: HOLD")
+    heartbeat_timeout_s: float = bounded(1.0, "s", 0.05, 10.0, "web process alive but silent this long: HOLD if moving")
     tick_s: float = bounded(1e-3, "s", 1e-4, 0.1, "loop period, to count silences in ticks")
-    consecutive_overruns: float = bounded(25, "-", 1, 1000, "this many late ticks in a row: HOLD")
+    consecutive_overruns: float = bounded(25, "-", 1, 1000, "this many late ticks in a row: HOLD if moving")
     lowering_vent_limit_v: float = bounded(1.5, "V", 0.1, 5.0, "largest valve offset while lowering")
     following_error_deg: float = bounded(40.0, "deg", 1.0, 90.0, "|theta_d - theta| above this ...")
     following_error_s: float = bounded(2.0, "s", 0.01, 10.0, "... for longer than this: HOLD")
@@ -101,6 +101,16 @@ class Supervisor:
         else:
             self._silent_ticks += 1
 
+    @property
+    def heartbeat_silent_s(self) -> float:
+        return self._silent_ticks * self.limits.tick_s
+
+    def silent_web(self) -> bool:
+        return self.heartbeat_silent_s > self.limits.heartbeat_timeout_s
+
+    def late_loop(self) -> bool:
+        return self.overruns_in_a_row >= self.limits.consecutive_overruns
+
     def stale(self, is_stale: bool) -> Trip | None:
         self.stale_in_a_row = self.stale_in_a_row + 1 if is_stale else 0
         if self.stale_in_a_row >= self.limits.stale_reads:
@@ -119,9 +129,12 @@ class Supervisor:
         reading = self.check_reading(theta, pressure, self.recovery_ceiling_rad)
         if reading:
             return Trip(State.HOLD, reading)
-        if self._silent_ticks * lim.tick_s > lim.heartbeat_timeout_s:
-            return Trip(State.HOLD, f"web process heartbeat lost ({self._silent_ticks * lim.tick_s:.2f} s)")
-        if self.overruns_in_a_row >= lim.consecutive_overruns:
+        # a silent web process and a late loop are reasons to stop a motion; at rest (IDLE) the valve is at
+        # its closed centre already, and latching HOLD there only makes the operator reset (the loop records
+        # them as events instead: see silent_web and late_loop)
+        if self.state in MOVING and self.silent_web():
+            return Trip(State.HOLD, f"web process heartbeat lost ({self.heartbeat_silent_s:.2f} s)")
+        if self.state in MOVING and self.late_loop():
             return Trip(State.HOLD, f"{self.overruns_in_a_row} loop overruns in a row")
         if speed is not None and abs(speed) > math.radians(lim.max_speed_deg_s):
             return Trip(

@@ -47,6 +47,7 @@ RECORDED_EVENTS = (
     "payload_estimate_used",
     "schedule_move",
     "schedule_settled",
+    "liveness",
 )
 
 

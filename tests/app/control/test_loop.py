@@ -137,6 +137,20 @@ def test_faults_latch_hold_and_keep_the_air_in(rig, kwargs, reason):
     assert rig.driver.rig.pressure_abs == pytest.approx(pressure_before, rel=0.1)
 
 
+@pytest.mark.parametrize(
+    "kwargs, flag", [({"beating": False, "n": 1100}, "web_silent"), ({"overran": True, "n": 30}, "loop_late")]
+)
+def test_at_rest_a_silent_web_process_or_a_late_loop_is_recorded_not_latched(rig, kwargs, flag):
+    # IDLE already has the valve at its closed centre: a latched HOLD would only make the operator reset
+    rig.step(**kwargs)
+    assert rig.state == State.IDLE and rig.rows[-1][INDEX["u"]] == 0.0
+    rig.step(5)
+    shown = [(e.data[flag], e.data["state"]) for e in rig.events("liveness")]
+    assert shown == [(True, "IDLE"), (False, "IDLE")]
+    ack = rig.send(c.StartRun(3, SHORT, "ff+pid", {}, 23.0, "op"))
+    assert ack.ok and rig.state == State.RUNNING
+
+
 def test_a_non_finite_sensor_value_holds(rig, monkeypatch):
     count = iter(range(10**6))
     monkeypatch.setattr(rig.driver, "read", lambda _deadline: Sample(math.nan, 2e5, next(count)))

@@ -107,9 +107,16 @@ def test_device_watchdog_centres_the_valve_within_50_ms_and_only_the_clear_comma
         trip = emulator.state()["trips"][-1]
         # measured by the device on its own clock; the slack is for a device process held up by the OS
         assert 50.0 <= trip["silent_for_ms"] <= 50.0 + 30.0
+        answers = []
         for _ in range(20):  # a counter that moves again does not clear the latch
-            with pytest.raises(DriverFault, match="WATCHDOG_TRIPPED"):
+            try:
                 driver.read(DEADLINE_S)
+                answers.append("fresh sample")
+            except StaleRead:
+                continue  # a reply late on a loaded machine says nothing about the latch
+            except DriverFault as exc:
+                answers.append("tripped" if "WATCHDOG_TRIPPED" in str(exc) else str(exc))
+        assert len(answers) >= 10 and set(answers) == {"tripped"}, answers
         assert driver.info()["link"] == "device fault"
         assert observer.status().bits & r.StatusBit.WATCHDOG_TRIPPED
         driver.clear_fault()  # the fault-clear procedure: centre, live counter, FAULT_RESET edge

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any, ClassVar
 
-from sqlalchemy import JSON, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text
+from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text, false
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 
@@ -43,6 +43,8 @@ class Run(Base):
     end_tick: Mapped[int | None] = mapped_column(Integer)
     sample_count: Mapped[int] = mapped_column(Integer, default=0)
     metrics: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    feed_payload_estimate: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    schedule: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # {name, version} of a stored gain schedule
 
 
 class TelemetryChunk(Base):

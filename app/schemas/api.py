@@ -218,6 +218,8 @@ class RunOut(BaseModel):
     end_tick: int | None
     sample_count: int
     metrics: dict[str, Any] | None
+    feed_payload_estimate: bool = Field(False, description="the model was fed the online payload estimate")
+    schedule: dict[str, Any] | None = Field(None, description="the stored gain schedule it ran on: name, version")
     events: list[EventOut] | None = None
 
 

@@ -86,6 +86,8 @@ class RunService:
                 trajectory=spec.trajectory.model_dump(mode="json"),
                 payload_kg=spec.payload_kg,
                 sample_count=0,
+                feed_payload_estimate=spec.feed_payload_estimate,
+                schedule=self._schedule_named(spec),
             )
             session.add(run)
             session.flush()
@@ -159,6 +161,13 @@ class RunService:
                 run.status_reason = reason
                 if status != "pending":
                     run.ended_at = datetime.now(UTC)
+
+    def _schedule_named(self, spec: RunCreate) -> dict[str, Any] | None:
+        """The schedule a run names as its record keeps it: the version it resolves to, not "the latest"."""
+        if spec.schedule is None or self.schedules is None:
+            return None
+        version = spec.schedule.version or self.schedules.versions(spec.schedule.name)[-1]["version"]
+        return {"name": spec.schedule.name, "version": version}
 
     def _schedule(self, spec: RunCreate) -> GainSchedule | None:
         """The stored schedule a run names, checked against the run's controller."""
@@ -257,6 +266,8 @@ class RunService:
                 "end_tick",
                 "sample_count",
                 "metrics",
+                "feed_payload_estimate",
+                "schedule",
             )
         }
 

@@ -68,6 +68,7 @@ def test_a_23_kg_run_end_to_end(server: Server):
     run = listed["items"][0]
     assert run["sample_count"] >= 0.999 * 25_000
     assert 1.0 < run["metrics"]["rms_error_deg"] < 10.0
+    assert run["feed_payload_estimate"] is False and run["schedule"] is None  # the typed payload, fixed gains
     assert set(run["metrics"]["phases"]) == {"rest", "lift", "hold", "return", "final_rest"}
     detail = operator.get(f"/api/runs/{run_id}").json()
     changes = [e for e in detail["events"] if e["kind"] == "gain_change"]

@@ -83,11 +83,9 @@ def test_a_run_on_a_stored_schedule_and_the_estimate(browser: Browser, schedule_
 
     run = admin.get(f"/api/runs/{run_id}").json()
     assert run["controller"] == "ff+pid" and run["payload_kg"] == TYPED_KG
-    # the run record does not name its schedule or the estimate option (RunOut): where it comes to, it must agree
-    if "schedule" in run:
-        assert run["schedule"]["name"] == "kp-by-payload" and run["schedule"]["version"] == version
-    if "feed_payload_estimate" in run:
-        assert run["feed_payload_estimate"] is True
+    # the run record names its schedule (the version it resolved to) and the estimate option
+    assert run["schedule"] == {"name": "kp-by-payload", "version": version}
+    assert run["feed_payload_estimate"] is True
     # the loop started on the schedule's gains at the typed payload, not on any fixed source's k_p (5 or 8)
     started = next(e for e in run["events"] if e["kind"] == "run_started")
     assert started["data"]["gains"]["k_p"] == pytest.approx(K_P_AT_TYPED)

@@ -1,6 +1,7 @@
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 
+import app.db.tuning  # noqa: F401 - its tables are in Base's metadata only once imported
 from app.db.engine import make_engine, migrate
 from app.db.models import Base
 

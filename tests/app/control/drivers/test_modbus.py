@@ -56,11 +56,13 @@ class Observer:
 
 def test_round_trip_scales_angle_pressure_and_valve_command(emulator):
     emulator.http("POST", "/payload", {"payload_kg": 0})
+    # before the driver opens: on a clean clone this compiles, and a driver left without exchanges for the
+    # watchdog's time is tripped by the device
+    params = default_plant()
+    hold_pa = initial_state(params, math.radians(10.0), 0.0)[2] - params.valve.atmosphere_pa
     driver = make_driver("modbus", DriverConfig(dt=0.002, rest_angle_rad=0.0, options={"port": emulator.port}))
     assert isinstance(driver, ModbusDriver) and not driver.simulated and driver.safe_output_v == 0.0
     try:
-        params = default_plant()
-        hold_pa = initial_state(params, math.radians(10.0), 0.0)[2] - params.valve.atmosphere_pa
         first = fresh(driver)
         assert math.degrees(first.theta) == pytest.approx(10.0, abs=0.5)
         assert first.pressure_gauge == pytest.approx(hold_pa, abs=10e3)

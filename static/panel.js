@@ -1164,8 +1164,18 @@ function runMarks(events) {
 // the gains a run ran with: as the loop reported them at the start, else as the run was asked for
 function runGainsUsed(run) {
   const started = run.events.find((e) => e.kind === "run_started" && e.data && e.data.gains);
-  return started ? { gains: started.data.gains, from: "as the control loop applied them at the start" }
-    : { gains: run.gains || {}, from: "as requested (no start record)" };
+  const moved = run.schedule ? "; then moved by its schedule as the payload changed (see the events)" : "";
+  return started ? { gains: started.data.gains, from: `as the control loop applied them at the start${moved}` }
+    : { gains: run.gains || {}, from: `as requested (no start record)${moved}` };
+}
+
+// the run's payload options as its record keeps them: a schedule (name and the version it resolved to), the estimate
+function runOptions(run) {
+  const gains = run.schedule ? `gains: schedule “${run.schedule.name}” v${run.schedule.version}, following the payload`
+    : "gains: fixed for the run (no schedule)";
+  const payload = run.feed_payload_estimate ? `payload: the online estimate (typed ${fmt(run.payload_kg, 1)} kg)`
+    : `payload: the typed ${fmt(run.payload_kg, 1)} kg (no online estimate)`;
+  return `${gains} · ${payload}`;
 }
 
 async function openRun(id) {
@@ -1175,6 +1185,7 @@ async function openRun(id) {
   $("#run-page").dataset.id = id;
   $("#run-title").textContent = `Run ${run.id} · ${run.controller} · ${run.payload_kg} kg · ${run.status}` +
     (run.status_reason ? ` (${run.status_reason})` : "") + ` · ${run.sample_count} samples`;
+  $("#run-options").textContent = runOptions(run);
   const used = runGainsUsed(run);
   const schema = pamlab.controllers[run.controller]?.gains || {};
   $("#run-gains-used").innerHTML = `<caption class="hint">${esc(run.controller)}, ${esc(used.from)}</caption>` +

@@ -264,6 +264,9 @@ def test_a_run_uses_the_gains_the_form_shows(browser: Browser, panel_server: Ser
     page.locator(f"#runs tbody tr[data-id='{run_id}']").click()
     expect(page.get_by_test_id("used-gain-k_p")).to_have_text("8", timeout=10_000)
     expect(page.get_by_test_id("run-title")).to_contain_text(f"Run {run_id} · ff+pid")
+    expect(page.get_by_test_id("run-options")).to_have_text(
+        "gains: fixed for the run (no schedule) · payload: the typed 23.0 kg (no online estimate)"
+    )
     page.screenshot(path=str(SHOTS / "run-page-gains.png"), full_page=True)
     no_page_errors(page)
     page.close()

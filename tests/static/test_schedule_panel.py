@@ -96,10 +96,15 @@ def test_a_run_on_a_stored_schedule_and_the_estimate(browser: Browser, schedule_
     assert start["request"]["schedule"] == {"name": "kp-by-payload", "version": version}
     assert start["request"]["feed_payload_estimate"] is True
 
-    # the run page shows the gains the loop started with
+    # the run page shows the gains the loop started with, the schedule and the estimate option
     page.click("#tabs button[data-view=history]")
     page.locator(f"#runs tbody tr[data-id='{run_id}']").click()
     expect(page.get_by_test_id("used-gain-k_p")).to_have_text(f"{K_P_AT_TYPED:.6g}", timeout=10_000)
+    options = page.get_by_test_id("run-options")
+    expect(options).to_contain_text(f"gains: {label}, following the payload")
+    expect(options).to_contain_text("payload: the online estimate (typed 23.0 kg)")
+    expect(page.get_by_test_id("run-gains-used")).to_contain_text("then moved by its schedule")
+    page.screenshot(path=str(SHOTS / "run-page-schedule.png"), full_page=True)
 
     # back to fixed gains: the table returns and the run says so
     page.click("#tabs button[data-view=control]")

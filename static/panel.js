@@ -1164,7 +1164,10 @@ function runMarks(events) {
 // the gains a run ran with: as the loop reported them at the start, else as the run was asked for
 function runGainsUsed(run) {
   const started = run.events.find((e) => e.kind === "run_started" && e.data && e.data.gains);
-  const moved = run.schedule ? "; then moved by its schedule as the payload changed (see the events)" : "";
+  const moves = run.events.filter((e) => e.kind === "schedule_move").length;
+  const moved = !run.schedule ? ""
+    : moves ? `; then moved by its schedule ${moves} time${moves > 1 ? "s" : ""} (see the events)`
+      : "; its schedule did not move them in this run";
   return started ? { gains: started.data.gains, from: `as the control loop applied them at the start${moved}` }
     : { gains: run.gains || {}, from: `as requested (no start record)${moved}` };
 }

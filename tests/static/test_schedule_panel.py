@@ -4,6 +4,7 @@ schedule from the Tuning view. Screenshots in reports/screenshots/run-form-sched
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 
 import pytest
@@ -103,7 +104,10 @@ def test_a_run_on_a_stored_schedule_and_the_estimate(browser: Browser, schedule_
     options = page.get_by_test_id("run-options")
     expect(options).to_contain_text(f"gains: {label}, following the payload")
     expect(options).to_contain_text("payload: the online estimate (typed 23.0 kg)")
-    expect(page.get_by_test_id("run-gains-used")).to_contain_text("then moved by its schedule")
+    # whether the schedule moved them depends on when the estimate became confident: the page says which
+    expect(page.get_by_test_id("run-gains-used")).to_contain_text(
+        re.compile(r"then moved by its schedule \d+ times? \(see the events\)|its schedule did not move them")
+    )
     page.screenshot(path=str(SHOTS / "run-page-schedule.png"), full_page=True)
 
     # back to fixed gains: the table returns and the run says so

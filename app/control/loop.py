@@ -84,8 +84,7 @@ class ControlLoop:
         self._last_theta = math.nan
         self._last_pressure = math.nan
         self._last_sample: Sample | None = None
-        self._fault_link: Any = None  # the link state the last driver_info of a fault showed
-        self._liveness = {"web_silent": False, "loop_late": False}
+        self._liveness = (False, False)  # (web process silent, loop late), as last recorded
         self._read_deadline_s = READ_DEADLINE_FRACTION * dt
         if initial is not None:
             self._set_state(initial.state, initial.reason, "control", 0.0)
@@ -370,11 +369,16 @@ class ControlLoop:
         """A silent web process or a late loop, recorded when it starts and when it ends, in every state:
         at rest it trips nothing (the valve is at centre already), but it is never unrecorded."""
         sup = self.supervisor
-        now = {"web_silent": sup.silent_web(), "loop_late": sup.late_loop()}
+        now = (sup.silent_web(), sup.late_loop())
         if now == self._liveness:
             return
         self._liveness = now
-        data = {**now, "heartbeat_silent_s": sup.heartbeat_silent_s, "overruns_in_a_row": sup.overruns_in_a_row}
+        data = {
+            "web_silent": now[0],
+            "loop_late": now[1],
+            "heartbeat_silent_s": sup.heartbeat_silent_s,
+            "overruns_in_a_row": sup.overruns_in_a_row,
+        }
         log.warning("liveness: %s in %s", ", ".join(f"{k} {v}" for k, v in data.items()), sup.state.name)
         self._event("liveness", wall, "supervisor", {**data, "state": sup.state.name})
 
@@ -508,12 +512,11 @@ class ControlLoop:
         before = self.supervisor.state
         self._end_run("failed", reason, actor, wall)
         self._set_state(State.FAULT, reason, actor, wall)
-        # a lost link faults every tick: say how it looks at the trip, and again only when its link state moves
-        # (stale reads trip first while the socket still looks up; its loss shows a few ticks later)
-        info = self._driver_info()
-        if self.supervisor.state != before or info.get("link") != self._fault_link:
-            self._fault_link = info.get("link")
-            self._event("driver_info", wall, "control", info)
+        # a lost link faults every tick: say how it looks once, at the trip (a driver's figures are not free to
+        # gather every tick); how it moves later, e.g. stale reads before the socket's loss, the once-a-second
+        # report shows
+        if self.supervisor.state != before:
+            self._event("driver_info", wall, "control", self._driver_info())
 
     def _set_state(self, state: State, reason: str, actor: str, wall: float, run_id: int | None = None) -> None:
         """The one way the state changes: applied, then recorded as a state event."""

@@ -73,7 +73,7 @@ class RunService:
             raise
         trajectory = spec.trajectory.to_pamcore()
         try:
-            schedule = self._schedule(spec)
+            schedule, schedule_named = self._schedule(spec)
         except Invalid as exc:
             self.control.audit_invalid(user, "start_run", request, exc)
             raise
@@ -87,7 +87,7 @@ class RunService:
                 payload_kg=spec.payload_kg,
                 sample_count=0,
                 feed_payload_estimate=spec.feed_payload_estimate,
-                schedule=self._schedule_named(spec),
+                schedule=schedule_named,
             )
             session.add(run)
             session.flush()
@@ -162,17 +162,11 @@ class RunService:
                 if status != "pending":
                     run.ended_at = datetime.now(UTC)
 
-    def _schedule_named(self, spec: RunCreate) -> dict[str, Any] | None:
-        """The schedule a run names as its record keeps it: the version it resolves to, not "the latest"."""
-        if spec.schedule is None or self.schedules is None:
-            return None
-        version = spec.schedule.version or self.schedules.versions(spec.schedule.name)[-1]["version"]
-        return {"name": spec.schedule.name, "version": version}
-
-    def _schedule(self, spec: RunCreate) -> GainSchedule | None:
-        """The stored schedule a run names, checked against the run's controller."""
+    def _schedule(self, spec: RunCreate) -> tuple[GainSchedule | None, dict[str, Any] | None]:
+        """The stored schedule a run names, checked against the run's controller, and its name and version as
+        the run's record keeps it (the version it resolved to, not "the latest")."""
         if spec.schedule is None:
-            return None
+            return None, None
         name, version = spec.schedule.name, spec.schedule.version
         try:
             if self.schedules is None:
@@ -183,7 +177,7 @@ class RunService:
                 raise NotFound(f"gain schedule {name!r} version {version}")
             if row["controller"] != spec.controller:
                 raise Invalid("schedule", f"{name!r} schedules {row['controller']}, not {spec.controller}")
-            return self.schedules.schedule(name, version)
+            return self.schedules.schedule(name, row["version"]), {"name": name, "version": row["version"]}
         except NotFound as exc:
             raise Invalid("schedule.name", f"{exc} not found") from None
 

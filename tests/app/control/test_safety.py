@@ -298,7 +298,7 @@ def test_a_lasting_driver_fault_is_reported_once_not_every_tick():
     assert len(infos_after) <= 2  # the one at the trip, and at most one of the once-a-second reports
 
 
-def test_a_link_lost_after_its_stale_trip_is_reported_when_it_goes(monkeypatch):
+def test_a_link_lost_after_its_stale_trip_is_reported_within_a_second(monkeypatch):
     bench = Bench(Limits(stale_reads=10))
     bench.start()
     link = {"link": "up"}
@@ -310,6 +310,6 @@ def test_a_link_lost_after_its_stale_trip_is_reported_when_it_goes(monkeypatch):
     bench.step(5)
     link["link"] = "down"  # the operating system now says the peer is gone
     bench.driver.read_error = DriverFault("connection reset")
-    bench.step(5)
+    bench.step(1000)  # the once-a-second report
     shown = [e.data["link"] for e in bench.events("driver_info") if e.tick >= trip_tick - 1]
-    assert shown == ["up", "down"]
+    assert shown[0] == "up" and shown[-1] == "down" and len(shown) <= 3

@@ -26,8 +26,10 @@ ARGS = [
     "--disable-sync",
 ]
 DESKTOP, SMALL_LAPTOP, PHONE = (1600, 1000), (1024, 768), (390, 844)
-# generous bounds for a shared, loaded machine (measured idle: 0.11-0.16 s, loaded up to 0.35 s); what the
-# issue saw was 1.7 s and a 1.5-s straight segment
+# the issue's bound for the first Start after the service comes up (measured 0.11-0.16 s idle, 0.13 s beside a
+# CI run); later Starts, and the gap, are bounded generously for a shared, loaded machine (later Starts up to
+# 0.35 s seen under load); what the issue saw was 1.7 s and a 1.5-s straight segment
+FIRST_START_TO_RUNNING_S = 0.3
 START_TO_RUNNING_S = 1.0
 LIVE_GAP_S = 0.5
 # a short lift so a test reaches the hold in seconds: rest 1 s, lift 4 s to 60 deg, hold 20 s
@@ -143,7 +145,7 @@ def test_the_first_start_after_serve_comes_up_is_prompt(browser: Browser, tmp_pa
             gaps.append(largest_live_gap_s(page, run_id, 1.0))
             stop_reset(page)
         print(f"Start -> RUNNING: {', '.join(f'{t:.3f}' for t in times)} s; largest live gap {max(gaps):.3f} s")
-        assert times[0] <= START_TO_RUNNING_S, times
+        assert times[0] <= FIRST_START_TO_RUNNING_S, times
         assert max(times) <= START_TO_RUNNING_S, times
         assert max(gaps) < LIVE_GAP_S, gaps  # 50-Hz samples: no stall drawn as a straight segment
         no_page_errors(page)

@@ -9,6 +9,7 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.auth import Principal
@@ -191,20 +192,20 @@ class ControlService:
         return self.command(user, "stop_run", {"run_id": run_id}, c.StopRun(user.username))
 
     # -- status ---------------------------------------------------------------------------------------
-    def state(self) -> State:
+    def state(self, row: np.ndarray | None = None) -> State:
         if not self.client.alive:
             return State.FAULT  # not the last state the dead process reported
-        row = self.pump.latest
+        row = self.pump.newest() if row is None else row
         return State(int(row[INDEX["state"]])) if row is not None else State.IDLE
 
-    def current_run(self) -> int | None:
-        row = self.pump.latest
+    def current_run(self, row: np.ndarray | None = None) -> int | None:
+        row = self.pump.newest() if row is None else row
         if row is None or not self.client.alive or row[INDEX["run_id"]] <= 0:
             return None
         return int(row[INDEX["run_id"]])
 
     def status(self) -> dict[str, Any]:
-        row = self.pump.latest
+        row = self.pump.newest()
         with self._lock:
             view = ControllerView(self.controller.name, dict(self.controller.gains), self.controller.seq)
 
@@ -215,7 +216,7 @@ class ControlService:
 
         down = self.client.unavailable_reason()
         return {
-            "state": self.state().name,
+            "state": self.state(row).name,
             "reason": down if down is not None else self.state_reason,
             "controller": view.name,
             "gains": view.gains,
@@ -224,7 +225,7 @@ class ControlService:
             "driver": self.driver_info or self.client.ready_info.get("driver", {}),
             "control_alive": self.client.alive,
             "control_pid": self.client.ready_info.get("pid") if self.client.alive else None,
-            "current_run": self.current_run(),
+            "current_run": self.current_run(row),
             "angle_deg": value("theta", 180.0 / math.pi),
             "pressure_kpa": value("pressure", 1e-3),
             "payload_kg": value("payload_kg"),

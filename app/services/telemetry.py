@@ -33,6 +33,7 @@ class TelemetryPump:
         self.total = 0
         self.sink_failures = 0
         self._ring_lock = threading.Lock()
+        self._swap_lock = threading.Lock()  # held only to swap or read the ring's newest row: never for long
 
     def add_sink(self, sink: Callable[[np.ndarray], None]) -> None:
         self._sinks.append(sink)
@@ -53,8 +54,16 @@ class TelemetryPump:
         """Read what the old ring still holds, then follow the new one (a restarted control process)."""
         with self._ring_lock:
             self._pump_locked()
-            old, self._ring = self._ring, ring
-        old.close()
+            with self._swap_lock:
+                old, self._ring = self._ring, ring
+                old.close()
+
+    def newest(self) -> np.ndarray | None:
+        """The control process's newest row, read from the ring now: a status read right after the web
+        process was stalled shows the loop's state, not the last row the pump had passed on before."""
+        with self._swap_lock:
+            row = self._ring.latest()
+        return row if row is not None else self.latest
 
     def _run(self) -> None:
         while not self._stop.is_set():

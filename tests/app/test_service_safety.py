@@ -54,8 +54,16 @@ def test_a_web_process_stopped_for_2_s_holds_within_the_bound_and_stays_held(ser
     delay = wall[held[0]] - stopped_at
     assert 0.9 < delay < 1.6  # the 1-s bound, counted in loop ticks; generous above for a loaded machine
     assert np.all(state[held[0] :] == State.HOLD) and np.all(rows[held[0] :, INDEX["u"]] == 0.0)
-    status = operator.get("/api/status").json()
-    assert status["state"] == "HOLD" and "heartbeat lost" in status["reason"]
+    # the state is the loop's own at once; the reason comes with the HOLD event, which the resumed web
+    # process reads a moment later
+    assert operator.get("/api/status").json()["state"] == "HOLD"
+
+    def held_for_the_heartbeat() -> dict | None:
+        s = operator.get("/api/status").json()
+        return s if "heartbeat lost" in (s["reason"] or "") else None
+
+    status = wait_for(held_for_the_heartbeat, 2.0)
+    assert status["state"] == "HOLD", status
 
 
 def test_kill_9_of_the_control_process_aborts_the_run_and_restarts_it_in_hold(server: Server):

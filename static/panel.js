@@ -249,14 +249,7 @@ function onMessage(msg) {
     pamlab.sessionId = msg.session_id;
   } else if (msg.type === "telemetry") {
     for (const s of msg.samples) addSample(s);
-    const last = msg.samples[msg.samples.length - 1];
-    showState(last.state);
-    $("#angle").textContent = fmt(last.angle_deg, 1);
-    $("#pressure").textContent = fmt(last.pressure_kpa, 0);
-    $("#payload").textContent = fmt(last.payload_kg, 1);
-    $("#payload-estimate").textContent =
-      last.payload_estimate_kg === null ? "—" : `${fmt(last.payload_estimate_kg, 1)} ± ${fmt(last.payload_estimate_sigma_kg, 1)}`;
-    showRunClock(last);
+    showState(msg.samples[msg.samples.length - 1].state); // at once; the readouts follow in the next frame
   } else if (msg.type === "health") {
     showHealth(msg.loop);
   } else if (msg.type === "driver") {
@@ -577,10 +570,36 @@ async function loadRunPhases(run) {
 }
 
 let lastDraw = 0;
+// Readouts and plots are redrawn from animation frames, never per message: in a browser without a GPU each
+// change of the page costs a layout and a raster, and at the telemetry's 50 Hz the readouts alone took
+// about 40 % of a core (headless Chromium, measured), beside the control loop on the same two cores.
+const READOUT_MS = 100;
+const PLOT_MS = 66;
+let lastReadout = 0;
+let readoutSample = null;
+let drawnSamples = 0;
+function showReadouts() {
+  const last = lastSample;
+  if (!last || last === readoutSample) return;
+  readoutSample = last;
+  $("#angle").textContent = fmt(last.angle_deg, 1);
+  $("#pressure").textContent = fmt(last.pressure_kpa, 0);
+  $("#payload").textContent = fmt(last.payload_kg, 1);
+  $("#payload-estimate").textContent =
+    last.payload_estimate_kg === null ? "—" : `${fmt(last.payload_estimate_kg, 1)} ± ${fmt(last.payload_estimate_sigma_kg, 1)}`;
+  showRunClock(last);
+}
+
 function redraw(now) {
-  // about 25 frames a second: enough to read, and it leaves the two cores to the control loop
-  if (now - lastDraw > 40 && !pamlab.paused && pamlab.plots.angle && live.t.length) {
+  if (pamlab.connected && now - lastReadout >= READOUT_MS) {
+    lastReadout = now;
+    showReadouts();
+  }
+  // about 15 frames a second, and only when samples came: enough to read, and it leaves the cores to the loop
+  const fresh = pamlab.samplesSeen !== drawnSamples;
+  if (fresh && now - lastDraw >= PLOT_MS && !pamlab.paused && pamlab.plots.angle && live.t.length) {
     lastDraw = now;
+    drawnSamples = pamlab.samplesSeen;
     const { t0, run } = liveOrigin();
     const xs = live.t.map((t) => t - t0);
     const plots = pamlab.plots;
@@ -1036,14 +1055,62 @@ $("#load-preset").addEventListener("click", async () => {
   }
 });
 
-// ---------------------------------------------------------------- status polling
-// Where the 3D view is served: only this function knows (issue 9 moves it behind the web process, /view3d/).
+// ---------------------------------------------------------------- the 3D view
 // the 3D view is served by the web process at /view3d/, signed in by a cookie this call sets
 async function view3dUrl(status) {
   if (!status.viser_port) return null;
   const view = await api("/api/view3d/session", { method: "POST" });
   return view.path;
 }
+
+// A browser that draws WebGL on the CPU (no GPU, or a software rasteriser) spends a core or more on the 3D
+// view's frames, beside the control loop on the rig PC (headless Chromium: about 0.9 core, measured). There it
+// starts paused and says why; the operator's own choice, either way, is remembered.
+const VIEW3D_KEY = "pamlab.view3d";
+function webglInSoftware() {
+  try {
+    const gl = document.createElement("canvas").getContext("webgl");
+    if (!gl) return true;
+    const info = gl.getExtension("WEBGL_debug_renderer_info");
+    const renderer = String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+    gl.getExtension("WEBGL_lose_context")?.loseContext();
+    return /swiftshader|llvmpipe|softpipe|software/i.test(renderer);
+  } catch {
+    return true;
+  }
+}
+const view3d = { software: null, loaded: false };
+function view3dWanted() {
+  const chosen = localStorage.getItem(VIEW3D_KEY);
+  if (chosen === "on" || chosen === "off") return chosen === "on";
+  if (view3d.software === null) view3d.software = webglInSoftware();
+  return !view3d.software;
+}
+async function showView3d(status) {
+  const frame = $("#view3d");
+  const wanted = view3dWanted();
+  $("#view3d-toggle").textContent = wanted ? "Hide" : "Show";
+  const note3d = $("#view3d-note");
+  note3d.hidden = wanted;
+  note3d.textContent = !status.viser_port ? "The 3D view is off in this service (PAMLAB_VISER_PORT=0)."
+    : view3d.software && localStorage.getItem(VIEW3D_KEY) === null
+      ? "Paused: this browser draws 3D without a GPU, which would take about a core from the rig PC. Show starts it."
+      : "Hidden. Show starts it again.";
+  frame.hidden = !wanted;
+  if (wanted && !view3d.loaded) {
+    const url = await view3dUrl(status);
+    if (url) { frame.src = url; view3d.loaded = true; }
+  } else if (!wanted && view3d.loaded) {
+    frame.removeAttribute("src");
+    view3d.loaded = false;
+  }
+}
+$("#view3d-toggle").addEventListener("click", () => {
+  localStorage.setItem(VIEW3D_KEY, view3dWanted() ? "off" : "on");
+  if (pamlab.status) showView3d(pamlab.status);
+});
+
+// ---------------------------------------------------------------- status polling
 
 async function pollStatus() {
   if (!pamlab.token) return;
@@ -1062,11 +1129,7 @@ async function pollStatus() {
     showBanner();
     latchedCause();
     if (changed) renderGains(s.controller, s.gains);
-    const frame = $("#view3d");
-    if (!frame.src) {
-      const url = await view3dUrl(s);
-      if (url) frame.src = url;
-    }
+    await showView3d(s);
   } catch (err) {
     if (err.status !== 401) note(`status: ${err.message}`, "error");
   }

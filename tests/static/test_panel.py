@@ -58,8 +58,22 @@ def browser() -> Iterator[Browser]:
         b.close()
 
 
+OPEN_PAGES: list[Page] = []
+
+
+@pytest.fixture(autouse=True)
+def close_pages() -> Iterator[None]:
+    """A test that fails leaves no page behind: its live plots would load the tests after it."""
+    yield
+    while OPEN_PAGES:
+        page = OPEN_PAGES.pop()
+        if not page.is_closed():
+            page.close()
+
+
 def sign_in(browser: Browser, server: Server, user: str, size: tuple[int, int] = DESKTOP) -> Page:
     page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+    OPEN_PAGES.append(page)
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
     page.errors = errors  # type: ignore[attr-defined]
@@ -185,7 +199,7 @@ def test_stop_and_state_are_on_screen_at_every_width(browser: Browser, panel_ser
     assert min(heights) >= 160, heights  # px of data in each live plot
     if size == DESKTOP:
         page.evaluate("window.scrollTo(0, 0)")
-        view = page.get_by_test_id("view3d").bounding_box()
+        view = page.locator(".area-view").bounding_box()
         assert view is not None and view["y"] + view["height"] <= size[1], view  # the 3D view without scrolling
     if size == PHONE:
         page.evaluate("window.scrollTo(0, document.documentElement.scrollHeight / 2)")
@@ -396,6 +410,30 @@ def test_a_viewer_is_read_only_but_may_stop(browser: Browser, panel_server: Serv
     expect(page.get_by_test_id("message-error").last).to_contain_text("Sign in first")
     no_page_errors(page)
     page.close()
+
+
+def test_the_3d_view_waits_for_a_gpu_or_the_operator_and_keeps_the_choice(browser: Browser, panel_server: Server):
+    page = sign_in(browser, panel_server, "olga")
+    try:
+        # headless Chromium without a GPU draws WebGL in software: the view starts paused and says why
+        assert page.evaluate("webglInSoftware()")
+        expect(page.get_by_test_id("view3d-note")).to_contain_text("without a GPU")
+        expect(page.get_by_test_id("view3d")).to_be_hidden()
+        assert page.get_by_test_id("view3d").get_attribute("src") is None
+        page.click("[data-testid=view3d-toggle]")
+        expect(page.get_by_test_id("view3d")).to_be_visible()
+        expect(page.get_by_test_id("view3d")).to_have_attribute("src", "/view3d/", timeout=5_000)
+        expect(page.get_by_test_id("view3d-toggle")).to_have_text("Hide")
+        page.reload()  # the operator's choice outlives a reload
+        expect(page.get_by_test_id("view3d")).to_have_attribute("src", "/view3d/", timeout=10_000)
+        page.click("[data-testid=view3d-toggle]")
+        expect(page.get_by_test_id("view3d")).to_be_hidden()
+        assert page.get_by_test_id("view3d").get_attribute("src") is None  # its frames stop with it
+        expect(page.get_by_test_id("view3d-note")).to_have_text("Hidden. Show starts it again.")
+        assert page.evaluate("localStorage.getItem('pamlab.view3d')") == "off"
+        no_page_errors(page)
+    finally:
+        page.close()
 
 
 def test_favicon_is_served(panel_server: Server):

@@ -15,6 +15,7 @@ from tests.static.test_panel import (  # noqa: F401 - the browser fixture
     SHOTS,
     browser,
     click_start,
+    close_pages,
     current_run,
     no_page_errors,
     sign_in,

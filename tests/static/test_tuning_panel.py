@@ -9,7 +9,7 @@ import pytest
 from playwright.sync_api import Browser, expect
 
 from tests.app.conftest import Server, start_server, stop_server
-from tests.static.test_panel import SHOTS, browser, sign_in  # noqa: F401 - the browser fixture
+from tests.static.test_panel import SHOTS, browser, close_pages, sign_in  # noqa: F401 - the fixtures
 
 
 @pytest.fixture(scope="module")

@@ -151,6 +151,8 @@ def browser_on_panel(svc: Service) -> Iterator[None]:
                 args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"],
             )
             page = browser.new_page(viewport={"width": 1600, "height": 1000})
+            # the 3D view on, as an operator may choose: without a GPU it is the panel's largest load
+            page.add_init_script("localStorage.setItem('pamlab.view3d', 'on')")
             page.goto(svc.base + "/")
             with contextlib.suppress(Exception):
                 page.fill("input[name=username]", "admin")

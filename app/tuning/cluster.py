@@ -46,8 +46,7 @@ class ClusterConfig:
 
 def lower_priority(nice: int) -> None:
     """Raise the niceness of every thread of this process (Linux sets it per thread; threads started
-    later inherit it from the thread that starts them), and give numba one thread: a worker process is
-    one core's worth of work."""
+    later inherit it from the thread that starts them)."""
     if nice > 0:
         try:
             tids = [int(t) for t in os.listdir("/proc/self/task")]
@@ -59,9 +58,6 @@ def lower_priority(nice: int) -> None:
                 os.setpriority(os.PRIO_PROCESS, tid, min(19, max(current, nice)))
             except OSError:
                 pass
-    import numba
-
-    numba.set_num_threads(1)
 
 
 class LowPriority(WorkerPlugin):
@@ -123,6 +119,11 @@ def serve_local(workers: int, nice: int) -> None:
 
     if nice > 0:
         os.nice(nice)
+    # A worker process is one core's worth of work. numba.set_num_threads is per thread, and Dask runs
+    # tasks on its executor's threads, not the one a plugin's setup runs on: set at the workers' import
+    # of numba instead, or each of them would spread its batch over every core, and two workers on two
+    # cores would run four threads (and the 1-worker figure of the bench would already use both cores).
+    os.environ["NUMBA_NUM_THREADS"] = "1"
     parent = os.getppid()
     cluster = LocalCluster(
         n_workers=workers,

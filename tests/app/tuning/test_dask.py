@@ -15,6 +15,12 @@ from app.tuning.work import DaskExecutor, LocalExecutor
 from tests.app.tuning.conftest import SHORT
 
 
+def task_threads(_: int) -> tuple[int, tuple[int, int]]:
+    import numba
+
+    return os.getpid(), (numba.get_num_threads(), numba.config.NUMBA_NUM_THREADS)
+
+
 @pytest.fixture(scope="module")
 def client():
     c, cluster = connect(ClusterConfig(workers=2, nice=5))
@@ -25,9 +31,12 @@ def client():
 def test_two_workers_over_tcp_give_the_local_results_exactly(client):
     workers = client.scheduler_info()["workers"]
     assert len(workers) == 2 and all(addr.startswith("tcp://") for addr in workers)
-    # the workers run at lower priority, with one numba thread each
-    seen = client.run(lambda: (os.getpriority(os.PRIO_PROCESS, 0), __import__("numba").get_num_threads()))
-    assert all(nice >= 5 and threads == 1 for nice, threads in seen.values())
+    # the workers run at lower priority, with one numba thread each where their tasks run (numba's count
+    # is per thread: a task runs on the worker's executor thread, not on the one client.run uses)
+    seen = client.run(lambda: os.getpriority(os.PRIO_PROCESS, 0))
+    assert all(nice >= 5 for nice in seen.values())
+    probes = [client.submit(task_threads, i, pure=False) for i in range(8)]
+    assert {threads for _, threads in client.gather(probes)} == {(1, 1)}
     spec = TuningSpec.model_validate(
         {
             "kind": "robust",

@@ -124,6 +124,10 @@ def serve_local(workers: int, nice: int) -> None:
     # of numba instead, or each of them would spread its batch over every core, and two workers on two
     # cores would run four threads (and the 1-worker figure of the bench would already use both cores).
     os.environ["NUMBA_NUM_THREADS"] = "1"
+    # The scheduler unpickles each task it is sent, so its first chunk would import pamcore (numba,
+    # scipy.signal: more than a second here) while the job waits: import it before taking work.
+    import app.tuning.work  # noqa: F401
+
     parent = os.getppid()
     cluster = LocalCluster(
         n_workers=workers,

@@ -55,15 +55,57 @@ class ArmParams:
         p[ix.STOP_C] = self.stop_damping_nms
         p[ix.GRAVITY] = self.gravity
         p[ix.TENDON_L0] = tendon_length(0.0, p)
+        p[ix.INV_COULOMB_RATE] = 1.0 / self.coulomb_rate_rad_s
+        p[ix.SIN_BETA] = math.sin(p[ix.CRANK_BETA])
+        p[ix.COS_BETA] = math.cos(p[ix.CRANK_BETA])
+
+
+# |offset| below which rotate() is exact to double precision: the first Taylor terms it drops are
+# below 1e-19 of the result there; a Runge-Kutta stage is about 1e-3 rad from its step's start
+ROTATION_LIMIT_RAD = 0.02
+
+
+@njit(cache=True, error_model="numpy")
+def crank_direction(theta: float, p: np.ndarray) -> tuple[float, float]:
+    """sin and cos of theta + beta: the direction of the crank anchor."""
+    beta = p[ix.CRANK_BETA]
+    return math.sin(theta + beta), math.cos(theta + beta)
+
+
+@njit(cache=True, error_model="numpy")
+def rotate(s: float, c: float, offset: float) -> tuple[float, float]:
+    """sin and cos of (x + offset) from s = sin x and c = cos x, by the angle-sum identity with sin and
+    cos of a small offset as Taylor polynomials: the plant's step needs the crank direction at four
+    nearby angles, and one libm sincos and three of these cost a third of four sincos."""
+    d2 = offset * offset  # Horner's form, multiplying by the reciprocals (a division costs ten times more)
+    sin_d = offset * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))))
+    cos_d = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0))))
+    return s * cos_d + c * sin_d, c * cos_d - s * sin_d
+
+
+@njit(cache=True, error_model="numpy")
+def crank_direction_near(theta: float, theta0: float, s0: float, c0: float, p: np.ndarray) -> tuple[float, float]:
+    """crank_direction(theta) from crank_direction(theta0) = (s0, c0), theta near theta0."""
+    offset = theta - theta0
+    if abs(offset) < ROTATION_LIMIT_RAD:
+        return rotate(s0, c0, offset)
+    return crank_direction(theta, p)
+
+
+@njit(cache=True, error_model="numpy")
+def tendon_from_direction(s: float, c: float, p: np.ndarray) -> tuple[float, float]:
+    """The tendon from the anchor to the guide G as (dx, dy), for the anchor's direction (s, c)."""
+    a = p[ix.CRANK_A]
+    return p[ix.GUIDE_E] - a * s, p[ix.GUIDE_H] + a * c
 
 
 @njit(cache=True, error_model="numpy")
 def tendon_vector(theta: float, p: np.ndarray) -> tuple[float, float, float, float]:
     """The crank geometry of physics.md §4.2, written once: the tendon from the anchor A(theta) to the
     guide G as (dx, dy), and the anchor's direction (sin, cos of theta + beta)."""
-    a, beta = p[ix.CRANK_A], p[ix.CRANK_BETA]
-    s, c = math.sin(theta + beta), math.cos(theta + beta)
-    return p[ix.GUIDE_E] - a * s, p[ix.GUIDE_H] + a * c, s, c
+    s, c = crank_direction(theta, p)
+    dx, dy = tendon_from_direction(s, c, p)
+    return dx, dy, s, c
 
 
 @njit(cache=True, error_model="numpy")
@@ -76,10 +118,26 @@ def tendon_length(theta: float, p: np.ndarray) -> float:
 @njit(cache=True, error_model="numpy")
 def joint_geometry(theta: float, p: np.ndarray) -> tuple[float, float]:
     """(muscle contraction dL [m], tendon moment arm r_perp = -dl/dtheta [m]) at joint angle theta."""
-    dx, dy, s, c = tendon_vector(theta, p)
+    dl, moment_arm, _ = joint_kinematics(theta, p)
+    return dl, moment_arm
+
+
+@njit(cache=True, error_model="numpy")
+def joint_kinematics(theta: float, p: np.ndarray) -> tuple[float, float, float]:
+    """joint_geometry and sin(theta)."""
+    s, c = crank_direction(theta, p)
+    return kinematics_from_direction(s, c, p)
+
+
+@njit(cache=True, error_model="numpy")
+def kinematics_from_direction(s: float, c: float, p: np.ndarray) -> tuple[float, float, float]:
+    """(dL [m], r_perp [m], sin(theta)) for the crank direction (s, c) = sin, cos of theta + beta; the
+    angle-sum identity gives sin(theta) to round-off, without a sine of its own."""
+    dx, dy = tendon_from_direction(s, c, p)
     a = p[ix.CRANK_A]
     length = math.sqrt(dx * dx + dy * dy)
-    return p[ix.TENDON_L0] - length, (dx * a * c + dy * a * s) / length
+    moment_arm = (dx * a * c + dy * a * s) / length
+    return p[ix.TENDON_L0] - length, moment_arm, s * p[ix.COS_BETA] - c * p[ix.SIN_BETA]
 
 
 @njit(cache=True, error_model="numpy")
@@ -97,12 +155,25 @@ def total_inertia(payload_kg: float, p: np.ndarray) -> float:
 
 @njit(cache=True, error_model="numpy")
 def gravity_torque(theta: float, payload_kg: float, p: np.ndarray) -> float:
-    return (p[ix.M_ARM] * p[ix.L_COM] + payload_kg * p[ix.L_ARM]) * p[ix.GRAVITY] * math.sin(theta)
+    return gravity_torque_at(math.sin(theta), payload_kg, p)
+
+
+@njit(cache=True, error_model="numpy")
+def gravity_torque_at(sin_theta: float, payload_kg: float, p: np.ndarray) -> float:
+    return (p[ix.M_ARM] * p[ix.L_COM] + payload_kg * p[ix.L_ARM]) * p[ix.GRAVITY] * sin_theta
+
+
+@njit(cache=True, error_model="numpy")
+def tanh_by_exp(x: float) -> float:
+    """tanh(x) as 2 / (1 + e^(-2x)) - 1: one exp, a third of the cost of libm's tanh (an expm1) in the
+    plant's step, and exact to ~1e-16 absolute (not relative near 0), all a smoothed sign needs. Saturates
+    to +-1 without overflow trouble (e^(-2x) = inf gives -1)."""
+    return 2.0 / (1.0 + math.exp(-2.0 * x)) - 1.0
 
 
 @njit(cache=True, error_model="numpy")
 def friction_torque(omega: float, p: np.ndarray) -> float:
-    return p[ix.VISCOUS_B] * omega + p[ix.COULOMB_TAU] * math.tanh(omega / p[ix.COULOMB_RATE])
+    return p[ix.VISCOUS_B] * omega + p[ix.COULOMB_TAU] * tanh_by_exp(omega * p[ix.INV_COULOMB_RATE])
 
 
 @njit(cache=True, error_model="numpy")

@@ -13,6 +13,7 @@ conditions) written out, and the derivatives are numpy's second-order gradient.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -140,7 +141,8 @@ def score_measured(
     curvature = 0.0
     previous = 0.0
     for i in range(n):
-        c = abs(d2[i]) / (1.0 + d1[i] * d1[i]) ** 1.5
+        stretch = 1.0 + d1[i] * d1[i]
+        c = abs(d2[i]) / (stretch * math.sqrt(stretch))  # stretch ** 1.5 without a pow
         if i > 0:
             curvature += 0.5 * (c + previous)
         previous = c

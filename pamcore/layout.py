@@ -55,4 +55,21 @@ ALPHA_VOLUME = 42
 TABLE_COUNT = 43
 TABLE_START = 44
 TABLE_MAX = 32
-SIZE = TABLE_START + 2 * TABLE_MAX
+# derived once when packing, so the kernels multiply where the equations divide and do not redo, four
+# times a step, what the parameters fix (the same values to round-off)
+DERIVED_START = TABLE_START + 2 * TABLE_MAX
+GAS_ROOT = DERIVED_START  # sqrt(2 / (R T))
+GAS_CRITICAL = DERIVED_START + 1  # critical pressure ratio
+GAS_CHOKED = DERIVED_START + 2  # C2 of eq 2
+INV_GAMMA = DERIVED_START + 3
+GAMMA_FACTOR = DERIVED_START + 4  # gamma / (gamma - 1)
+INV_2PI_N = DERIVED_START + 5  # 1 / (2 pi N)
+INV_4PI_N2 = DERIVED_START + 6  # 1 / (4 pi N^2)
+BLADDER_OVER_PI = DERIVED_START + 7  # V_b / pi
+INV_L0 = DERIVED_START + 8
+INV_P_LOW_THRESHOLD = DERIVED_START + 9
+INV_HYSTERESIS_RATE = DERIVED_START + 10
+INV_COULOMB_RATE = DERIVED_START + 11
+SIN_BETA = DERIVED_START + 12
+COS_BETA = DERIVED_START + 13
+SIZE = DERIVED_START + 14

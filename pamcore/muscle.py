@@ -64,17 +64,27 @@ class MuscleParams:
         p[ix.V_DEAD] = self.dead_volume_m3
         p[ix.EXT_BRACKET] = self.extension_bracket_scale
         p[ix.EXT_ELASTIC] = self.extension_elastic_scale
+        n = self.turns
+        p[ix.INV_2PI_N] = 1.0 / (2.0 * math.pi * n)
+        p[ix.INV_4PI_N2] = 1.0 / (4.0 * math.pi * n * n)
+        p[ix.BLADDER_OVER_PI] = self.bladder_volume_m3 / math.pi
+        p[ix.INV_L0] = 1.0 / self.rest_length_m
 
 
 @njit(cache=True, error_model="numpy")
 def shape(dl: float, p: np.ndarray) -> tuple[float, float, float]:
     """Length L, braid radius R and bladder thickness t [m] at contraction dl (braid and bladder conserved)."""
     length = p[ix.L0] - dl
-    b, n = p[ix.BRAID_B], p[ix.TURNS_N]
-    radius = math.sqrt(max(b * b - length * length, 0.0)) / (2.0 * math.pi * n)
-    inner_sq = radius * radius - p[ix.V_BLADDER] / (math.pi * length)
-    thickness = radius - math.sqrt(max(inner_sq, 0.0))
+    radius, thickness = _radius_thickness(length, 1.0 / length, p)
     return length, radius, thickness
+
+
+@njit(cache=True, error_model="numpy")
+def _radius_thickness(length: float, inv_length: float, p: np.ndarray) -> tuple[float, float]:
+    b = p[ix.BRAID_B]
+    radius = math.sqrt(max(b * b - length * length, 0.0)) * p[ix.INV_2PI_N]
+    inner_sq = radius * radius - p[ix.BLADDER_OVER_PI] * inv_length
+    return radius, radius - math.sqrt(max(inner_sq, 0.0))
 
 
 @njit(cache=True, error_model="numpy")
@@ -88,19 +98,21 @@ def force_terms(dl: float, p: np.ndarray) -> tuple[float, float, float]:
 def muscle_state(dl: float, p: np.ndarray) -> tuple[float, float, float, float, float]:
     """Everything the plant needs of the group at contraction dl, from one evaluation of the shape:
     (ideal area, bladder bracket, elastic force [N], air volume [m^3], dV_air/dL [m^2])."""
-    length, radius, thickness = shape(dl, p)
-    b, n, v_b = p[ix.BRAID_B], p[ix.TURNS_N], p[ix.V_BLADDER]
-    n_sq = n * n
-    ideal = (3.0 * length * length - b * b) / (4.0 * math.pi * n_sq)
-    hoop = 2.0 * math.pi * radius * n_sq
-    bracket = v_b / length - thickness * length * length / hoop
+    length = p[ix.L0] - dl
+    inv_length = 1.0 / length
+    radius, thickness = _radius_thickness(length, inv_length, p)
+    b, v_b = p[ix.BRAID_B], p[ix.V_BLADDER]
+    length_sq = length * length
+    ideal = (3.0 * length_sq - b * b) * p[ix.INV_4PI_N2]
+    inv_hoop = 2.0 * p[ix.INV_4PI_N2] / radius  # 1 / (2 pi R N^2)
+    bracket = v_b * inv_length - thickness * length_sq * inv_hoop
     e_r = p[ix.E_RUBBER]
-    f_l = e_r * v_b * (1.0 / p[ix.L0] - 1.0 / length)
-    f_t = e_r * length * (thickness * length - p[ix.T0] * p[ix.L0]) / hoop
+    f_l = e_r * v_b * (p[ix.INV_L0] - inv_length)
+    f_t = e_r * length * (thickness * length - p[ix.T0] * p[ix.L0]) * inv_hoop
     count = p[ix.N_PAM]
     volume = count * (math.pi * radius * radius * length - v_b) + p[ix.V_DEAD]
     # d(pi R^2 L)/dL with R^2 = (B^2 - L^2)/(2 pi N)^2
-    dv_dl = count * math.pi * (radius * radius - 2.0 * length * length / (4.0 * math.pi * math.pi * n_sq))
+    dv_dl = count * math.pi * (radius * radius - 2.0 * length_sq * p[ix.INV_2PI_N] ** 2)
     return ideal, bracket, f_l + f_t, volume, dv_dl
 
 

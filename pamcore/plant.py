@@ -14,10 +14,20 @@ import numpy as np
 from numba import njit
 
 from pamcore import layout as ix
-from pamcore.arm import ArmParams, friction_torque, gravity_torque, joint_geometry, stop_torque, total_inertia
+from pamcore.arm import (
+    ArmParams,
+    crank_direction,
+    crank_direction_near,
+    friction_torque,
+    gravity_torque_at,
+    joint_geometry,
+    kinematics_from_direction,
+    stop_torque,
+    total_inertia,
+)
 from pamcore.muscle import MuscleParams, blended_force, muscle_state, pressure_from_terms
 from pamcore.params import bounded, check_bounds
-from pamcore.valve import ValveParams, flows_through, gas_constants, valve_openings
+from pamcore.valve import ValveParams, flows_through, valve_openings
 
 LOW_PRESSURE_THRESHOLD_PA = 0.275e6  # the paper's "model is poor below 40 psi"
 
@@ -59,6 +69,8 @@ class PlantParams:
         p[ix.P_LOW_DEFICIT] = self.low_pressure_deficit_pa
         p[ix.P_LOW_THRESHOLD] = self.low_pressure_threshold_pa
         p[ix.HYSTERESIS_RATE] = self.hysteresis_rate_rad_s
+        p[ix.INV_P_LOW_THRESHOLD] = 1.0 / self.low_pressure_threshold_pa
+        p[ix.INV_HYSTERESIS_RATE] = 1.0 / self.hysteresis_rate_rad_s
         p[ix.I_Z] *= self.inertia_scale
         p[ix.VISCOUS_B] *= self.friction_scale
         p[ix.COULOMB_TAU] *= self.friction_scale
@@ -109,7 +121,7 @@ def effective_pressure(p_gauge: float, p: np.ndarray) -> float:
     deficit = p[ix.P_LOW_DEFICIT]
     threshold = p[ix.P_LOW_THRESHOLD]
     if deficit > 0.0 and p_gauge < threshold:
-        shortfall = 1.0 - p_gauge / threshold
+        shortfall = 1.0 - p_gauge * p[ix.INV_P_LOW_THRESHOLD]
         return p_gauge - deficit * shortfall * shortfall
     return p_gauge
 
@@ -134,7 +146,8 @@ def pressure_for_effective(p_effective: float, p: np.ndarray) -> float:
 @njit(cache=True, error_model="numpy")
 def extension_weight(omega: float, p: np.ndarray) -> float:
     """0 while the muscle shortens (theta rising, eq 4), 1 while it lengthens (eq 7), smooth between."""
-    return 0.5 * (1.0 - math.tanh(omega / p[ix.HYSTERESIS_RATE]))
+    # 0.5 (1 - tanh(omega / rate)), written as the logistic it equals: one exp, no cancellation
+    return 1.0 / (1.0 + math.exp(2.0 * omega * p[ix.INV_HYSTERESIS_RATE]))
 
 
 @njit(cache=True, error_model="numpy")
@@ -176,31 +189,36 @@ def joint_torque(theta: float, omega: float, p_gauge: float, p: np.ndarray) -> f
     return group_torque(p_gauge, extension_weight(omega, p), moment_arm, ideal, bracket, elastic, p)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _derivative(
     theta: float,
     omega: float,
     pressure: float,
+    direction: tuple[float, float],
     fill_cda: float,
     vent_cda: float,
-    gas: tuple[float, float, float],
     payload_kg: float,
+    inv_inertia: float,
     p: np.ndarray,
 ) -> tuple[float, float, float]:
-    """Right-hand side with the valve's openings and the gas constants of the step already worked out."""
-    dl, moment_arm = joint_geometry(theta, p)
+    """Right-hand side with the crank direction at theta (arm.crank_direction), the valve's openings and
+    1 / (I_z + m l^2) of the step already worked out."""
+    dl, moment_arm, sin_theta = kinematics_from_direction(direction[0], direction[1], p)
     ideal, bracket, elastic, volume, dv_dl = muscle_state(dl, p)
     extending = extension_weight(omega, p)
     torque = group_torque(pressure - p[ix.P_ATM], extending, moment_arm, ideal, bracket, elastic, p)
-    net = torque - gravity_torque(theta, payload_kg, p) - friction_torque(omega, p) + stop_torque(theta, omega, p)
-    alpha = net / total_inertia(payload_kg, p)
+    net = (
+        torque - gravity_torque_at(sin_theta, payload_kg, p) - friction_torque(omega, p) + stop_torque(theta, omega, p)
+    )
+    alpha = net * inv_inertia
     # dL/dtheta = -r_perp: the muscle shortens as the joint flexes
     volume_rate = -dv_dl * moment_arm * omega
-    inflow, outflow = flows_through(fill_cda, vent_cda, pressure, gas[0], gas[1], gas[2], p)
+    inflow, outflow = flows_through(fill_cda, vent_cda, pressure, p)
+    inv_volume = 1.0 / volume
     rt = p[ix.GAS_R] * p[ix.TEMPERATURE]
     dp = (
-        rt / volume * (p[ix.ALPHA_IN] * inflow - p[ix.ALPHA_OUT] * outflow)
-        - p[ix.ALPHA_VOLUME] * pressure * volume_rate / volume
+        rt * inv_volume * (p[ix.ALPHA_IN] * inflow - p[ix.ALPHA_OUT] * outflow)
+        - p[ix.ALPHA_VOLUME] * pressure * volume_rate * inv_volume
     )
     return omega, alpha, dp
 
@@ -211,22 +229,32 @@ def derivative(
 ) -> tuple[float, float, float]:
     """Right-hand side of the plant ODE for a held valve command u [V]."""
     fill_cda, vent_cda = valve_openings(u, p)
-    return _derivative(theta, omega, pressure, fill_cda, vent_cda, gas_constants(p), payload_kg, p)
+    j = 1.0 / total_inertia(payload_kg, p)
+    return _derivative(theta, omega, pressure, crank_direction(theta, p), fill_cda, vent_cda, payload_kg, j, p)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def rk4_step(
     theta: float, omega: float, pressure: float, u: float, payload_kg: float, dt: float, p: np.ndarray
 ) -> tuple[float, float, float]:
-    """One classical Runge-Kutta step of length dt [s]. The command is held over the step, so the valve's
-    openings (its area table) and the gas constants are worked out once, not at each of the four stages."""
+    """One classical Runge-Kutta step of length dt [s]. The command and the payload are held over the
+    step, so the valve's openings (its area table) and the inertia are worked out once, not at each of
+    the four stages; the crank direction is one sincos, rotated to the other stages' angles."""
     fo, vo = valve_openings(u, p)
-    gas = gas_constants(p)
-    k1 = _derivative(theta, omega, pressure, fo, vo, gas, payload_kg, p)
+    m = payload_kg
+    j = 1.0 / total_inertia(payload_kg, p)
+    s0, c0 = crank_direction(theta, p)
+    k1 = _derivative(theta, omega, pressure, (s0, c0), fo, vo, m, j, p)
     h = 0.5 * dt
-    k2 = _derivative(theta + h * k1[0], omega + h * k1[1], pressure + h * k1[2], fo, vo, gas, payload_kg, p)
-    k3 = _derivative(theta + h * k2[0], omega + h * k2[1], pressure + h * k2[2], fo, vo, gas, payload_kg, p)
-    k4 = _derivative(theta + dt * k3[0], omega + dt * k3[1], pressure + dt * k3[2], fo, vo, gas, payload_kg, p)
+    t2 = theta + h * k1[0]
+    d2 = crank_direction_near(t2, theta, s0, c0, p)
+    k2 = _derivative(t2, omega + h * k1[1], pressure + h * k1[2], d2, fo, vo, m, j, p)
+    t3 = theta + h * k2[0]
+    d3 = crank_direction_near(t3, theta, s0, c0, p)
+    k3 = _derivative(t3, omega + h * k2[1], pressure + h * k2[2], d3, fo, vo, m, j, p)
+    t4 = theta + dt * k3[0]
+    d4 = crank_direction_near(t4, theta, s0, c0, p)
+    k4 = _derivative(t4, omega + dt * k3[1], pressure + dt * k3[2], d4, fo, vo, m, j, p)
     w = dt / 6.0
     return (
         theta + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),

@@ -64,6 +64,11 @@ class ValveParams:
         p[ix.TABLE_COUNT] = n
         p[ix.TABLE_START : ix.TABLE_START + n] = self.table_u_v
         p[ix.TABLE_START + ix.TABLE_MAX : ix.TABLE_START + ix.TABLE_MAX + n] = self.table_fraction
+        p[ix.GAS_ROOT] = math.sqrt(2.0 / (self.gas_constant * self.temperature_k))
+        p[ix.GAS_CRITICAL] = critical_ratio(self.gamma)
+        p[ix.GAS_CHOKED] = choked_coefficient(self.gamma)
+        p[ix.INV_GAMMA] = 1.0 / self.gamma
+        p[ix.GAMMA_FACTOR] = self.gamma / (self.gamma - 1.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -80,9 +85,14 @@ def choked_coefficient(gamma: float) -> float:
 @njit(cache=True, error_model="numpy")
 def subsonic_coefficient(ratio: float, gamma: float) -> float:
     """C1 of eq 2 with the corrected exponent (gamma+1)/gamma."""
-    root = ratio ** (1.0 / gamma)  # r^(2/g) - r^((g+1)/g) = root^2 - ratio * root
-    radicand = gamma / (gamma - 1.0) * (root * root - ratio * root)
-    return math.sqrt(max(radicand, 0.0))
+    return _subsonic(ratio, 1.0 / gamma, gamma / (gamma - 1.0))
+
+
+@njit(cache=True, error_model="numpy")
+def _subsonic(ratio: float, inv_gamma: float, gamma_factor: float) -> float:
+    """subsonic_coefficient with 1/gamma and gamma/(gamma-1) given."""
+    root = ratio**inv_gamma  # r^(2/g) - r^((g+1)/g) = root^2 - ratio * root
+    return math.sqrt(max(gamma_factor * (root * root - ratio * root), 0.0))
 
 
 @njit(cache=True, error_model="numpy")
@@ -103,24 +113,19 @@ def orifice_mass_flow(cd_area: float, p_from: float, p_to: float, gas_r: float, 
     return -orifice_mass_flow(cd_area, p_to, p_from, gas_r, temp, gamma)
 
 
-@njit(cache=True, error_model="numpy")
-def _coefficient(ratio: float, gamma: float, critical: float, choked: float) -> float:
-    """flow_coefficient with the critical ratio and the choked constant given (computed once per step)."""
-    if ratio <= critical:
-        return choked
-    return subsonic_coefficient(ratio, gamma)
-
-
-@njit(cache=True, error_model="numpy")
-def _orifice_flow(
-    cd_area: float, p_from: float, p_to: float, root: float, gamma: float, critical: float, choked: float
-) -> float:
-    """orifice_mass_flow with sqrt(2/RT), the critical ratio and the choked constant given; same operations."""
-    if p_from >= p_to:
-        if p_from <= 0.0:
-            return 0.0
-        return cd_area * p_from * root * _coefficient(p_to / p_from, gamma, critical, choked)
-    return -_orifice_flow(cd_area, p_to, p_from, root, gamma, critical, choked)
+@njit(cache=True, error_model="numpy", inline="always")
+def _orifice_flow(cd_area: float, p_from: float, p_to: float, p: np.ndarray) -> float:
+    """orifice_mass_flow with sqrt(2/RT), the critical ratio, C2, 1/gamma and gamma/(gamma-1) read from
+    the packed vector (worked out once, when packing). Not recursive, so that it inlines."""
+    upstream, downstream, sign = (p_from, p_to, 1.0) if p_from >= p_to else (p_to, p_from, -1.0)
+    if upstream <= 0.0:
+        return 0.0
+    ratio = downstream / upstream
+    if ratio <= p[ix.GAS_CRITICAL]:
+        coefficient = p[ix.GAS_CHOKED]
+    else:
+        coefficient = _subsonic(ratio, p[ix.INV_GAMMA], p[ix.GAMMA_FACTOR])
+    return sign * (cd_area * upstream * p[ix.GAS_ROOT] * coefficient)
 
 
 @njit(cache=True, error_model="numpy")
@@ -168,31 +173,15 @@ def valve_openings(u: float, p: np.ndarray) -> tuple[float, float]:
     return cda * fill_fraction, cda * vent_fraction
 
 
-@njit(cache=True, error_model="numpy")
-def gas_constants(p: np.ndarray) -> tuple[float, float, float]:
-    """(sqrt(2/RT), critical ratio, choked C2): what every orifice flow of a step shares."""
-    gamma = p[ix.GAMMA]
-    return math.sqrt(2.0 / (p[ix.GAS_R] * p[ix.TEMPERATURE])), critical_ratio(gamma), choked_coefficient(gamma)
-
-
-@njit(cache=True, error_model="numpy")
-def flows_through(
-    fill_cda: float,
-    vent_cda: float,
-    p_muscle_abs: float,
-    root: float,
-    critical: float,
-    choked: float,
-    p: np.ndarray,
-) -> tuple[float, float]:
+@njit(cache=True, error_model="numpy", inline="always")
+def flows_through(fill_cda: float, vent_cda: float, p_muscle_abs: float, p: np.ndarray) -> tuple[float, float]:
     """Mass flows (into, out of the muscles) [kg/s], each >= 0, through given openings (valve_openings)."""
-    gamma = p[ix.GAMMA]
     fill = 0.0
     vent = 0.0
     if fill_cda > 0.0:
-        fill = _orifice_flow(fill_cda, p[ix.P_SUPPLY_ABS], p_muscle_abs, root, gamma, critical, choked)
+        fill = _orifice_flow(fill_cda, p[ix.P_SUPPLY_ABS], p_muscle_abs, p)
     if vent_cda > 0.0:
-        vent = _orifice_flow(vent_cda, p_muscle_abs, p[ix.P_ATM], root, gamma, critical, choked)
+        vent = _orifice_flow(vent_cda, p_muscle_abs, p[ix.P_ATM], p)
     inflow = max(fill, 0.0) + max(-vent, 0.0)
     outflow = max(vent, 0.0) + max(-fill, 0.0)
     return inflow, outflow
@@ -202,8 +191,7 @@ def flows_through(
 def valve_flows(u: float, p_muscle_abs: float, p: np.ndarray) -> tuple[float, float]:
     """Mass flows (into the muscles, out of the muscles) [kg/s], each >= 0, for command u [V]."""
     fill_cda, vent_cda = valve_openings(u, p)
-    root, critical, choked = gas_constants(p)
-    return flows_through(fill_cda, vent_cda, p_muscle_abs, root, critical, choked, p)
+    return flows_through(fill_cda, vent_cda, p_muscle_abs, p)
 
 
 @njit(cache=True, error_model="numpy")

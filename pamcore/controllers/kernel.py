@@ -218,7 +218,7 @@ def feedforward(
     return command_for_mass_flow(mdot, p_abs, model), p_desired
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def update(
     kind: int,
     g: np.ndarray,

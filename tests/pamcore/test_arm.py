@@ -4,10 +4,14 @@ import numpy as np
 import pytest
 
 from pamcore.arm import (
+    ROTATION_LIMIT_RAD,
+    crank_direction,
+    crank_direction_near,
     gravity_torque,
     joint_geometry,
     required_torque,
     stop_torque,
+    tanh_by_exp,
     tendon_angle,
     tendon_length,
 )
@@ -70,3 +74,26 @@ def test_stops_push_back_only_when_penetrated(model):
     assert stop_torque(math.radians(111), 0.0, p) < 0
     # leaving the stop fast: the damper does not pull the arm into it
     assert stop_torque(math.radians(-0.01), 10.0, p) == 0.0
+
+
+def test_rotated_crank_direction_matches_libm_to_round_off(model):
+    p = model.pack()
+    worst = 0.0
+    for theta0 in np.radians([0.0, 17.0, 45.0, 89.0, 110.0]):
+        s0, c0 = crank_direction(theta0, p)
+        for offset in np.linspace(-ROTATION_LIMIT_RAD, ROTATION_LIMIT_RAD, 81)[1:-1]:
+            s, c = crank_direction_near(theta0 + offset, theta0, s0, c0, p)
+            exact = crank_direction(theta0 + offset, p)
+            worst = max(worst, abs(s - exact[0]), abs(c - exact[1]))
+            assert s * s + c * c == pytest.approx(1.0, abs=1e-15)
+    assert worst < 1e-15
+    # beyond the limit it is libm's own
+    far = math.radians(30.0)
+    assert crank_direction_near(far + 0.5, far, *crank_direction(far, p), p) == crank_direction(far + 0.5, p)
+
+
+def test_tanh_by_exp_is_tanh_to_round_off_and_saturates():
+    xs = np.concatenate([np.linspace(-25.0, 25.0, 2001), [-1e-12, 1e-12, -400.0, 400.0, -1e308, 1e308]])
+    assert max(abs(tanh_by_exp(x) - math.tanh(x)) for x in xs) < 4e-16
+    assert tanh_by_exp(math.inf) == 1.0 and tanh_by_exp(-math.inf) == -1.0
+    assert math.isnan(tanh_by_exp(math.nan))

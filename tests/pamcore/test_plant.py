@@ -7,7 +7,7 @@ import pytest
 from pamcore import layout as ix
 from pamcore.arm import joint_geometry
 from pamcore.muscle import air_volume
-from pamcore.plant import Plant, PlantState, effective_pressure
+from pamcore.plant import Plant, PlantState, derivative, effective_pressure, extension_weight, rk4_step
 from pamcore.sim import initial_state
 from pamcore.valve import valve_flows
 
@@ -117,3 +117,31 @@ def test_presets_differ_only_in_the_low_pressure_deficit():
     assert zero == pytest.approx(77.43e3, abs=0.1e3)
     with pytest.raises(KeyError, match="rig-like"):
         plant_preset("rig")
+
+
+def test_the_blend_weight_is_half_of_one_minus_tanh(plant):
+    p = plant.pack()
+    rate = plant.hysteresis_rate_rad_s
+    for omega in np.linspace(-2.0, 2.0, 801):
+        assert extension_weight(omega, p) == pytest.approx(0.5 * (1.0 - math.tanh(omega / rate)), abs=3e-16)
+    assert extension_weight(1e6, p) == 0.0 and extension_weight(-1e6, p) == 1.0
+
+
+def test_the_compiled_step_is_textbook_rk4_on_the_right_hand_side(plant):
+    # The step hoists the valve, the inertia and the crank's sincos out of its stages; a plain RK4 over
+    # derivative() (libm at every stage) must give the same trajectory to round-off.
+    p = plant.pack()
+    dt, payload = 1e-3, 23.0
+    a = b = tuple(initial_state(plant, math.radians(20.0), payload))
+    for i in range(3000):
+        u = 1.2 * math.sin(i * 2e-3) + 0.3  # fills and vents, the arm swings through 20-60 deg
+        a = rk4_step(*a, u, payload, dt, p)
+        k1 = derivative(*b, u, payload, p)
+        k2 = derivative(*(x + 0.5 * dt * k for x, k in zip(b, k1, strict=True)), u, payload, p)
+        k3 = derivative(*(x + 0.5 * dt * k for x, k in zip(b, k2, strict=True)), u, payload, p)
+        k4 = derivative(*(x + dt * k for x, k in zip(b, k3, strict=True)), u, payload, p)
+        b = tuple(x + dt / 6.0 * (q + 2 * r + 2 * s + t) for x, q, r, s, t in zip(b, k1, k2, k3, k4, strict=True))
+    assert abs(math.degrees(a[0] - math.radians(20.0))) > 5.0  # it moved
+    assert a[0] == pytest.approx(b[0], rel=1e-11)
+    assert a[1] == pytest.approx(b[1], rel=1e-9, abs=1e-12)
+    assert a[2] == pytest.approx(b[2], rel=1e-11)

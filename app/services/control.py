@@ -26,6 +26,7 @@ from pamcore.params import ParameterError
 
 log = logging.getLogger("pamlab.service")
 ESTOP_TIMEOUT_S = 2.0
+PENDING_REASON = "the control process's reason for this state is on its way"
 
 
 def check_gains(controller: str, gains: GainChanges, field_prefix: str = "gains") -> None:
@@ -67,6 +68,9 @@ class ControlService:
         self.rest_angle_deg = rest_angle_deg
         self.controller = ControllerView()
         self.state_reason = ""
+        # the state that reason was given for: status reads the state from the ring at once, and the
+        # state event with its reason may reach this process a moment later
+        self.reason_for_state: str | None = None
         self.driver_info: dict[str, Any] = {}
         self._lock = threading.Lock()
 
@@ -77,6 +81,7 @@ class ControlService:
                 applied = message.applied
             elif message.kind == "state":
                 self.state_reason = str(message.data.get("reason", ""))
+                self.reason_for_state = str(message.data.get("new"))
                 log.log(
                     logging.WARNING if message.data.get("new") in ("HOLD", "ESTOP", "FAULT") else logging.INFO,
                     "state %s -> %s: %s (%s)",
@@ -91,6 +96,7 @@ class ControlService:
                 return
             elif message.kind in ("control_lost", "control_restarted"):
                 self.state_reason = str(message.data.get("reason", ""))
+                self.reason_for_state = None
                 log.error("%s: %s", message.kind, self.state_reason)
                 return
             elif message.kind in ("ready", "run_started"):
@@ -215,9 +221,13 @@ class ControlService:
             return float(row[INDEX[name]]) * scale
 
         down = self.client.unavailable_reason()
+        state = self.state(row).name
+        reason = self.state_reason
+        if self.reason_for_state not in (None, state):
+            reason = PENDING_REASON  # not the reason of the state before
         return {
-            "state": self.state(row).name,
-            "reason": down if down is not None else self.state_reason,
+            "state": state,
+            "reason": down if down is not None else reason,
             "controller": view.name,
             "gains": view.gains,
             "seq": int(row[INDEX["seq"]]) if row is not None else view.seq,

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from app.rig.emulator_process import EmulatorProcess, start_emulator
+from app.services.control import PENDING_REASON
 from tests.app.conftest import Server, start_server, stop_server
 
 RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
@@ -136,6 +137,10 @@ def _fault_after(hil: Server, emulator: EmulatorProcess, **faults: object) -> tu
             break
         time.sleep(0.05)
     after_s = time.monotonic() - injected
+    # the state shows from the ring at once; its reason comes with the state event, a moment later
+    while status.get("reason") == PENDING_REASON and time.monotonic() < give_up:
+        time.sleep(0.05)
+        status = client.get("/api/status").json()
     # the run's row is ended by the recorder when the loop's run_ended event reaches it, a moment after the
     # state shows in the telemetry that status reads
     run = client.get(f"/api/runs/{run_id}").json()

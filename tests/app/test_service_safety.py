@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session
 from app.control.ring import INDEX, TelemetryRing
 from app.control.supervisor import State
 from app.db import models as m
+from app.services.control import PENDING_REASON
 from app.services.recorder import chunk
 from tests.app.conftest import Server
 
@@ -55,8 +56,10 @@ def test_a_web_process_stopped_for_2_s_holds_within_the_bound_and_stays_held(ser
     assert 0.9 < delay < 1.6  # the 1-s bound, counted in loop ticks; generous above for a loaded machine
     assert np.all(state[held[0] :] == State.HOLD) and np.all(rows[held[0] :, INDEX["u"]] == 0.0)
     # the state is the loop's own at once; the reason comes with the HOLD event, which the resumed web
-    # process reads a moment later
-    assert operator.get("/api/status").json()["state"] == "HOLD"
+    # process reads a moment later; until then the status says so, never the RUNNING state's reason
+    first = operator.get("/api/status").json()
+    assert first["state"] == "HOLD"
+    assert "heartbeat lost" in first["reason"] or first["reason"] == PENDING_REASON, first
 
     def held_for_the_heartbeat() -> dict | None:
         s = operator.get("/api/status").json()

@@ -72,7 +72,10 @@ def main() -> None:
         sys.path.insert(0, tmp)
         packages = {args.rev: old, "this tree": "pamcore"}
         loaded = {label: cases(pkg, args.runs) for label, pkg in packages.items()}
-        scores = {label: batch() for label, (batch, single) in loaded.items() if single() is not None}
+        scores = {}
+        for label, (batch, single) in loaded.items():  # the first calls load or compile the kernels
+            single()
+            scores[label] = batch()
         times: dict[tuple[str, str], list[float]] = {}
         for _ in range(args.repeats):
             for label, (batch, single) in loaded.items():

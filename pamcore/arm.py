@@ -118,15 +118,9 @@ def tendon_length(theta: float, p: np.ndarray) -> float:
 @njit(cache=True, error_model="numpy")
 def joint_geometry(theta: float, p: np.ndarray) -> tuple[float, float]:
     """(muscle contraction dL [m], tendon moment arm r_perp = -dl/dtheta [m]) at joint angle theta."""
-    dl, moment_arm, _ = joint_kinematics(theta, p)
-    return dl, moment_arm
-
-
-@njit(cache=True, error_model="numpy")
-def joint_kinematics(theta: float, p: np.ndarray) -> tuple[float, float, float]:
-    """joint_geometry and sin(theta)."""
     s, c = crank_direction(theta, p)
-    return kinematics_from_direction(s, c, p)
+    dl, moment_arm, _ = kinematics_from_direction(s, c, p)
+    return dl, moment_arm
 
 
 @njit(cache=True, error_model="numpy")

@@ -15,10 +15,10 @@ from app.tuning.work import DaskExecutor, LocalExecutor
 from tests.app.tuning.conftest import SHORT
 
 
-def task_threads(_: int) -> tuple[int, tuple[int, int]]:
+def task_threads(_: int) -> tuple[int, int]:
     import numba
 
-    return os.getpid(), (numba.get_num_threads(), numba.config.NUMBA_NUM_THREADS)
+    return numba.get_num_threads(), numba.config.NUMBA_NUM_THREADS
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def test_two_workers_over_tcp_give_the_local_results_exactly(client):
     seen = client.run(lambda: os.getpriority(os.PRIO_PROCESS, 0))
     assert all(nice >= 5 for nice in seen.values())
     probes = [client.submit(task_threads, i, pure=False) for i in range(8)]
-    assert {threads for _, threads in client.gather(probes)} == {(1, 1)}
+    assert set(client.gather(probes)) == {(1, 1)}
     spec = TuningSpec.model_validate(
         {
             "kind": "robust",

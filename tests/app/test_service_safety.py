@@ -134,7 +134,9 @@ def test_a_panel_run_holds_when_the_panel_is_gone(server: Server):
     ws.socket.close()
     held = wait_for(lambda: (s := operator.get("/api/status").json())["state"] == "HOLD" and s, 6.0)
     assert 1.9 < time.monotonic() - gone < 4.0, held  # the 2-s presence timeout
-    assert "presence lost" in held["reason"]
+    # its reason comes with the HOLD event, which may reach the web process a moment after the state
+    held = wait_for(lambda: (s := operator.get("/api/status").json())["reason"] != PENDING_REASON and s, 2.0)
+    assert held["state"] == "HOLD" and "presence lost" in held["reason"], held
     run = wait_for(lambda: (r := operator.get(f"/api/runs/{run_id}").json())["status"] == "stopped" and r, 5.0)
     assert "presence lost" in run["status_reason"]
 

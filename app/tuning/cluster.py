@@ -27,6 +27,19 @@ from distributed import WorkerPlugin
 
 DEFAULT_NICE = 10
 
+# The local cluster's housekeeping, slowed or off. Dask's defaults (event-loop health ticks every 20 ms, a
+# statistical profiler sampling every worker's threads every 10 ms, the nanny's memory poll every 100 ms, a
+# system monitor every 500 ms) feed a dashboard pamlab does not start. Measured here, with no job running,
+# they cost 14 % of a core of the rig's PC beside the control loop (5.9 % scheduler and nannies, 4 % each
+# worker), and as much taken from every job; with these, 1.9 %. A lab's own cluster keeps its own settings.
+QUIET_DASK = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
 
 @dataclass(frozen=True)
 class ClusterConfig:
@@ -115,6 +128,7 @@ def connect(config: ClusterConfig) -> tuple[Any, Any]:
 def serve_local(workers: int, nice: int) -> None:
     """The local cluster's process: niced first, then the cluster; prints the scheduler's address and runs
     until its parent exits or closes its stdin."""
+    import dask
     from distributed import Client, LocalCluster
 
     if nice > 0:
@@ -129,6 +143,7 @@ def serve_local(workers: int, nice: int) -> None:
     import app.tuning.work  # noqa: F401
 
     parent = os.getppid()
+    dask.config.set(QUIET_DASK)  # nannies hand their config to the worker processes they start
     cluster = LocalCluster(
         n_workers=workers,
         threads_per_worker=1,

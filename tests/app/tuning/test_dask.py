@@ -9,7 +9,7 @@ import pytest
 
 from app.schemas.tuning import TuningSpec
 from app.tuning import jobs
-from app.tuning.cluster import ClusterConfig, close, connect
+from app.tuning.cluster import QUIET_DASK, ClusterConfig, close, connect
 from app.tuning.spec import plan
 from app.tuning.work import DaskExecutor, LocalExecutor
 from tests.app.tuning.conftest import SHORT
@@ -26,6 +26,24 @@ def client():
     c, cluster = connect(ClusterConfig(workers=2, nice=5))
     yield c
     close(c, cluster)
+
+
+def worker_config() -> dict[str, object]:
+    import dask
+
+    return {key: dask.config.get(key) for key in QUIET_DASK}
+
+
+def scheduler_config(dask_scheduler: object) -> dict[str, object]:
+    return worker_config()
+
+
+def test_the_local_cluster_runs_its_housekeeping_quietly(client):
+    # the profiler, the 20-ms loop ticks and the 100-ms memory polls are off or slowed in the scheduler
+    # and in every worker (the nanny hands the cluster process's config to the worker it starts)
+    assert client.run_on_scheduler(scheduler_config) == QUIET_DASK
+    seen = client.run(worker_config)
+    assert len(seen) == 2 and all(config == QUIET_DASK for config in seen.values())
 
 
 def test_two_workers_over_tcp_give_the_local_results_exactly(client):

@@ -13,6 +13,7 @@ from pamcore.valve import (
     command_for_mass_flow,
     critical_ratio,
     flow_coefficient,
+    flows_through,
     orifice_mass_flow,
     subsonic_coefficient,
     valve_flows,
@@ -52,6 +53,22 @@ def test_flow_is_linear_in_area_and_in_pressure_at_a_fixed_ratio():
     base = orifice_mass_flow(1e-5, 5e5, 4e5, R, T, G)
     assert orifice_mass_flow(2e-5, 5e5, 4e5, R, T, G) == pytest.approx(2 * base, rel=1e-12)
     assert orifice_mass_flow(1e-5, 10e5, 8e5, R, T, G) == pytest.approx(2 * base, rel=1e-12)
+
+
+@pytest.mark.parametrize("gamma", [1.4, 1.2, 1.67])
+def test_the_plant_step_flow_is_eq1_from_the_raw_parameters(gamma):
+    # flows_through reads sqrt(2/RT), the critical ratio, C2 and the gamma terms from the packed vector;
+    # over choked and subsonic ratios, filling and venting, it is orifice_mass_flow to round-off
+    p = np.zeros(ix.SIZE)
+    ValveParams(gamma=gamma).pack_into(p)
+    fill, vent = 2e-6, 3e-6
+    for p_muscle in np.linspace(0.5e5, 9.5e5, 181):
+        inflow, outflow = flows_through(fill, 0.0, p_muscle, p)
+        expected = orifice_mass_flow(fill, p[ix.P_SUPPLY_ABS], p_muscle, R, T, gamma)
+        assert inflow - outflow == pytest.approx(expected, rel=1e-13, abs=1e-18)
+        inflow, outflow = flows_through(0.0, vent, p_muscle, p)
+        expected = orifice_mass_flow(vent, p_muscle, p[ix.P_ATM], R, T, gamma)
+        assert outflow - inflow == pytest.approx(expected, rel=1e-13, abs=1e-18)
 
 
 def test_nominal_flow_of_the_valve_size():

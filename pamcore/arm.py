@@ -77,9 +77,12 @@ def rotate(s: float, c: float, offset: float) -> tuple[float, float]:
     """sin and cos of (x + offset) from s = sin x and c = cos x, by the angle-sum identity with sin and
     cos of a small offset as Taylor polynomials: the plant's step needs the crank direction at four
     nearby angles, and one libm sincos and three of these cost a third of four sincos."""
-    d2 = offset * offset  # Horner's form, multiplying by the reciprocals (a division costs ten times more)
-    sin_d = offset * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))))
-    cos_d = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0))))
+    # Estrin's scheme in d2 and d4 rather than Horner's: the plant's Runge-Kutta stages wait on this, and
+    # pairing the terms halves the chain of dependent multiplications
+    d2 = offset * offset
+    d4 = d2 * d2
+    sin_d = offset * ((1.0 - d2 * (1.0 / 6.0)) + d4 * ((1.0 / 120.0) - d2 * (1.0 / 5040.0)))
+    cos_d = (1.0 - d2 * 0.5) + d4 * (((1.0 / 24.0) - d2 * (1.0 / 720.0)) + d4 * (1.0 / 40320.0))
     return s * cos_d + c * sin_d, c * cos_d - s * sin_d
 
 

@@ -75,16 +75,20 @@ class MuscleParams:
 def shape(dl: float, p: np.ndarray) -> tuple[float, float, float]:
     """Length L, braid radius R and bladder thickness t [m] at contraction dl (braid and bladder conserved)."""
     length = p[ix.L0] - dl
-    radius, thickness = _radius_thickness(length, 1.0 / length, p)
+    radius, thickness, _ = _radius_thickness(length, 1.0 / length, p)
     return length, radius, thickness
 
 
 @njit(cache=True, error_model="numpy")
-def _radius_thickness(length: float, inv_length: float, p: np.ndarray) -> tuple[float, float]:
+def _radius_thickness(length: float, inv_length: float, p: np.ndarray) -> tuple[float, float, float]:
+    """(R, t, R^2) at muscle length L. R^2 comes from L directly, not by squaring R, so that the square
+    roots of R and of the bladder's inner radius run side by side, not one after the other: the plant's
+    step waits on this chain at every Runge-Kutta stage."""
     b = p[ix.BRAID_B]
-    radius = math.sqrt(max(b * b - length * length, 0.0)) * p[ix.INV_2PI_N]
-    inner_sq = radius * radius - p[ix.BLADDER_OVER_PI] * inv_length
-    return radius, radius - math.sqrt(max(inner_sq, 0.0))
+    radius_sq = max(b * b - length * length, 0.0) * p[ix.INV_2PI_N] ** 2
+    inner_sq = radius_sq - p[ix.BLADDER_OVER_PI] * inv_length
+    radius = math.sqrt(radius_sq)
+    return radius, radius - math.sqrt(max(inner_sq, 0.0)), radius_sq
 
 
 @njit(cache=True, error_model="numpy")
@@ -100,7 +104,7 @@ def muscle_state(dl: float, p: np.ndarray) -> tuple[float, float, float, float, 
     (ideal area, bladder bracket, elastic force [N], air volume [m^3], dV_air/dL [m^2])."""
     length = p[ix.L0] - dl
     inv_length = 1.0 / length
-    radius, thickness = _radius_thickness(length, inv_length, p)
+    radius, thickness, radius_sq = _radius_thickness(length, inv_length, p)
     b, v_b = p[ix.BRAID_B], p[ix.V_BLADDER]
     length_sq = length * length
     ideal = (3.0 * length_sq - b * b) * p[ix.INV_4PI_N2]
@@ -110,9 +114,9 @@ def muscle_state(dl: float, p: np.ndarray) -> tuple[float, float, float, float, 
     f_l = e_r * v_b * (p[ix.INV_L0] - inv_length)
     f_t = e_r * length * (thickness * length - p[ix.T0] * p[ix.L0]) * inv_hoop
     count = p[ix.N_PAM]
-    volume = count * (math.pi * radius * radius * length - v_b) + p[ix.V_DEAD]
+    volume = count * (math.pi * radius_sq * length - v_b) + p[ix.V_DEAD]
     # d(pi R^2 L)/dL with R^2 = (B^2 - L^2)/(2 pi N)^2
-    dv_dl = count * math.pi * (radius * radius - 2.0 * length_sq * p[ix.INV_2PI_N] ** 2)
+    dv_dl = count * math.pi * (radius_sq - 2.0 * length_sq * p[ix.INV_2PI_N] ** 2)
     return ideal, bracket, f_l + f_t, volume, dv_dl
 
 

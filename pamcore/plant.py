@@ -27,6 +27,7 @@ from pamcore.arm import (
 )
 from pamcore.muscle import MuscleParams, blended_force, muscle_state, pressure_from_terms
 from pamcore.params import bounded, check_bounds
+from pamcore.pointer import data_pointer
 from pamcore.valve import ValveParams, flows_through, valve_openings
 
 LOW_PRESSURE_THRESHOLD_PA = 0.275e6  # the paper's "model is poor below 40 psi"
@@ -240,21 +241,22 @@ def rk4_step(
     """One classical Runge-Kutta step of length dt [s]. The command and the payload are held over the
     step, so the valve's openings (its area table) and the inertia are worked out once, not at each of
     the four stages; the crank direction is one sincos, rotated to the other stages' angles."""
-    fo, vo = valve_openings(u, p)
+    raw = data_pointer(p)  # the step's many inlined calls take it uncounted (pamcore.pointer)
+    fo, vo = valve_openings(u, raw)
     m = payload_kg
-    j = 1.0 / total_inertia(payload_kg, p)
-    s0, c0 = crank_direction(theta, p)
-    k1 = _derivative(theta, omega, pressure, (s0, c0), fo, vo, m, j, p)
+    j = 1.0 / total_inertia(payload_kg, raw)
+    s0, c0 = crank_direction(theta, raw)
+    k1 = _derivative(theta, omega, pressure, (s0, c0), fo, vo, m, j, raw)
     h = 0.5 * dt
     t2 = theta + h * k1[0]
-    d2 = crank_direction_near(t2, theta, s0, c0, p)
-    k2 = _derivative(t2, omega + h * k1[1], pressure + h * k1[2], d2, fo, vo, m, j, p)
+    d2 = crank_direction_near(t2, theta, s0, c0, raw)
+    k2 = _derivative(t2, omega + h * k1[1], pressure + h * k1[2], d2, fo, vo, m, j, raw)
     t3 = theta + h * k2[0]
-    d3 = crank_direction_near(t3, theta, s0, c0, p)
-    k3 = _derivative(t3, omega + h * k2[1], pressure + h * k2[2], d3, fo, vo, m, j, p)
+    d3 = crank_direction_near(t3, theta, s0, c0, raw)
+    k3 = _derivative(t3, omega + h * k2[1], pressure + h * k2[2], d3, fo, vo, m, j, raw)
     t4 = theta + dt * k3[0]
-    d4 = crank_direction_near(t4, theta, s0, c0, p)
-    k4 = _derivative(t4, omega + dt * k3[1], pressure + dt * k3[2], d4, fo, vo, m, j, p)
+    d4 = crank_direction_near(t4, theta, s0, c0, raw)
+    k4 = _derivative(t4, omega + dt * k3[1], pressure + dt * k3[2], d4, fo, vo, m, j, raw)
     w = dt / 6.0
     return (
         theta + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),

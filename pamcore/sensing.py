@@ -16,7 +16,8 @@ SENSE_ANGLE_SIGMA = 0  # rad
 SENSE_ANGLE_QUANTUM = 1  # rad
 SENSE_PRESSURE_SIGMA = 2  # Pa
 SENSE_P_ATM = 3  # Pa: the pressure sensor reads gauge
-SENSE_SIZE = 4
+SENSE_STEPS_PER_RAD = 4  # 1 / quantum (0 without quantisation): the tick multiplies, not divides
+SENSE_SIZE = 5
 
 
 def sensor_vector(plant: PlantParams) -> np.ndarray:
@@ -25,6 +26,8 @@ def sensor_vector(plant: PlantParams) -> np.ndarray:
     out[SENSE_ANGLE_QUANTUM] = math.radians(plant.angle_quantum_deg)
     out[SENSE_PRESSURE_SIGMA] = plant.pressure_noise_pa
     out[SENSE_P_ATM] = plant.valve.atmosphere_pa
+    quantum = out[SENSE_ANGLE_QUANTUM]
+    out[SENSE_STEPS_PER_RAD] = 1.0 / quantum if quantum > 0.0 else 0.0
     return out
 
 
@@ -34,10 +37,10 @@ def delay_steps(plant: PlantParams, dt: float) -> int:
 
 
 @njit(cache=True, error_model="numpy")
-def sense_angle(theta: float, noise: float, sigma: float, quantum: float) -> float:
+def sense_angle(theta: float, noise: float, sigma: float, quantum: float, steps_per_rad: float) -> float:
     value = theta + sigma * noise
     if quantum > 0.0:
-        value = np.round(value / quantum) * quantum
+        value = np.round(value * steps_per_rad) * quantum
     return value
 
 
@@ -46,7 +49,9 @@ def sense(
     theta: float, pressure_abs: float, noise_angle: float, noise_pressure: float, sensors: np.ndarray
 ) -> tuple[float, float]:
     """(measured angle [rad], measured gauge pressure [Pa]) from the true state and two unit normals."""
-    theta_m = sense_angle(theta, noise_angle, sensors[SENSE_ANGLE_SIGMA], sensors[SENSE_ANGLE_QUANTUM])
+    theta_m = sense_angle(
+        theta, noise_angle, sensors[SENSE_ANGLE_SIGMA], sensors[SENSE_ANGLE_QUANTUM], sensors[SENSE_STEPS_PER_RAD]
+    )
     p_m = pressure_abs - sensors[SENSE_P_ATM] + sensors[SENSE_PRESSURE_SIGMA] * noise_pressure
     return theta_m, p_m
 

@@ -150,16 +150,17 @@ def command_for_fraction(fraction: float, p: np.ndarray) -> float:
     Any positive fraction maps past the dead band, so a commanded flow is never swallowed by it.
     """
     n = int(p[ix.TABLE_COUNT])
-    us = p[ix.TABLE_START : ix.TABLE_START + n]
-    fs = p[ix.TABLE_START + ix.TABLE_MAX : ix.TABLE_START + ix.TABLE_MAX + n]
+    u0 = ix.TABLE_START
+    f0 = ix.TABLE_START + ix.TABLE_MAX
     if fraction <= 0.0:
         return 0.0
     if fraction >= 1.0:
-        return us[n - 1]
+        return p[u0 + n - 1]
     for k in range(1, n):
-        if fs[k] >= fraction and fs[k] > fs[k - 1]:
-            return us[k - 1] + (fraction - fs[k - 1]) / (fs[k] - fs[k - 1]) * (us[k] - us[k - 1])
-    return us[n - 1]
+        f_hi, f_lo = p[f0 + k], p[f0 + k - 1]
+        if f_hi >= fraction and f_hi > f_lo:
+            return p[u0 + k - 1] + (fraction - f_lo) / (f_hi - f_lo) * (p[u0 + k] - p[u0 + k - 1])
+    return p[u0 + n - 1]
 
 
 @njit(cache=True, error_model="numpy")

@@ -15,6 +15,7 @@ from pamcore import layout as ix
 from pamcore.arm import joint_geometry, required_torque
 from pamcore.muscle import muscle_state
 from pamcore.plant import pressure_for_group_torque
+from pamcore.pointer import Borrowed, data_pointer
 from pamcore.valve import COMMAND_LIMIT_V, command_for_mass_flow
 
 # kinds
@@ -77,6 +78,7 @@ RULES = np.array(
     dtype=np.int64,
 )
 MF_HALF_WIDTH = 1.0 / 3.0
+MF_PER_UNIT = 3.0  # 1 / MF_HALF_WIDTH: half-widths per unit of the normalised universe
 # DESIGN.md §5: the output universe (not printed in the paper) is the input one scaled by 2.5, centres
 # and widths alike, so the defuzzified output spans +-2.5 before h multiplies it. With +-1 the
 # controller could never command more than h volts (a tenth of the valve's opening) and the paper's
@@ -115,7 +117,7 @@ def active_sets(x: float) -> tuple[int, float, float]:
     Seven triangles centred at -1, -2/3, ..., 1; the outer ones saturate beyond +-1.
     """
     x = min(max(x, -1.0), 1.0)
-    pos = (x + 1.0) / MF_HALF_WIDTH
+    pos = (x + 1.0) * MF_PER_UNIT
     left = min(int(math.floor(pos)), 5)
     frac = pos - left
     return left, 1.0 - frac, frac
@@ -234,14 +236,37 @@ def update(
     terms: np.ndarray,
 ) -> float:
     """Advance the controller by one tick and return the valve command u [V]; terms are written."""
+    # the tick's body takes its vectors as borrowed pointers, so numba counts no references per tick
+    g_, s_, model_, terms_ = data_pointer(g), data_pointer(s), data_pointer(model), data_pointer(terms)
+    return _update(kind, g_, s_, model_, dt, theta_d, omega_d, alpha_d, theta, pressure_gauge, payload_kg, terms_)
+
+
+@njit(cache=True, inline="always")
+def _update(
+    kind: int,
+    g: Borrowed,
+    s: Borrowed,
+    model: Borrowed,
+    dt: float,
+    theta_d: float,
+    omega_d: float,
+    alpha_d: float,
+    theta: float,
+    pressure_gauge: float,
+    payload_kg: float,
+    terms: Borrowed,
+) -> float:
     error = theta_d - theta
     if s[S_PRIMED] == 0.0:
         s[S_PREVIOUS_ERROR] = error
         s[S_PREVIOUS_ANGLE] = theta
         s[S_PRIMED] = 1.0
+    # the tick's chain from the measured angle to u is long; reciprocals of what the tick does not change
+    # (dt, g1, g2) are worked out beside it, so that the chain multiplies where it would divide
+    inv_dt = 1.0 / dt
     rate_gain = low_pass_coefficient(g[G_RATE_CUTOFF], dt)
-    s[S_ERROR_RATE] += rate_gain * ((error - s[S_PREVIOUS_ERROR]) / dt - s[S_ERROR_RATE])
-    s[S_MEASUREMENT_RATE] += rate_gain * ((theta - s[S_PREVIOUS_ANGLE]) / dt - s[S_MEASUREMENT_RATE])
+    s[S_ERROR_RATE] += rate_gain * ((error - s[S_PREVIOUS_ERROR]) * inv_dt - s[S_ERROR_RATE])
+    s[S_MEASUREMENT_RATE] += rate_gain * ((theta - s[S_PREVIOUS_ANGLE]) * inv_dt - s[S_MEASUREMENT_RATE])
     s[S_PREVIOUS_ERROR] = error
     s[S_PREVIOUS_ANGLE] = theta
 
@@ -262,7 +287,8 @@ def update(
         raw = p_term + s[S_INTEGRAL] + d_term
     elif uses_fuzzy(kind):
         # Table 1 maps a positive error to a negative output; u > 0 fills, so the sign flips here only
-        cog = fuzzy_inference(error / g[G_G1], s[S_ERROR_RATE] / g[G_G2], int(g[G_DEFUZZIFICATION]))
+        inv_g1, inv_g2 = 1.0 / g[G_G1], 1.0 / g[G_G2]
+        cog = fuzzy_inference(error * inv_g1, s[S_ERROR_RATE] * inv_g2, int(g[G_DEFUZZIFICATION]))
         raw = -g[G_H] * cog
 
     if kind != FEEDFORWARD:

@@ -150,6 +150,7 @@ def command_for_fraction(fraction: float, p: np.ndarray) -> float:
     Any positive fraction maps past the dead band, so a commanded flow is never swallowed by it.
     """
     n = int(p[ix.TABLE_COUNT])
+    # indexed, not sliced: the controller's tick passes its model as a borrowed pointer (pamcore.pointer)
     u0 = ix.TABLE_START
     f0 = ix.TABLE_START + ix.TABLE_MAX
     if fraction <= 0.0:

@@ -212,8 +212,14 @@ class TuningService:
 
     def _run_one(self, job_id: int, checked: Plan, active: _Active) -> None:
         if active.cancel.is_set():
-            self.store.finish(job_id, "cancelled", "cancelled before it started", None, 0.0)
-            self._push(job_id, "cancelled", None, force=True)
+            # a stop of the service cancels every job it holds; only an operator's cancel is `cancelled`
+            status, reason = (
+                ("interrupted", "the service stopped before the job started")
+                if self._stopping
+                else ("cancelled", "cancelled before it started")
+            )
+            self.store.finish(job_id, status, reason, None, 0.0)
+            self._push(job_id, status, None, force=True)
             return
         if not self._ready.wait(CLUSTER_WAIT_S) or self._client is None:
             reason = self._cluster_error or "the tuning cluster is not ready"

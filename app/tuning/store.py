@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import Table, and_, bindparam, func, insert, select, update
+from sqlalchemy import Table, and_, bindparam, delete, func, insert, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.db.models import ServiceState
 from app.db.tuning import TuningJob, TuningPoint
 from app.services.errors import Conflict, NotFound
 
 UNFINISHED = ("queued", "running")
+BEAT_PREFIX = "tuning_beat:"  # service_state rows: a running job's last sign of life (ISO time)
 POINT_FLOATS = ("payload_kg", "nu", "omega", "j", "rms_error_deg", "max_error_deg")
 
 
@@ -24,13 +27,32 @@ def _now() -> datetime:
     return datetime.now(UTC)
 
 
+def _aware(value: datetime) -> datetime:
+    # SQLite hands timezone-aware columns back naive; they were written in UTC
+    return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
+
+
 class TuningStore:
-    def __init__(self, sessions: sessionmaker[Session]) -> None:
+    """clock: the wall clock of job times (a test passes its own)."""
+
+    def __init__(self, sessions: sessionmaker[Session], clock: Callable[[], datetime] = _now) -> None:
         self.sessions = sessions
+        self.clock = clock
+
+    def _beat(self, s: Session, job_id: int) -> None:
+        """Record that the job is alive now: a job whose process dies keeps this as its end time."""
+        name = f"{BEAT_PREFIX}{job_id}"
+        value = self.clock().isoformat()
+        row = s.get(ServiceState, name)
+        if row is None:
+            s.add(ServiceState(name=name, value=value))
+        else:
+            row.value = value
 
     def create(self, operator: str, spec: dict[str, Any], points_total: int) -> int:
         with self.sessions.begin() as s:
             job = TuningJob(
+                created_at=self.clock(),
                 status="queued",
                 operator=operator,
                 kind=spec["kind"],
@@ -48,8 +70,9 @@ class TuningStore:
             s.execute(
                 update(TuningJob)
                 .where(TuningJob.id == job_id)
-                .values(status="running", started_at=_now(), study_name=study_name)
+                .values(status="running", started_at=self.clock(), study_name=study_name)
             )
+            self._beat(s, job_id)
 
     def add_points(self, job_id: int, rows: list[dict[str, Any]], elapsed_s: float) -> None:
         if not rows:
@@ -62,6 +85,7 @@ class TuningStore:
                 .where(TuningJob.id == job_id)
                 .values(points_done=TuningJob.points_done + len(rows), elapsed_s=elapsed_s)
             )
+            self._beat(s, job_id)
 
     def set_j(self, job_id: int, j: dict[int, float]) -> None:
         if not j:
@@ -83,20 +107,39 @@ class TuningStore:
             s.execute(
                 update(TuningJob)
                 .where(TuningJob.id == job_id)
-                .values(status=status, status_reason=reason, result=result, ended_at=_now(), elapsed_s=elapsed_s)
+                .values(status=status, status_reason=reason, result=result, ended_at=self.clock(), elapsed_s=elapsed_s)
             )
+            s.execute(delete(ServiceState).where(ServiceState.name == f"{BEAT_PREFIX}{job_id}"))
 
     def mark_interrupted(self) -> list[int]:
-        """Jobs a stopped service left queued or running: interrupted, with the points they had."""
+        """Jobs a stopped or crashed service left queued or running: interrupted, with the points they had,
+        ended when they were last seen alive (their last stored progress), not now: a crash's time is
+        what the record should say. A queued job never beat; it ended no earlier than the last job that did."""
         with self.sessions.begin() as s:
-            ids = list(s.scalars(select(TuningJob.id).where(TuningJob.status.in_(UNFINISHED))))
-            if ids:
-                s.execute(
-                    update(TuningJob)
-                    .where(TuningJob.id.in_(ids))
-                    .values(status="interrupted", status_reason="the service stopped during the job", ended_at=_now())
+            jobs = list(s.scalars(select(TuningJob).where(TuningJob.status.in_(UNFINISHED))))
+            beats = {
+                row.name: _aware(datetime.fromisoformat(row.value))
+                for row in s.scalars(select(ServiceState).where(ServiceState.name.startswith(BEAT_PREFIX)))
+            }
+            latest = max(beats.values(), default=None)
+            for job in jobs:
+                seen = [_aware(job.created_at)]
+                if job.started_at is not None:
+                    seen.append(_aware(job.started_at))
+                beat = beats.get(f"{BEAT_PREFIX}{job.id}")
+                if beat is not None:
+                    seen.append(beat)
+                elif job.status == "queued" and latest is not None:
+                    seen.append(latest)
+                job.ended_at = max(seen)
+                job.status = "interrupted"
+                job.status_reason = (
+                    "the service stopped during the job"
+                    if job.started_at is not None
+                    else "the service stopped before the job started"
                 )
-        return ids
+            s.execute(delete(ServiceState).where(ServiceState.name.startswith(BEAT_PREFIX)))
+        return [job.id for job in jobs]
 
     def status(self, job_id: int) -> str:
         with self.sessions() as s:

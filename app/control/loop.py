@@ -20,7 +20,7 @@ import numpy as np
 
 from app.control import commands as c
 from app.control.adaptive import Adaptive
-from app.control.drivers import Driver, DriverFault, PayloadDriver, Sample, StaleRead
+from app.control.drivers import Driver, DriverFault, PayloadDriver, RigLost, Sample, StaleRead
 from app.control.ring import FIELDS, INDEX
 from app.control.supervisor import LATCHED, MOVING, RECOVERY_MARGIN_RAD, Limits, State, Supervisor, Trip
 from app.simulation import json_safe
@@ -37,6 +37,9 @@ START_BAND_RAD = math.radians(3.0)  # a run starts only with the arm this close 
 LOWERING_GRACE_S = 5.0
 READ_DEADLINE_FRACTION = 0.5  # of the period: a read later than this is stale
 DRIVER_INFO_PERIOD_S = 1.0  # how often the driver's link figures (round trip, stale reads) go out
+# a command that decides on where the arm is (reset, start, lower) takes this tick's sample, or one at most
+# this many ticks old: never the last value before a lost link (NaN) or a silence (seconds old)
+FRESH_SAMPLE_TICKS = 3
 
 
 @dataclass
@@ -84,6 +87,11 @@ class ControlLoop:
         self._last_theta = math.nan
         self._last_pressure = math.nan
         self._last_sample: Sample | None = None
+        self._fresh_tick: int | None = None  # the tick of the last fresh sample
+        self._read_tick: int | None = None  # the tick the driver was last read in, and what it gave
+        self._tick_reading = (math.nan, math.nan)
+        self._run_stale_reads = 0  # stale ticks since the run started, for its end event
+        self._run_driver: dict[str, Any] = {}  # the driver's figures at the run's start
         self._liveness = (False, False)  # (web process silent, loop late), as last recorded
         self._read_deadline_s = READ_DEADLINE_FRACTION * dt
         if initial is not None:
@@ -143,7 +151,8 @@ class ControlLoop:
                 self.driver.clear_fault()
             except DriverFault as exc:
                 raise _Refused("state", f"cannot reset: the rig's fault remains: {exc}") from None
-        reason = self.supervisor.check_reading(self._last_theta, self._last_pressure)
+        theta, pressure = self._fresh_reading(wall, "reset")
+        reason = self.supervisor.check_reading(theta, pressure)
         if reason:
             raise _Refused("state", f"cannot reset: {reason}; lower the arm into range first")
         self._set_state(State.IDLE, f"reset by {cmd.actor}", cmd.actor, wall)
@@ -154,10 +163,11 @@ class ControlLoop:
         if state != State.IDLE:
             raise _Refused("state", f"a run starts from IDLE, not {state.name}")
         start = cmd.trajectory.start_rad
-        if not math.isfinite(self._last_theta) or abs(self._last_theta - start) > START_BAND_RAD:
+        theta, _ = self._fresh_reading(wall, "start a run")
+        if not math.isfinite(theta) or abs(theta - start) > START_BAND_RAD:
             raise _Refused(
                 "state",
-                f"the arm is at {math.degrees(self._last_theta):.1f} deg and the trajectory "
+                f"the arm is at {math.degrees(theta):.1f} deg and the trajectory "
                 f"starts at {math.degrees(start):.1f} deg: lower or move it there first",
             )
         controller = self._build(cmd.controller, cmd.gains)
@@ -169,15 +179,17 @@ class ControlLoop:
             self._payload_driver.attach_payload(cmd.payload_kg)
             # the muscles now hold the person: align to that pressure, not to the last tick's (an empty arm's),
             # or the integral starts off by the difference and the arm sags through the rest phase
-            self._read(wall)
+            self._read(wall, again=True)
         self.model_payload_kg = self.typed_payload_kg = cmd.payload_kg
         self.adaptive = adaptive
         self.controller = controller
         controller.align(0.0, Reference(start), self._measurement())
         self.reference = ActiveReference(cmd.trajectory, self.tick_count, cmd.run_id)
         self._set_state(State.RUNNING, f"run {cmd.run_id} started", cmd.actor, wall, cmd.run_id)
+        self._run_stale_reads = 0
+        self._run_driver = self._driver_info()
         self._event(
-            "run_started", wall, cmd.actor, {**self._controller_status(), "driver": self.driver.info()}, cmd.run_id
+            "run_started", wall, cmd.actor, {**self._controller_status(), "driver": self._run_driver}, cmd.run_id
         )
         return {"run_id": cmd.run_id, "start_tick": self.tick_count, **self._controller_status()}
 
@@ -221,7 +233,7 @@ class ControlLoop:
         state = self.supervisor.state
         if state not in (State.IDLE, State.HOLD, State.RUNNING):
             raise _Refused("state", f"cannot lower from {state.name}: reset first")
-        theta, pressure = self._last_theta, self._last_pressure
+        theta, pressure = self._fresh_reading(wall, "lower")
         if not (math.isfinite(theta) and math.isfinite(pressure)):
             raise _Refused("state", "cannot lower: the sensor readings are not finite")
         if not (math.isfinite(cmd.target_rad) and math.isfinite(cmd.rate_rad_s) and cmd.rate_rad_s > 0):
@@ -355,7 +367,9 @@ class ControlLoop:
         try:
             self.driver.write(u)
         except DriverFault as exc:
-            self._fault(f"driver write failed: {exc}", wall)
+            self._fault(
+                f"driver write failed: {exc}", wall, run_status="aborted" if isinstance(exc, RigLost) else "failed"
+            )
             self._write_safe()
             u = self.driver.safe_output_v
         self._last_u = u
@@ -409,14 +423,40 @@ class ControlLoop:
         row[INDEX["payload_estimate_sigma_kg"]] = out.sigma_kg
         row[INDEX["payload_estimate_confidence"]] = out.confidence
 
-    def _read(self, wall: float) -> tuple[float, float]:
-        """This tick's angle and pressure; a stale tick keeps the last sample and counts toward FAULT."""
+    def _fresh_reading(self, wall: float, what: str) -> tuple[float, float]:
+        """The angle and pressure a command decides on: this tick's sample (read now if the tick has not read
+        yet), or one at most FRESH_SAMPLE_TICKS old; refused if the rig has none, or faults on the read."""
+        before = self.supervisor.state
+        reading = self._read(wall)
+        if self.supervisor.state != before and self.supervisor.state in LATCHED:
+            raise _Refused("state", f"cannot {what}: {self.supervisor.reason}")
+        if self._fresh_tick is None:
+            raise _Refused("state", f"cannot {what}: no sample from the rig yet")
+        age = self.tick_count - self._fresh_tick
+        if age > FRESH_SAMPLE_TICKS:
+            raise _Refused("state", f"cannot {what}: no fresh sample from the rig for {age * self.dt:.3f} s")
+        return reading
+
+    def _read(self, wall: float, *, again: bool = False) -> tuple[float, float]:
+        """This tick's angle and pressure, read from the driver once per tick (a command that needs them
+        reads them first, the tick then uses the same; `again` reads once more); a stale read keeps the last
+        sample and counts toward FAULT."""
+        if self._read_tick == self.tick_count and not again:
+            return self._tick_reading
+        self._read_tick = self.tick_count
+        self._tick_reading = self._read_driver(wall)
+        return self._tick_reading
+
+    def _read_driver(self, wall: float) -> tuple[float, float]:
         try:
             sample = self.driver.read(self._read_deadline_s)
         except StaleRead:
             sample = None
         except DriverFault as exc:
-            self._fault(f"driver read failed: {exc}", wall)
+            # the rig itself gone (restarted, powered off) aborts a run; anything else fails it
+            self._fault(
+                f"driver read failed: {exc}", wall, run_status="aborted" if isinstance(exc, RigLost) else "failed"
+            )
             self._last_theta = self._last_pressure = math.nan
             return math.nan, math.nan
         last = self._last_sample
@@ -428,11 +468,14 @@ class ControlLoop:
             )
             if repeated:
                 sample = None
+        if sample is None:
+            self._run_stale_reads += 1
         trip = self.supervisor.stale(sample is None)
         if trip and self.supervisor.state != State.FAULT:
             self._fault(trip.reason, wall)
         if sample is None:
             return self._last_theta, self._last_pressure
+        self._fresh_tick = self.tick_count
         self._last_sample = sample
         self._last_theta, self._last_pressure = sample.theta, sample.pressure_gauge
         return sample.theta, sample.pressure_gauge
@@ -485,7 +528,7 @@ class ControlLoop:
         ref = self.reference
         assert ref is not None
         if ref.run_id is not None:
-            self.emit(c.Event("run_completed", self.tick_count, wall, "control", ref.run_id, {}))
+            self.emit(c.Event("run_completed", self.tick_count, wall, "control", ref.run_id, self._run_figures()))
             self.reference = None
             self._set_state(State.IDLE, f"run {ref.run_id} completed", "control", wall)
             return
@@ -503,14 +546,26 @@ class ControlLoop:
                     wall,
                     actor,
                     self.reference.run_id,
-                    {"status": status, "reason": reason, "driver": self._driver_info()},
+                    {"status": status, "reason": reason, **self._run_figures()},
                 )
             )
         self.reference = None
 
-    def _fault(self, reason: str, wall: float, actor: str = "driver") -> None:
+    def _run_figures(self) -> dict[str, Any]:
+        """What a run's end event says about the link: the driver's figures now, and the stale reads the loop
+        counted in the run (where the driver counts its own stale reads and exchanges, also their change over
+        the run, since the driver's are counted from its opening)."""
+        driver = self._driver_info()
+        during: dict[str, Any] = {"stale_reads": self._run_stale_reads}
+        for key in ("stale_reads", "exchanges"):
+            now, then = driver.get(key), self._run_driver.get(key)
+            if isinstance(now, int) and isinstance(then, int):
+                during[f"driver_{key}"] = now - then
+        return {"driver": driver, "during_run": during}
+
+    def _fault(self, reason: str, wall: float, actor: str = "driver", run_status: str = "failed") -> None:
         before = self.supervisor.state
-        self._end_run("failed", reason, actor, wall)
+        self._end_run(run_status, reason, actor, wall)
         self._set_state(State.FAULT, reason, actor, wall)
         # a lost link faults every tick: say how it looks once, at the trip (a driver's figures are not free to
         # gather every tick); how it moves later, e.g. stale reads before the socket's loss, the once-a-second

@@ -9,6 +9,9 @@ Two ways a read can fail:
 - StaleRead: nothing fresh this tick (late, lost, or the same sample again). The supervisor counts
   these and trips FAULT after a configured number in a row: a link that hiccups once is not a fault.
 - DriverFault: the rig is gone (I/O error, device watchdog, device fault bit). FAULT at once.
+  RigLost, a DriverFault, says the rig itself went away (the connection was closed, reset or refused:
+  restarted, powered off, unplugged): a run it cuts off is `aborted`, not `failed`, since nothing in
+  the control went wrong.
 """
 
 from __future__ import annotations
@@ -24,6 +27,10 @@ class DriverFault(RuntimeError):
 
 class StaleRead(DriverFault):
     """No fresh sample within this tick's deadline."""
+
+
+class RigLost(DriverFault):
+    """The rig went away: its connection was closed, reset or refused (restarted, powered off, cable out)."""
 
 
 @dataclass(frozen=True)

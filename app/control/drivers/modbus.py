@@ -19,8 +19,9 @@ Failures, as the contract has them:
 - StaleRead: no reply within the read's deadline (late or dropped), or the same device sample again
   (the sample counter did not move: a frozen sensor). The link stays up; a reply that comes late is
   discarded by its transaction id at the next exchange.
-- DriverFault: the connection is lost, the device answers with a Modbus exception, or its status word
-  shows a fault (watchdog tripped, sensor or device fault). A lost link stays down until clear_fault().
+- DriverFault: the connection is lost (RigLost: closed, reset or refused, as when the device restarts),
+  the device answers with a Modbus exception, or its status word shows a fault (watchdog tripped, sensor
+  or device fault). A lost link stays down until clear_fault().
 
 The wire is ModbusLink (modbus_link.py): pymodbus encodes and decodes, the link owns the socket so a
 read's deadline is hard (pymodbus's own client restarts its timeout after skipping a late reply). No
@@ -45,7 +46,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from pymodbus.pdu.register_message import ReadWriteMultipleRegistersRequest
 
-from app.control.drivers import DriverConfig, DriverFault, Sample, StaleRead, register
+from app.control.drivers import DriverConfig, DriverFault, RigLost, Sample, StaleRead, register
 from app.control.drivers.modbus_link import LinkLost, ModbusLink, NoReply
 from app.rig import registers as r
 from app.rig.lock import RigLock, acquire_rig_lock
@@ -130,7 +131,7 @@ class ModbusDriver:
     # -- the contract -----------------------------------------------------------------------------
     def read(self, deadline_s: float) -> Sample:
         if self.link != "up":
-            raise DriverFault(f"modbus {self.address}: link {self.link}: {self.last_error}")
+            raise RigLost(f"modbus {self.address}: link {self.link}: {self.last_error}")
         timeout_s = min(deadline_s, self.settings.read_timeout_s)
         try:
             status = self._exchange(timeout_s)
@@ -246,7 +247,7 @@ class ModbusDriver:
         except LinkLost as exc:
             self.link = "down"
             self.last_error = str(exc)
-            raise DriverFault(f"modbus {self.address}: {exc}") from None
+            raise RigLost(f"modbus {self.address}: {exc}") from None
         self.link = "up"
 
     def _exchange(self, timeout_s: float) -> r.DeviceStatus:
@@ -284,7 +285,7 @@ class ModbusDriver:
         self.link = "down"
         self.last_error = why
         self._sent_centre = False
-        raise DriverFault(f"modbus {self.address}: link lost: {why}")
+        raise RigLost(f"modbus {self.address}: link lost: {why}")
 
 
 def _ready(status: r.DeviceStatus) -> bool:

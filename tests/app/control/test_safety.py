@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from app.control import commands as c
-from app.control.drivers import DriverFault, Sample, StaleRead
+from app.control.drivers import DriverFault, RigLost, Sample, StaleRead
 from app.control.drivers.sim import SimulatorDriver
-from app.control.loop import ControlLoop
+from app.control.loop import FRESH_SAMPLE_TICKS, ControlLoop
 from app.control.ring import INDEX
 from app.control.supervisor import Limits, State
 from pamcore.trajectory import lift_hold_return
@@ -313,3 +313,87 @@ def test_a_link_lost_after_its_stale_trip_is_reported_within_a_second(monkeypatc
     bench.step(1000)  # the once-a-second report
     shown = [e.data["link"] for e in bench.events("driver_info") if e.tick >= trip_tick - 1]
     assert shown[0] == "up" and shown[-1] == "down" and len(shown) <= 3
+
+
+def test_the_first_reset_after_a_lost_link_reads_a_fresh_sample():
+    # a lost link leaves the last reading NaN; the reset reconnects (clear_fault) and must read the rig again,
+    # not refuse on the NaN the loss left behind (it did, every first time)
+    bench = Bench()
+    bench.start()
+    bench.driver.read_error = RigLost("link lost: closed by the device")
+    bench.step(50)
+    assert bench.state == State.FAULT
+    bench.driver.clear_fault = lambda: setattr(bench.driver, "read_error", None)  # type: ignore[method-assign]
+    bench.step(commands=[c.Reset("op")])
+    ack = bench.ack()
+    assert ack.ok, ack.error
+    assert bench.state == State.IDLE
+    assert math.isfinite(bench.rows[-1][INDEX["theta"]])
+
+
+def test_a_reset_never_decides_on_a_sample_older_than_a_few_ticks():
+    bench = Bench(Limits(stale_reads=1000))  # a silence that has not tripped FAULT yet
+    bench.start()
+    bench.step(commands=[c.StopRun("op")])
+    assert bench.state == State.HOLD
+    bench.driver.read_error = StaleRead("no reply within 1 ms")
+    bench.step(FRESH_SAMPLE_TICKS)
+    bench.step(commands=[c.Reset("op")])  # the last sample is FRESH_SAMPLE_TICKS + 1 ticks old
+    ack = bench.ack()
+    assert not ack.ok and "no fresh sample" in (ack.error or "")
+    assert bench.state == State.HOLD
+    bench.driver.read_error = None
+    bench.step(commands=[c.Reset("op")])
+    assert bench.ack().ok and bench.state == State.IDLE
+
+
+def test_a_reset_within_a_few_ticks_of_the_last_sample_is_taken():
+    bench = Bench(Limits(stale_reads=1000))
+    bench.start()
+    bench.step(commands=[c.StopRun("op")])
+    bench.driver.read_error = StaleRead("no reply within 1 ms")
+    bench.step(FRESH_SAMPLE_TICKS - 1)
+    bench.step(commands=[c.Reset("op")])  # a hiccup of a tick or two is no reason to refuse
+    assert bench.ack().ok and bench.state == State.IDLE
+
+
+@pytest.mark.parametrize(
+    "error, status", [(RigLost("link lost: closed by the device"), "aborted"), (DriverFault("DAQ fault"), "failed")]
+)
+def test_a_run_the_rig_went_away_from_is_aborted_a_faulting_one_failed(error, status):
+    bench = Bench()
+    bench.start()
+    bench.driver.read_error = error
+    bench.step(100)
+    bench.assert_ended(State.FAULT, str(error), status)
+
+
+def test_every_run_end_event_carries_the_drivers_figures_and_its_stale_reads():
+    bench = Bench(Limits(stale_reads=100))
+    bench.step(20)
+    bench.step(commands=[c.StartRun(1, LIFT, "ff+pid", {}, 23.0, "op")])
+    real = bench.driver.read
+    calls = iter(range(10**6))
+
+    def hiccups(deadline_s: float) -> Sample:
+        if next(calls) % 100 == 0:  # one late reply in a hundred
+            raise StaleRead("no reply within 0.5 ms")
+        return real(deadline_s)
+
+    bench.driver.read = hiccups  # type: ignore[method-assign]
+    bench.step(int(LIFT.duration_s / DT) + 5)
+    completed = bench.events("run_completed")
+    assert [e.run_id for e in completed] == [1]
+    figures = completed[0].data
+    assert figures["driver"]["name"] == "sim"
+    assert figures["during_run"]["stale_reads"] == pytest.approx(LIFT.duration_s / DT / 100, abs=2)
+    # a stopped run says the same
+    bench.driver.rig.settle(math.radians(10.0), 23.0)
+    bench.step(2)
+    bench.step(commands=[c.StartRun(2, LIFT, "ff+pid", {}, 23.0, "op")])
+    assert bench.ack().ok, bench.ack().error
+    bench.step(500)
+    bench.step(commands=[c.StopRun("op")])
+    ended = bench.events("run_ended")[-1]
+    assert ended.run_id == 2 and ended.data["driver"]["name"] == "sim"
+    assert ended.data["during_run"]["stale_reads"] == pytest.approx(5, abs=1)

@@ -11,9 +11,14 @@ Kept out of app/cli.py so that building the parser imports nothing heavy.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
-from typing import Any
+import os
+import sys
+import time
+from pathlib import Path
+from typing import IO, Any
 
 
 def _number(text: str) -> float:
@@ -77,6 +82,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--database-url", help="where the job and its points are stored (default PAMLAB_DATABASE_URL)")
     p.add_argument("--points", action="store_true", help="print every evaluated point too")
+    p.add_argument("--csv", metavar="PATH", help="write every evaluated point to this CSV file")
     p.add_argument("--json", action="store_true")
 
 
@@ -119,6 +125,11 @@ def run_tune(args: argparse.Namespace, usage_error: type[Exception]) -> dict[str
         spec = TuningSpec.model_validate(spec_from_args(args))
     except (ValidationError, ValueError) as exc:
         raise usage_error(_validation_text(exc)) from None
+    if args.csv:  # checked before the job, so that a bad path costs no run and stores nothing
+        target = Path(args.csv)
+        folder = target.parent if str(target.parent) else Path(".")
+        if target.is_dir() or not folder.is_dir() or not os.access(folder, os.W_OK):
+            raise usage_error(f"--csv: cannot write a file at {args.csv}")
     url = args.database_url or Settings().database_url
     migrate(url)
     engine = make_engine(url)
@@ -135,14 +146,98 @@ def run_tune(args: argparse.Namespace, usage_error: type[Exception]) -> dict[str
 
             client, cluster = connect(ClusterConfig.from_env())
             executor = DaskExecutor(client)
-        execute(store, job_id, checked, executor, url)
-        return JobOut(**store.get(job_id, with_points=args.points)).model_dump(mode="json")
+        printer = ProgressPrinter(sys.stderr, job_id)
+        execute(store, job_id, checked, executor, url, on_progress=printer)
+        printer.end()
+        job = JobOut(**store.get(job_id, with_points=args.points or bool(args.csv))).model_dump(mode="json")
+        if args.csv:
+            with open(args.csv, "w", newline="") as f:
+                write_points_csv(job["points"] or [], f)
+            job["csv"] = args.csv
+            if not args.points:
+                job.pop("points")
+        return job
     finally:
         if client is not None:
             from app.tuning.cluster import close
 
             close(client, cluster)
         engine.dispose()
+
+
+def _duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    h, rest = divmod(seconds, 3600)
+    return f"{h}:{rest // 60:02d}:{rest % 60:02d}" if h else f"{rest // 60}:{rest % 60:02d}"
+
+
+class ProgressPrinter:
+    """A job's progress on a stream (stderr): a bar redrawn in place where the stream is a terminal, else
+    a line now and then, so a log or a pipe gets a readable record, not a stream of carriage returns."""
+
+    BAR = 28
+    TERMINAL_PERIOD_S = 0.1
+    LINE_PERIOD_S = 2.0
+
+    def __init__(self, stream: IO[str], job_id: int, clock: Any = time.monotonic) -> None:
+        self.stream = stream
+        self.job_id = job_id
+        self.clock = clock
+        self.terminal = bool(getattr(stream, "isatty", lambda: False)())
+        self._last = -math.inf
+        self._drawn = False
+        self._text = ""
+
+    def __call__(self, _job_id: int, progress: Any) -> None:
+        now = self.clock()
+        finished = progress.done >= progress.total
+        period = self.TERMINAL_PERIOD_S if self.terminal else self.LINE_PERIOD_S
+        if not finished and now - self._last < period:
+            return
+        self._last = now
+        self._text = self.line(progress.done, progress.total, progress.rate, progress.eta_s)
+        if self.terminal:
+            self.stream.write("\r" + self._text + "\x1b[K")
+            self._drawn = True
+        else:
+            self.stream.write(self._text + "\n")
+        self.stream.flush()
+
+    def line(self, done: int, total: int, rate: float | None, eta_s: float | None) -> str:
+        fraction = done / total if total else 1.0
+        speed = f"{rate:.1f} runs/s" if rate else "- runs/s"
+        left = f"{_duration(eta_s)} left" if eta_s is not None else "time left unknown"
+        text = f"job {self.job_id}: {done}/{total} runs ({100 * fraction:.0f} %), {speed}, {left}"
+        if self.terminal:
+            filled = int(round(self.BAR * fraction))
+            text = f"[{'#' * filled}{'.' * (self.BAR - filled)}] " + text
+        return text
+
+    def end(self) -> None:
+        if self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._drawn = False
+
+
+CSV_GAINS_PREFIX = "gain_"
+
+
+def write_points_csv(points: list[dict[str, Any]], f: IO[str]) -> None:
+    """One row per evaluated run: index, candidate, trial, each gain (gain_<name>), payload, plant draw,
+    nu, omega, J, RMS and max error; a robust job's draws add plant_<name> columns."""
+    gains = sorted({name for p in points for name in p["gains"]})
+    plants = sorted({name for p in points for name in (p.get("plant") or {})})
+    columns = ["idx", "candidate", "trial", *(CSV_GAINS_PREFIX + g for g in gains), "payload_kg", "draw"]
+    columns += [f"plant_{name}" for name in plants]
+    columns += ["nu", "omega", "j", "rms_error_deg", "max_error_deg"]
+    writer = csv.writer(f)
+    writer.writerow(columns)
+    for p in points:
+        row = [p["idx"], p["candidate"], p["trial"], *(p["gains"].get(g) for g in gains), p["payload_kg"], p["draw"]]
+        row += [(p.get("plant") or {}).get(name) for name in plants]
+        row += [p["nu"], p["omega"], p["j"], p["rms_error_deg"], p["max_error_deg"]]
+        writer.writerow(["" if v is None else (repr(v) if isinstance(v, float) else v) for v in row])
 
 
 def _validation_text(exc: Exception) -> str:

@@ -1,8 +1,10 @@
 """The audit log: who asked for what change, and how it ended.
 
-Each row is committed before the answer is sent, with one exception: the e-stop cannot wait for a database,
-so its row goes through a queue to a writer thread that retries until the row is stored, and is flushed
-when the service stops: late, but never lost.
+Each row is committed before the answer is sent, with two exceptions that go through a queue to a writer
+thread that retries until the row is stored, and is flushed when the service stops: late, but never lost.
+- the e-stop, which cannot wait for a database;
+- a row the database refuses (down, or its disk full): the command it records may already be applied by
+  the control process, and the operator's answer must say so, not fail.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import event, select
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import models as m
@@ -40,10 +43,31 @@ def record(
         session.add(entry)
 
 
-def audit_log(sessions: sessionmaker[Session], limit: int, offset: int) -> list[dict[str, Any]]:
+@dataclass(frozen=True)
+class AuditQuery:
+    """Which entries: each filter that is set must hold (times inclusive, names exact)."""
+
+    since: datetime | None = None
+    until: datetime | None = None
+    actor: str | None = None
+    action: str | None = None
+    outcome: str | None = None
+    limit: int = 100
+    offset: int = 0
+
+
+def audit_log(sessions: sessionmaker[Session], query: AuditQuery) -> list[dict[str, Any]]:
     """The newest entries first."""
+    a = m.AuditEntry
+    filters = [
+        *([a.at >= query.since] if query.since is not None else []),
+        *([a.at <= query.until] if query.until is not None else []),
+        *([a.actor == query.actor] if query.actor is not None else []),
+        *([a.action == query.action] if query.action is not None else []),
+        *([a.outcome == query.outcome] if query.outcome is not None else []),
+    ]
     with sessions() as session:
-        rows = session.scalars(select(m.AuditEntry).order_by(m.AuditEntry.id.desc()).limit(limit).offset(offset))
+        rows = session.scalars(select(a).where(*filters).order_by(a.id.desc()).limit(query.limit).offset(query.offset))
         return [
             {
                 "id": a.id,
@@ -94,11 +118,18 @@ class AuditLog:
     def __init__(self, sessions: sessionmaker[Session]) -> None:
         self._sessions = sessions
         self._later: queue.Queue[AuditRow | None] = queue.Queue()
+        self.last_error: str | None = None  # the writer's last failure, until a row is stored
         self._thread = threading.Thread(target=self._run, name="pamlab-audit", daemon=True)
         self._thread.start()
 
     def now(self, actor: str, action: str, request: dict[str, Any], outcome: str, detail: str | None) -> None:
-        self._store(AuditRow(actor, action, request, outcome, detail, datetime.now(UTC)))
+        """Stored before this returns, or, while the database refuses it, queued to be stored when it is back."""
+        row = AuditRow(actor, action, request, outcome, detail, datetime.now(UTC))
+        try:
+            self._store(row)
+        except DBAPIError:
+            log.warning("audit row of %s by %s queued: the database refused it", action, actor)
+            self._later.put(row)
 
     def later(self, actor: str, action: str, request: dict[str, Any], outcome: str, detail: str | None) -> None:
         self._later.put(AuditRow(actor, action, request, outcome, detail, datetime.now(UTC)))
@@ -122,9 +153,12 @@ class AuditLog:
             while True:
                 try:
                     self._store(row)
+                    self.last_error = None
                     break
-                except Exception:
-                    log.exception("audit row not stored yet; retrying")
+                except Exception as exc:
+                    if self.last_error is None:
+                        log.exception("audit row not stored yet; retrying every %.1f s", RETRY_S)
+                    self.last_error = f"{type(exc).__name__}: {exc}"[:300]
                     time.sleep(RETRY_S)
 
     def stop(self) -> None:

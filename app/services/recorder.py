@@ -3,6 +3,10 @@
 It runs on its own thread so database latency never reaches the telemetry pump. Samples are flushed in
 compressed chunks every `flush_s`; a run is finalised (metrics, status) once the samples up to its last
 tick have arrived.
+
+A database that is down or full loses nothing that is still in this process: samples stay buffered, events
+wait in order, and a run's end waits for its event; each is retried (every RETRY_S) until it is stored.
+`healthy` is false from a failed write to the next write that succeeds.
 """
 
 from __future__ import annotations
@@ -12,11 +16,13 @@ import queue
 import threading
 import time
 import zlib
+from collections import deque
 from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
 from sqlalchemy import select
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.control import commands as c
@@ -32,6 +38,8 @@ RECORDED = tuple(name for name in FIELDS if name not in ("run_id", "overrun"))
 _COLUMNS = [INDEX[name] for name in RECORDED]
 _RECORDED_INDEX = {name: k for k, name in enumerate(RECORDED)}
 CURVATURE_CUTOFF_HZ = 5.0
+RETRY_S = 0.5  # after a failed write: the database is given this long before the next try
+STOP_GRACE_S = 5.0  # at shut-down, how long a database that is down is waited for
 RECORDED_EVENTS = (
     "run_started",
     "run_completed",
@@ -112,15 +120,32 @@ class Recorder:
         self._flush_s = flush_s
         self._inbox: queue.Queue[tuple[str, Any]] = queue.Queue()
         self._buffers: dict[int, list[np.ndarray]] = {}
-        self._finishing: dict[int, tuple[int, str, str | None]] = {}
+        self._events: deque[c.Event] = deque()  # received, not yet stored: written in order of arrival
+        # run id: (last tick, status, reason, when it ended)
+        self._finishing: dict[int, tuple[int, str, str | None, float]] = {}
         self._last_tick = -1
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="pamlab-recorder", daemon=True)
         self.failures = 0
+        self.last_error: str | None = None  # the last failed write's error, until a write succeeds
 
     @property
     def alive(self) -> bool:
         return self._thread.is_alive()
+
+    @property
+    def healthy(self) -> bool:
+        """False while the database refuses what the recorder writes."""
+        return self.last_error is None
+
+    @property
+    def backlog(self) -> dict[str, int]:
+        """What waits to be stored: events, sample rows, runs to finalise."""
+        return {
+            "events": len(self._events),
+            "samples": sum(len(part) for parts in list(self._buffers.values()) for part in parts),
+            "runs_to_finish": len(self._finishing),
+        }
 
     # called from the pump and the ack reader: never block them
     def on_rows(self, rows: np.ndarray) -> None:
@@ -135,41 +160,65 @@ class Recorder:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(10.0)
+        self._thread.join(STOP_GRACE_S + 5.0)
 
     def _run(self) -> None:
-        next_flush = time.monotonic() + self._flush_s
+        next_write = time.monotonic() + self._flush_s
         while True:
             stopping = self._stop.is_set()
             try:
                 kind, item = self._inbox.get(timeout=0.05)
-                self._handle(kind, item)
+                self._take(kind, item)
             except queue.Empty:
                 if stopping:
                     break
-            except Exception:  # a recorder that dies loses data: log and keep going
-                self.failures += 1
-                log.exception("recorder failed on a message")
-            if time.monotonic() >= next_flush or stopping:
-                try:
-                    self._flush_and_finish()
-                except Exception:  # the buffers stay: the next flush tries again
-                    self.failures += 1
-                    log.exception("recorder flush failed")
-                next_flush = time.monotonic() + self._flush_s
-        self._flush_and_finish()
+            if time.monotonic() >= next_write or stopping:
+                next_write = time.monotonic() + (self._flush_s if self._write() else RETRY_S)
+        deadline = time.monotonic() + STOP_GRACE_S
+        while not self._write() and time.monotonic() < deadline:
+            time.sleep(RETRY_S)
+        if self._events or self._buffers or self._finishing:
+            log.error("the database is still unavailable at shut-down; not stored: %s", self.backlog)
 
-    def _handle(self, kind: str, item: Any) -> None:
+    def _take(self, kind: str, item: Any) -> None:
         if kind == "rows":
             rows: np.ndarray = item
             self._last_tick = int(rows[-1, INDEX["tick"]])
             run_ids = rows[:, INDEX["run_id"]]
             for run_id in np.unique(run_ids[run_ids > 0]):
                 self._buffers.setdefault(int(run_id), []).append(rows[run_ids == run_id])
-            if self._finishing:
-                self._flush_and_finish()
+            if self._finishing and self.healthy:
+                self._write()
             return
-        event: c.Event = item
+        self._events.append(item)
+        if self.healthy:
+            self._write()
+
+    def _write(self) -> bool:
+        """Store what waits, oldest first; True when all of it is stored. A failure keeps everything
+        that was not stored for the next try."""
+        try:
+            while self._events:
+                try:
+                    self._store_event(self._events[0])
+                except DBAPIError:
+                    raise
+                except Exception:  # this one event cannot be stored, ever: it must not hold up the rest
+                    log.exception("recorder: event %s dropped", self._events[0].kind)
+                self._events.popleft()
+            self._flush_and_finish()
+        except DBAPIError as exc:
+            self.failures += 1
+            if self.last_error is None:
+                log.exception("recorder: the database refused a write; retrying every %.1f s", RETRY_S)
+            self.last_error = f"{type(exc).__name__}: {exc}"[:300]
+            return False
+        if self.last_error is not None:
+            log.warning("recorder: the database is back; the backlog is stored")
+        self.last_error = None
+        return True
+
+    def _store_event(self, event: c.Event) -> None:
         with self._sessions.begin() as session:
             if event.run_id is not None and session.get(m.Run, event.run_id) is None:
                 log.warning("event %s for unknown run %s", event.kind, event.run_id)
@@ -194,9 +243,10 @@ class Recorder:
                 run.started_at = datetime.fromtimestamp(event.wall, UTC)
                 run.start_tick = event.tick
         if event.run_id is not None and event.kind == "run_completed":
-            self._finishing[event.run_id] = (event.tick, "completed", None)
+            self._finishing[event.run_id] = (event.tick, "completed", None, event.wall)
         elif event.run_id is not None and event.kind == "run_ended":
-            self._finishing[event.run_id] = (event.tick - 1, event.data["status"], event.data.get("reason"))
+            status, reason = event.data["status"], event.data.get("reason")
+            self._finishing[event.run_id] = (event.tick - 1, status, reason, event.wall)
 
     def _flush_and_finish(self) -> None:
         if self._buffers:
@@ -204,12 +254,15 @@ class Recorder:
                 for run_id, parts in self._buffers.items():
                     session.add(chunk(run_id, np.concatenate(parts)))
             self._buffers.clear()
-        for run_id, (last_tick, status, reason) in list(self._finishing.items()):
+        for run_id, (last_tick, status, reason, wall) in list(self._finishing.items()):
             if self._last_tick >= last_tick:
-                del self._finishing[run_id]
-                self.finalise(run_id, status, reason, last_tick)
+                self.finalise(run_id, status, reason, last_tick, datetime.fromtimestamp(wall, UTC))
+                del self._finishing[run_id]  # only once stored: a failed finalise is tried again
 
-    def finalise(self, run_id: int, status: str, reason: str | None, last_tick: int | None) -> None:
+    def finalise(
+        self, run_id: int, status: str, reason: str | None, last_tick: int | None, ended_at: datetime | None = None
+    ) -> None:
+        """The run's end, with the time it ended (not the time a database that was down came back)."""
         with self._sessions.begin() as session:
             run = session.get(m.Run, run_id)
             if run is None:
@@ -217,7 +270,7 @@ class Recorder:
             samples = load_samples(session, run_id)
             run.status = status
             run.status_reason = reason
-            run.ended_at = datetime.now(UTC)
+            run.ended_at = ended_at or datetime.now(UTC)
             run.end_tick = last_tick if last_tick is not None else (int(samples[-1, 0]) if len(samples) else None)
             run.sample_count = len(samples)
             try:

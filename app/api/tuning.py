@@ -1,4 +1,4 @@
-"""Tuning routes: submit (operator), list, read, cancel. Each: schema in, one service call, schema out."""
+"""Tuning routes: submit (operator), list, read, cancel, resume. Each: schema in, one service call, schema out."""
 
 from __future__ import annotations
 
@@ -85,3 +85,9 @@ def job_responses(
 @router.post("/{job_id}/cancel", responses=CHANGE)
 def cancel_job(svc: TuningDep, user: Operator, job_id: JobIdPath) -> JobOut:
     return JobOut(**svc.cancel(user, job_id))
+
+
+@router.post("/{job_id}/resume", responses=CHANGE)
+def resume_job(svc: TuningDep, user: Operator, job_id: JobIdPath) -> JobOut:
+    """Go on with an interrupted Optuna job's study (409 for any other job)."""
+    return JobOut(**svc.resume(user, job_id))

@@ -20,12 +20,12 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.auth import Principal
 from app.schemas.tuning import TuningSpec
 from app.services.audit import AuditLog
-from app.services.errors import Conflict, Invalid
+from app.services.errors import Conflict, Invalid, NotFound
 from app.services.schedules import ScheduleService
 from app.tuning.cluster import ClusterConfig, close, connect
 from app.tuning.jobs import Progress
 from app.tuning.runner import execute, submit
-from app.tuning.spec import Plan
+from app.tuning.spec import Plan, plan
 from app.tuning.store import TuningStore
 from app.tuning.work import DaskExecutor, time_responses
 
@@ -39,6 +39,7 @@ class _Active:
     cancel: threading.Event = field(default_factory=threading.Event)
     progress: Progress | None = None
     last_push: float = 0.0
+    resume: bool = False  # an interrupted Optuna job going on with its study
 
 
 class TuningService:
@@ -132,6 +133,24 @@ class TuningService:
             self.audit.now(user.username, "tuning_submit", request, "applied", f"job {job_id}")
         with self._lock:
             self._active[job_id] = _Active()
+        self._queue.put((job_id, checked))
+        self._push(job_id, "queued", None, force=True)
+        return self.get(job_id)
+
+    def resume(self, user: Principal, job_id: int) -> dict[str, Any]:
+        """Queue an interrupted Optuna job again: it goes on with its study from the trials it finished."""
+        try:
+            job = self.store.get(job_id)
+            checked = plan(TuningSpec.model_validate(job["spec"]))
+            self.store.requeue(job_id)
+        except (Conflict, NotFound) as exc:
+            if self.audit is not None:
+                self.audit.now(user.username, "tuning_resume", {"job_id": job_id}, "refused", str(exc))
+            raise
+        if self.audit is not None:
+            self.audit.now(user.username, "tuning_resume", {"job_id": job_id}, "applied", f"job {job_id}")
+        with self._lock:
+            self._active[job_id] = _Active(resume=True)
         self._queue.put((job_id, checked))
         self._push(job_id, "queued", None, force=True)
         return self.get(job_id)
@@ -232,7 +251,14 @@ class TuningService:
             self._push(jid, "running", p)
 
         status = execute(
-            self.store, job_id, checked, DaskExecutor(self._client), self.database_url, active.cancel.is_set, progress
+            self.store,
+            job_id,
+            checked,
+            DaskExecutor(self._client),
+            self.database_url,
+            active.cancel.is_set,
+            progress,
+            resume=active.resume,
         )
         if status == "cancelled" and self._stopping:
             status = "interrupted"

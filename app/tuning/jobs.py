@@ -69,6 +69,10 @@ class Sink(Protocol):
         """J of points by index, once the whole set is known (grid and robust)."""
         ...
 
+    def drop(self, idx: list[int]) -> None:
+        """Forget stored points (a resumed study's trials that never finished)."""
+        ...
+
 
 class NullSink:
     def points(self, rows: list[dict[str, Any]]) -> None:
@@ -78,6 +82,9 @@ class NullSink:
         pass
 
     def set_j(self, j: dict[int, float]) -> None:
+        pass
+
+    def drop(self, idx: list[int]) -> None:
         pass
 
 
@@ -256,11 +263,16 @@ def run_optuna(
     cancelled: Callable[[], bool] = lambda: False,
     storage: Any = None,
     study_name: str | None = None,
+    resume: list[dict[str, Any]] | None = None,
 ) -> dict:
     """Ask trials in batches, simulate each batch at every payload as one set of chunks, tell the values.
 
     objective j: minimise the mean over payloads of w_nu nu/nu_ref + w_omega omega/omega_ref (refs: the base
     gains at that payload). objective nu_omega: minimise the two normalised means, keeping the Pareto front.
+
+    resume: the points an interrupted run of this job stored; its study is loaded, trials it finished are
+    kept (from their stored points), trials it had asked but not told are failed and their points dropped,
+    and the study goes on to spec.trials.
     """
     import optuna
 
@@ -273,7 +285,7 @@ def run_optuna(
         study_name=study_name,
         directions=["minimize", "minimize"] if two else ["minimize"],
         sampler=sampler,
-        load_if_exists=False,
+        load_if_exists=resume is not None,
     )
     distributions: dict[str, optuna.distributions.BaseDistribution] = {
         a.name: optuna.distributions.FloatDistribution(a.low, a.high, log=a.log) for a in spec.gains if a.low < a.high
@@ -281,23 +293,29 @@ def run_optuna(
     fixed_axes = {a.name: a.low for a in spec.gains if a.low == a.high}
     payload_count = len(plan.payloads)
     progress = Progress(plan.runs_total)
-    sink.progress(progress)
     # the reference: base gains at every payload (candidate 0, trial None)
     base_tuned = {a.name: float(getattr(plan.base, a.name)) for a in spec.gains}
-    ref = _Runs(
-        np.zeros(payload_count, dtype=np.int64),
-        np.arange(payload_count),
-        np.zeros(payload_count, dtype=np.int64),
-        np.stack([pack(plan.base)] * payload_count),
-        [base_tuned],
-    )
-    _evaluate(plan, ref, executor, sink, progress, cancelled)
-    nu_ref, om_ref = ref.scores[:, NU], ref.scores[:, OMEGA]
-    if np.any(nu_ref <= 0) or np.any(om_ref <= 0):
-        raise ValueError("the reference run has nu or omega of zero; J cannot be normalised")
-    sink.set_j({i: float(spec.w_nu + spec.w_omega) for i in range(payload_count)})
     trials_out: list[dict[str, Any]] = []
     first = payload_count
+    kept = _resumed(study, resume or [], payload_count, sink) if resume is not None else None
+    if kept is not None and kept[0] is not None and kept[1] is not None:
+        nu_ref, om_ref, trials_out, first = kept[0], kept[1], kept[2], kept[3]
+        progress.done = payload_count + len(trials_out) * payload_count
+        sink.progress(progress)
+    else:
+        sink.progress(progress)
+        ref = _Runs(
+            np.zeros(payload_count, dtype=np.int64),
+            np.arange(payload_count),
+            np.zeros(payload_count, dtype=np.int64),
+            np.stack([pack(plan.base)] * payload_count),
+            [base_tuned],
+        )
+        _evaluate(plan, ref, executor, sink, progress, cancelled)
+        nu_ref, om_ref = ref.scores[:, NU], ref.scores[:, OMEGA]
+        if np.any(nu_ref <= 0) or np.any(om_ref <= 0):
+            raise ValueError("the reference run has nu or omega of zero; J cannot be normalised")
+        sink.set_j({i: float(spec.w_nu + spec.w_omega) for i in range(payload_count)})
     while len(trials_out) < spec.trials:
         batch = min(spec.trials_per_batch, spec.trials - len(trials_out))
         asked = [study.ask(distributions) for _ in range(batch)]
@@ -353,13 +371,83 @@ def run_optuna(
         "runs": progress.done,
         "elapsed_s": progress.elapsed_s,
     }
+    reference_j = spec.w_nu + spec.w_omega  # the base gains' J: each normalised figure is 1 there
     if two:
         result["pareto"] = sorted(
             (by_number[t.number] for t in study.best_trials if t.number in by_number), key=lambda t: t["nu_norm"]
         )
+        # better than the base gains: no worse in nu and omega, better in one
+        beats = [
+            t
+            for t in result["pareto"]
+            if t["nu_norm"] <= 1.0 and t["omega_norm"] <= 1.0 and (t["nu_norm"] < 1.0 or t["omega_norm"] < 1.0)
+        ]
+        result["beats_base_gains"] = bool(beats)
+        if not beats:
+            result["note"] = (
+                f"no trial of {len(trials_out)} beat the base gains (nu and omega 1.0 there, normalised): "
+                "every trial is worse in nu or in omega; keep the base gains"
+            )
     else:
-        result["best"] = by_number[study.best_trial.number]
+        best = by_number[study.best_trial.number]
+        result["best"] = best
+        result["beats_base_gains"] = bool(best["j"] < reference_j)
+        if not result["beats_base_gains"]:
+            result["note"] = (
+                f"no trial of {len(trials_out)} beat the base gains: the best trial's J is {best['j']:.4g}, "
+                f"the base gains' {reference_j:.4g}; keep the base gains"
+            )
     return result
+
+
+def _resumed(
+    study: Any, points: list[dict[str, Any]], payload_count: int, sink: Sink
+) -> tuple[np.ndarray | None, np.ndarray | None, list[dict[str, Any]], int]:
+    """From an interrupted run's points and its study: (nu_ref, omega_ref, finished trials, next index).
+    Trials the study holds as running (asked, never told: the process died) are failed; the points of
+    trials that did not complete are dropped, so each kept trial has all its payloads. Without all the
+    reference runs, nothing is kept (nu_ref None) and the job starts over in the same study."""
+    import optuna
+
+    payloads = sorted({p["payload_kg"] for p in points if p["trial"] is None})
+    ref = sorted((p for p in points if p["trial"] is None), key=lambda p: p["idx"])
+    states = {t.number: t for t in study.get_trials(deepcopy=False)}
+    for trial in states.values():
+        if trial.state == optuna.trial.TrialState.RUNNING:
+            study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
+    complete = {n for n, t in states.items() if t.state == optuna.trial.TrialState.COMPLETE}
+    if len(ref) != payload_count or len(payloads) != payload_count or any(p["nu"] is None for p in ref):
+        # interrupted before its reference was stored: no trial was asked yet, so it starts over
+        sink.drop([p["idx"] for p in points])
+        return None, None, [], payload_count
+    nu_ref = np.array([p["nu"] for p in ref])
+    om_ref = np.array([p["omega"] for p in ref])
+    by_trial: dict[int, list[dict[str, Any]]] = {}
+    for p in points:
+        if p["trial"] is not None:
+            by_trial.setdefault(int(p["trial"]), []).append(p)
+    trials_out: list[dict[str, Any]] = []
+    drop: list[int] = []
+    for number, rows in sorted(by_trial.items()):
+        if number not in complete or len(rows) != payload_count:
+            drop += [p["idx"] for p in rows]
+            continue
+        rows.sort(key=lambda p: p["idx"])
+        nu = np.array([p["nu"] for p in rows]) / nu_ref
+        om = np.array([p["omega"] for p in rows]) / om_ref
+        trials_out.append(
+            {
+                "trial": number,
+                "gains": rows[0]["gains"],
+                "nu_norm": float(nu.mean()),
+                "omega_norm": float(om.mean()),
+                "j": float(np.mean([p["j"] for p in rows])),
+                "rms_error_deg": float(np.mean([p["rms_error_deg"] for p in rows])),
+            }
+        )
+    sink.drop(drop)
+    dropped = set(drop)
+    return nu_ref, om_ref, trials_out, max(p["idx"] for p in points if p["idx"] not in dropped) + 1
 
 
 def run(
@@ -369,8 +457,11 @@ def run(
     cancelled: Callable[[], bool] = lambda: False,
     storage: Any = None,
     study_name: str | None = None,
+    resume: list[dict[str, Any]] | None = None,
 ) -> dict:
     sink = sink or NullSink()
     if plan.spec.kind == "optuna":
-        return run_optuna(plan, executor, sink, cancelled, storage, study_name)
+        return run_optuna(plan, executor, sink, cancelled, storage, study_name, resume)
+    if resume is not None:
+        raise ValueError("only an Optuna job resumes")
     return run_grid(plan, executor, sink, cancelled)

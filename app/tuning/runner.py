@@ -37,6 +37,9 @@ class StoreSink:
     def set_j(self, j: dict[int, float]) -> None:
         self.store.set_j(self.job_id, j)
 
+    def drop(self, idx: list[int]) -> None:
+        self.store.drop_points(self.job_id, idx)
+
 
 def submit(store: TuningStore, operator: str, spec: TuningSpec) -> tuple[int, Plan]:
     """Check the spec (Invalid if it is refused: then nothing is stored) and queue the job."""
@@ -52,15 +55,18 @@ def execute(
     database_url: str,
     cancelled: Callable[[], bool] = lambda: False,
     on_progress: Callable[[int, Progress], None] | None = None,
+    resume: bool = False,
 ) -> str:
-    """Run a queued job to its end; returns its final status (completed, cancelled or failed)."""
+    """Run a queued job to its end; returns its final status (completed, cancelled or failed).
+    resume: an interrupted Optuna job goes on from its stored points and study (TuningStore.requeue)."""
     optuna = checked.spec.kind == "optuna"
     study_name = f"pamlab-tuning-{job_id}" if optuna else None
     store.start(job_id, study_name)
     sink = StoreSink(store, job_id, on_progress)
     try:
         storage = optuna_storage(database_url) if optuna else None
-        result = jobs.run(checked, executor, sink, cancelled, storage, study_name)
+        previous = store.points(job_id) if resume else None
+        result = jobs.run(checked, executor, sink, cancelled, storage, study_name, previous)
     except Cancelled:
         store.finish(job_id, "cancelled", "cancelled", None, sink._elapsed)
         return "cancelled"

@@ -74,6 +74,37 @@ class TuningStore:
             )
             self._beat(s, job_id)
 
+    def requeue(self, job_id: int) -> dict[str, Any]:
+        """An interrupted Optuna job queued again to go on with its study (Conflict for any other job).
+        Its points and study stay; started_at becomes the time it starts again."""
+        with self.sessions.begin() as s:
+            job = s.get(TuningJob, job_id, with_for_update=True)
+            if job is None:
+                raise NotFound(f"tuning job {job_id}")
+            if job.status != "interrupted":
+                raise Conflict(f"tuning job {job_id} is {job.status}; only an interrupted job resumes")
+            if job.kind != "optuna" or job.study_name is None:
+                raise Conflict(
+                    f"tuning job {job_id} is a {job.kind} job without a study to go on with; only an Optuna job "
+                    "resumes (submit a grid or robust job again)"
+                )
+            job.status, job.status_reason, job.ended_at = "queued", "resumed after an interruption", None
+            return job_dict(job, with_result=False)
+
+    def points(self, job_id: int) -> list[dict[str, Any]]:
+        with self.sessions() as s:
+            rows = s.scalars(select(TuningPoint).where(TuningPoint.job_id == job_id).order_by(TuningPoint.idx))
+            return [point_dict(p) for p in rows]
+
+    def drop_points(self, job_id: int, idx: list[int]) -> None:
+        if not idx:
+            return
+        with self.sessions.begin() as s:
+            where = (TuningPoint.job_id == job_id) & TuningPoint.idx.in_(idx)
+            gone = s.scalar(select(func.count()).select_from(TuningPoint).where(where)) or 0
+            s.execute(delete(TuningPoint).where(where))
+            s.execute(update(TuningJob).where(TuningJob.id == job_id).values(points_done=TuningJob.points_done - gone))
+
     def add_points(self, job_id: int, rows: list[dict[str, Any]], elapsed_s: float) -> None:
         if not rows:
             return
@@ -214,18 +245,10 @@ def point_dict(p: TuningPoint) -> dict[str, Any]:
 
 
 def optuna_storage(url: str) -> Any:
-    """Optuna's RDB storage on pamlab's database (SQLite or PostgreSQL), its tables beside pamlab's.
-
-    Optuna's Alembic would read pamlab's alembic_version table as its own, so its check is skipped and the
-    schema version of its tables is checked here instead (optuna is pinned to a minor version)."""
+    """Optuna's RDB storage on pamlab's database (SQLite or PostgreSQL): Optuna creates and checks its own
+    tables and its own `alembic_version` (pamlab's revision is in `pamlab_alembic_version`, migrations/env.py),
+    so a study opens with plain `optuna.load_study(study_name=..., storage=<the database URL>)`."""
     import optuna
-    from optuna.storages._rdb import models as optuna_models
 
     kwargs: dict[str, Any] = {"connect_args": {"timeout": 30}} if url.startswith("sqlite") else {"pool_pre_ping": True}
-    storage = optuna.storages.RDBStorage(url, engine_kwargs=kwargs, skip_compatibility_check=True)
-    with storage.scoped_session() as session:
-        info = optuna_models.VersionInfoModel.find(session)
-        if info is None or info.schema_version != optuna_models.SCHEMA_VERSION:
-            found = None if info is None else info.schema_version
-            raise RuntimeError(f"Optuna tables have schema {found}, this optuna needs {optuna_models.SCHEMA_VERSION}")
-    return storage
+    return optuna.storages.RDBStorage(url, engine_kwargs=kwargs)

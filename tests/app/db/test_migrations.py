@@ -12,6 +12,8 @@ def test_migrations_build_exactly_the_models(database_url):
     engine = make_engine(database_url)
     try:
         with engine.connect() as connection:
-            assert compare_metadata(MigrationContext.configure(connection), Base.metadata) == []
+            # pamlab's revision table (migrations/env.py), left out of the comparison as alembic's own is
+            context = MigrationContext.configure(connection, opts={"version_table": "pamlab_alembic_version"})
+            assert compare_metadata(context, Base.metadata) == []
     finally:
         engine.dispose()

@@ -16,7 +16,6 @@ from app.services.errors import Invalid
 from app.tuning import jobs
 from app.tuning.runner import execute, submit
 from app.tuning.spec import MAX_RUNS, plan
-from app.tuning.store import optuna_storage
 from app.tuning.work import LocalExecutor
 from pamcore.metrics import combined_score
 from tests.app.tuning.conftest import SHORT
@@ -147,7 +146,7 @@ def test_optuna_j_study_lives_in_the_database_and_its_best_is_the_stored_minimum
     assert execute(store, job_id, checked, LocalExecutor(), db_url) == "completed"
     job = store.get(job_id, with_points=True)
     result = job["result"]
-    study = optuna.load_study(study_name=result["study_name"], storage=optuna_storage(db_url))
+    study = optuna.load_study(study_name=result["study_name"], storage=db_url)
     assert len(study.trials) == 6 and study.best_trial.number == result["best"]["trial"]
     points = job["points"]
     assert len(points) == 2 + 6 * 2  # the reference at the base gains, then each trial at each payload

@@ -8,7 +8,7 @@ import pytest
 from app.db.engine import make_engine, migrate, session_factory
 from app.schemas.tuning import TuningSpec
 from app.tuning.runner import execute, submit
-from app.tuning.store import TuningStore, optuna_storage
+from app.tuning.store import TuningStore
 from app.tuning.work import LocalExecutor
 from tests.app.conftest import _postgres_database
 from tests.app.tuning.conftest import SHORT
@@ -36,7 +36,7 @@ def test_an_optuna_job_on_postgresql():
         assert execute(store, job_id, checked, LocalExecutor(), url) == "completed"
         job = store.get(job_id, with_points=True)
         assert len(job["points"]) == 5
-        study = optuna.load_study(study_name=job["result"]["study_name"], storage=optuna_storage(url))
+        study = optuna.load_study(study_name=job["result"]["study_name"], storage=url)
         assert len(study.trials) == 4 and study.best_value == pytest.approx(job["result"]["best"]["j"])
         migrate(url)  # pamlab's migrations still run beside Optuna's tables
     finally:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import json
 import time
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
 import pytest
@@ -32,6 +33,11 @@ BIG = {
         {"name": "h", "low": 0.3, "high": 1.5, "points": 30},
     ],
 }
+
+
+def _utc(text: str) -> datetime:
+    value = datetime.fromisoformat(text.replace("Z", "+00:00"))
+    return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
 
 
 def _wait(client, job_id: int, seconds: float = 120.0) -> dict:
@@ -142,5 +148,12 @@ def test_tuning_jobs_through_the_service(database_url, tmp_path, monkeypatch):
         assert 0 < len(after["points"]) == after["progress"]["points_done"] < 900
         listed = client.get("/api/tuning").json()
         assert [j["status"] for j in listed["jobs"]] == ["interrupted", "cancelled", "completed"]
+        ran_s = after["progress"]["elapsed_s"]
+        assert _utc(after["ended_at"]) <= _utc(after["started_at"]) + timedelta(seconds=ran_s + 5)
+        viewer = again.client(again.add_user(client, "val", "viewer"))
+        assert viewer.post(f"/api/tuning/{running['id']}/resume").status_code == 403
+        refused = client.post(f"/api/tuning/{running['id']}/resume")  # a grid job: nothing to go on with
+        assert refused.status_code == 409 and "only an Optuna job resumes" in refused.text
+        assert client.post("/api/tuning/999/resume").status_code == 404
     finally:
         stop_server(again)

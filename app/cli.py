@@ -267,11 +267,11 @@ def cmd_user_add(args: argparse.Namespace) -> None:
 
 def cmd_rig_emulator(args: argparse.Namespace) -> None:
     from app.rig.device import PayloadStep
-    from app.rig.emulator import PLANTS, EmulatorConfig, ListenError, run_emulator
+    from app.rig.emulator import PLANTS, EmulatorConfig, ListenError, derive_http_port, run_emulator
 
     checks = [
         ("--port", 0 <= args.port <= 65535, f"{args.port} is not a TCP port (0: any free one)"),
-        ("--http-port", 0 <= args.http_port <= 65535, f"{args.http_port} is not a TCP port (0: any free one)"),
+        ("--http-port", args.http_port is None or 0 <= args.http_port <= 65535, f"{args.http_port} is not a TCP port"),
         ("--unit", 1 <= args.unit <= 247, f"{args.unit} is not a Modbus unit id 1-247"),
         ("--plant", args.plant in PLANTS, f"{args.plant!r} is not available here; this build has {sorted(PLANTS)}"),
         ("--payload-kg", 0 <= args.payload_kg <= PAYLOAD_MAX_KG, f"{args.payload_kg} is outside 0-{PAYLOAD_MAX_KG} kg"),
@@ -284,10 +284,14 @@ def cmd_rig_emulator(args: argparse.Namespace) -> None:
     for flag, ok, why in checks:
         if not ok:
             raise UsageError(f"{flag}: {why}")
+    try:
+        http_port = derive_http_port(args.port, args.http_port)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     config = EmulatorConfig(
         host=args.host,
         port=args.port,
-        http_port=None if args.no_http else args.http_port,
+        http_port=None if args.no_http else http_port,
         unit=args.unit,
         plant=args.plant,
         payload_kg=args.payload_kg,
@@ -439,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
     em = sub.add_parser("rig-emulator", help="the emulated rig as a Modbus TCP device (docs/modbus.md)")
     em.add_argument("--host", default="127.0.0.1", help="Modbus listen address")
     em.add_argument("--port", type=int, default=5020, help="Modbus TCP port (0: any free one, printed)")
-    em.add_argument("--http-port", type=int, default=5021, help="loopback HTTP endpoint for payload and faults")
+    em.add_argument("--http-port", type=int, help="loopback HTTP endpoint for payload and faults (--port + 1)")
     em.add_argument("--no-http", action="store_true")
     em.add_argument("--unit", type=int, default=1, help="Modbus unit id the device answers to")
     em.add_argument("--plant", default="paper-sim", help="pamcore plant preset")

@@ -494,6 +494,11 @@ class ControlLoop:
             return {"error": _describe(exc)}
 
     def _payload_kg(self) -> float:
+        """The payload on the arm as the rig says it (simulated; a device's load cell, or the emulator's person);
+        where it cannot say, the payload the controller assumes."""
+        last = self._last_sample
+        if last is not None and last.payload_kg is not None:
+            return last.payload_kg
         return self._payload_driver.payload_kg if self._payload_driver is not None else self.model_payload_kg
 
     def _fail(self, exc: BaseException, wall: float) -> None:

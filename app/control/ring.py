@@ -30,7 +30,7 @@ FIELDS = (
     "p_term",
     "i_term",
     "d_term",
-    "payload_kg",  # simulator: the payload on the arm; hardware: the controller's assumed payload
+    "payload_kg",  # the payload on the arm as the rig says (simulated, emulated, a load cell), else the model's
     "payload_model_kg",  # the payload the controller's model is told: typed, or the estimate when fed
     "payload_estimate_kg",  # online estimate from angle and pressure (NaN until it has one)
     "payload_estimate_sigma_kg",

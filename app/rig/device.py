@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from app.rig import registers as r
-from app.rig.modbus_server import Delivery, RegisterBank
+from app.rig.modbus_server import Block, Delivery, RegisterBank
 from pamcore.plant import PlantParams
 from pamcore.rig import SimulatedRig
 
@@ -31,6 +31,10 @@ class Faults:
     frozen: bool = False  # the sensors stop sampling: values and the sample counter stand still
     spike_angle_rad: float = 0.0
     spike_samples_left: int = 0
+    # the causes of the device's own fault bits (docs/modbus.md): while one is present the device holds the
+    # valve and latches its bit, and a fault reset is refused until it has gone
+    sensor_fault: bool = False  # a wire break, a transducer out of range
+    device_fault: bool = False  # supply pressure lost, amplifier fault
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -40,6 +44,8 @@ class Faults:
             "frozen": self.frozen,
             "spike_angle_deg": math.degrees(self.spike_angle_rad) if self.spike_samples_left else 0.0,
             "spike_samples_left": self.spike_samples_left,
+            "sensor_fault": self.sensor_fault,
+            "device_fault": self.device_fault,
         }
 
 
@@ -72,7 +78,11 @@ class RigDevice:
         self.rig = SimulatedRig(
             self.params, theta=self.rest_angle_rad, payload_kg=self.payload_kg, dt=self.dt, seed=self.seed
         )
-        self.bank = RegisterBank()
+        m = self.register_map
+        # only the two blocks are mapped; the status block is the device's own, so clients may only read it
+        self.bank = RegisterBank(
+            blocks=[Block(m.command_base, r.COMMAND_COUNT, True), Block(m.status_base, r.STATUS_COUNT, False)]
+        )
         self.bank.on_write = self._on_write
         self.faults = Faults()
         self._link_rng = np.random.default_rng(self.seed + 1)
@@ -80,6 +90,7 @@ class RigDevice:
         self.sample_count = 0
         self.armed = False
         self.tripped = True  # powered up without a controller
+        self.fault_bits = r.StatusBit(0)  # SENSOR_FAULT, DEVICE_FAULT as latched (cleared by a fault reset)
         self.trips: list[Trip] = []
         self.resets_refused = 0
         self._reset_requested = False
@@ -132,16 +143,34 @@ class RigDevice:
         if self.armed and silent_s >= self.watchdog_timeout_s:
             self.armed, self.tripped = False, True
             self.trips.append(Trip(now_s, silent_s))
+        self.latch_faults()
         self.applied_v = min(max(u_cmd, -r.VALVE_LIMIT_V), r.VALVE_LIMIT_V) if self.armed else 0.0
         self._sample()
         self.rig.apply(self.applied_v)
         self.steps += 1
         self._publish(watchdog)
 
+    def latch_faults(self) -> None:
+        """A present cause latches its fault bit, and a device that cannot run holds the valve at its centre."""
+        causes = self._fault_causes()
+        if causes:
+            self.fault_bits |= causes
+            self.armed = False
+
+    def _fault_causes(self) -> r.StatusBit:
+        bits = r.StatusBit(0)
+        if self.faults.sensor_fault:
+            bits |= r.StatusBit.SENSOR_FAULT
+        if self.faults.device_fault:
+            bits |= r.StatusBit.DEVICE_FAULT
+        return bits
+
     def _try_reset(self, u_cmd: float, silent_s: float) -> None:
-        # the valve must not jump when the hold is released, and a dead controller cannot clear a trip
-        if silent_s < self.watchdog_timeout_s and abs(u_cmd) <= r.RESET_CENTRE_BAND_V:
+        # the valve must not jump when the hold is released, a dead controller cannot clear a trip, and a fault
+        # whose cause is still there stays latched
+        if silent_s < self.watchdog_timeout_s and abs(u_cmd) <= r.RESET_CENTRE_BAND_V and not self._fault_causes():
             self.armed, self.tripped = True, False
+            self.fault_bits = r.StatusBit(0)
         else:
             self.resets_refused += 1
 
@@ -164,6 +193,7 @@ class RigDevice:
             bits |= r.StatusBit.VALVE_HELD
         if self.tripped:
             bits |= r.StatusBit.WATCHDOG_TRIPPED
+        bits |= self.fault_bits
         status = r.DeviceStatus(
             bits=bits,
             sample_count=self.sample_count,
@@ -172,6 +202,7 @@ class RigDevice:
             valve_applied_v=self.applied_v,
             watchdog_echo=watchdog,
             sample_period_s=self.dt,
+            payload_kg=self.rig.payload_kg,  # the emulated person, as a load cell would weigh them
         )
         base = self.register_map.status_base
         self.bank.words[base : base + r.STATUS_COUNT] = self.register_map.encode_status(status)
@@ -202,6 +233,7 @@ class RigDevice:
             "control": control,
             "armed": self.armed,
             "watchdog_tripped": self.tripped,
+            "fault_bits": [b.name for b in r.StatusBit if b in self.fault_bits],
             "trips": [{"at_s": t.at_s, "silent_for_ms": t.silent_for_s * 1e3} for t in self.trips],
             "resets_refused": self.resets_refused,
             "faults": self.faults.as_dict(),

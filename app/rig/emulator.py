@@ -36,11 +36,26 @@ class ListenError(OSError):
     """A port the emulator was asked to listen on is taken or not allowed."""
 
 
+def derive_http_port(port: int, http_port: int | None) -> int:
+    """The HTTP endpoint's port: as given, or the Modbus port + 1 (any free one when the Modbus port is any
+    free one, 0), so that two emulators on 5020 and 5030 do not both try 5021. Refuses the Modbus port
+    itself, with a message naming both flags (ValueError)."""
+    if http_port is None:
+        if port == 0:
+            return 0
+        if port + 1 > 0xFFFF:
+            raise ValueError(f"--http-port: --port {port} leaves no port above it for HTTP: give --http-port")
+        return port + 1
+    if http_port == port and port != 0:
+        raise ValueError(f"--http-port: {http_port} is the Modbus --port too: give another (or leave it: --port + 1)")
+    return http_port
+
+
 @dataclass
 class EmulatorConfig:
     host: str = "127.0.0.1"
     port: int = 5020
-    http_port: int | None = 5021  # None: no HTTP endpoint
+    http_port: int | None = 5021  # None: no HTTP endpoint (the command line derives it: derive_http_port)
     unit: int = 1
     plant: str = "paper-sim"
     payload_kg: float = 0.0
@@ -84,7 +99,10 @@ class Emulator:
             self.http = ControlEndpoint("127.0.0.1", config.http_port) if config.http_port is not None else None
         except OSError as exc:
             self.server.close()
-            raise ListenError(f"--http-port: cannot listen on 127.0.0.1:{config.http_port}: {exc}") from None
+            raise ListenError(
+                f"--http-port: cannot listen on 127.0.0.1:{config.http_port}: {exc} "
+                "(the default is --port + 1: give another --http-port, or --no-http)"
+            ) from None
         self.overruns = 0
         self.stopping = False
 
@@ -151,6 +169,8 @@ class Emulator:
             "requests": self.server.requests,
             "dropped": self.server.dropped,
             "clients": len(self.server.clients),
+            "max_clients": self.server.max_clients,
+            "connections_refused": self.server.refused,
             "overruns": self.overruns,
         }
 
@@ -171,6 +191,8 @@ class Emulator:
             "spike_angle_deg",
             "spike_samples",
             "disconnect_s",
+            "sensor_fault",
+            "device_fault",
         }
         if unknown:
             raise BadRequest(f"unknown fault fields: {', '.join(sorted(unknown))}")
@@ -178,21 +200,24 @@ class Emulator:
         if body.get("clear"):
             f.latency_s = f.jitter_s = f.drop_probability = f.spike_angle_rad = 0.0
             f.frozen, f.spike_samples_left = False, 0
+            f.sensor_fault = f.device_fault = False  # their latched bits stay until a controller clears them
         if (v := _number(body, "latency_ms", 0.0, 10_000.0)) is not None:
             f.latency_s = v / 1e3
         if (v := _number(body, "jitter_ms", 0.0, 10_000.0)) is not None:
             f.jitter_s = v / 1e3
         if (v := _number(body, "drop_probability", 0.0, 1.0)) is not None:
             f.drop_probability = v
-        if "frozen" in body:
-            if not isinstance(body["frozen"], bool):
-                raise BadRequest("frozen: true or false")
-            f.frozen = body["frozen"]
+        for name in ("frozen", "sensor_fault", "device_fault"):
+            if name in body:
+                if not isinstance(body[name], bool):
+                    raise BadRequest(f"{name}: true or false")
+                setattr(f, name, body[name])
         if (v := _number(body, "spike_angle_deg", -180.0, 180.0)) is not None:
             f.spike_angle_rad = math.radians(v)
             f.spike_samples_left = int(_number(body, "spike_samples", 1, 100_000) or 1)
         if (v := _number(body, "disconnect_s", 0.0, 3600.0)) is not None:
             self.server.disconnect_all(refuse_s=v)
+        self.device.latch_faults()  # in effect when the reply goes, as every change here
 
 
 def _number(body: dict[str, Any], name: str, low: float, high: float) -> float | None:

@@ -3,7 +3,8 @@
     GET  /state                      the device state (JSON)
     POST /payload  {"payload_kg": 23, "ramp_s": 2}
     POST /faults   {"latency_ms", "jitter_ms", "drop_probability", "frozen", "spike_angle_deg",
-                    "spike_samples", "disconnect_s"}  (any subset; "clear": true first resets all)
+                    "spike_samples", "disconnect_s", "sensor_fault", "device_fault"}
+                   (any subset; "clear": true first resets all)
 
 The handler thread never touches the device: it queues the request and waits until the emulator's own
 loop has applied it between two device cycles, so a reply means the change is in effect.

@@ -24,6 +24,7 @@ MAX_ADU = 260
 MAX_READ = 125  # registers per read (spec)
 MAX_WRITE = 123  # registers per write (spec)
 MAX_RW_WRITE = 121  # registers written by function 23 (spec)
+MAX_CLIENTS = 4  # connections served at once; one more is closed at once, as by a device's full connection table
 
 ILLEGAL_FUNCTION = 1
 ILLEGAL_ADDRESS = 2
@@ -40,20 +41,44 @@ class Delivery:
     drop: bool = False  # serve it (writes take effect) but never reply
 
 
-class RegisterBank:
-    """The device's holding registers; on_write lets the device see a write as it lands."""
+@dataclass(frozen=True)
+class Block:
+    """A run of registers a client may reach: read, and written too if writable."""
 
-    def __init__(self, size: int = 0x10000) -> None:
+    start: int
+    count: int
+    writable: bool
+
+    def holds(self, address: int, count: int) -> bool:
+        return self.start <= address and address + count <= self.start + self.count
+
+
+class RegisterBank:
+    """The device's holding registers; on_write lets the device see a write as it lands.
+
+    With blocks given, a request must lie inside one block (and a write inside a writable one): anything
+    else is answered with exception 2, illegal data address, as a PLC answers for registers it does not
+    map. Without blocks the whole bank is open (the framing tests)."""
+
+    def __init__(self, size: int = 0x10000, blocks: list[Block] | None = None) -> None:
         self.words = [0] * size
+        self.blocks = blocks
         self.on_write: Callable[[int, list[int]], None] = lambda address, values: None
 
-    def read(self, address: int, count: int) -> list[int] | None:
+    def _reachable(self, address: int, count: int, write: bool) -> bool:
         if address + count > len(self.words):
+            return False
+        if self.blocks is None:
+            return True
+        return any(b.holds(address, count) and (b.writable or not write) for b in self.blocks)
+
+    def read(self, address: int, count: int) -> list[int] | None:
+        if not self._reachable(address, count, write=False):
             return None
         return self.words[address : address + count]
 
     def write(self, address: int, values: list[int]) -> bool:
-        if address + len(values) > len(self.words):
+        if not self._reachable(address, len(values), write=True):
             return False
         self.on_write(address, values)
         self.words[address : address + len(values)] = values
@@ -69,10 +94,19 @@ class _Client:
 
 class ModbusTcpServer:
     def __init__(
-        self, bank: RegisterBank, *, host: str, port: int, unit: int, clock: Callable[[], float], decide: Decide
+        self,
+        bank: RegisterBank,
+        *,
+        host: str,
+        port: int,
+        unit: int,
+        clock: Callable[[], float],
+        decide: Decide,
+        max_clients: int = MAX_CLIENTS,
     ) -> None:
         self.bank = bank
         self.unit = unit
+        self.max_clients = max_clients
         self.clock = clock
         self.decide = decide
         self.listener = socket.create_server((host, port), reuse_port=False)
@@ -84,6 +118,7 @@ class ModbusTcpServer:
         self.refuse_until = 0.0  # while clock() < this, connections are accepted and closed (link down)
         self.requests = 0
         self.dropped = 0
+        self.refused = 0  # connections closed at once: the link was down, or max_clients were connected
 
     # -- the loop's side --------------------------------------------------------------------------
     def next_due(self) -> float | None:
@@ -114,8 +149,9 @@ class ModbusTcpServer:
             sock, _ = self.listener.accept()
         except BlockingIOError:
             return
-        if self.clock() < self.refuse_until:
+        if self.clock() < self.refuse_until or len(self.clients) >= self.max_clients:
             sock.close()
+            self.refused += 1
             return
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)

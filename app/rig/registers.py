@@ -21,6 +21,8 @@ whole status block:
       +5 VALVE_APPLIED  int16   what the valve amplifier is driven with now    valve_v_per_count V
       +6 WATCHDOG_ECHO  uint16  the last WATCHDOG value the device saw
       +7 SAMPLE_PERIOD_US uint16 the device's sensor-sample period [us], constant
+      +8 PAYLOAD        uint16  the payload on the arm, measured (load cell) or emulated  payload_kg_per_count kg;
+                                PAYLOAD_NONE: the device cannot say
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from dataclasses import dataclass
 from enum import IntFlag
 
 COMMAND_COUNT = 3
-STATUS_COUNT = 8
+STATUS_COUNT = 9
 
 # offsets inside the command block
 VALVE_CMD = 0
@@ -47,6 +49,8 @@ PRESSURE = 4
 VALVE_APPLIED = 5
 WATCHDOG_ECHO = 6
 SAMPLE_PERIOD_US = 7
+PAYLOAD = 8
+PAYLOAD_NONE = 0xFFFF  # the PAYLOAD register of a device that does not measure the payload
 
 WATCHDOG_TIMEOUT_S = 0.050  # the device holds the valve at centre after this long without a new counter
 RESET_CENTRE_BAND_V = 0.05  # a fault reset is accepted only with the command this close to centre
@@ -77,6 +81,7 @@ class RegisterMap:
     valve_v_per_count: float = 0.001  # 1 mV
     angle_rad_per_count: float = math.radians(0.01)  # 0.01 deg
     pressure_pa_per_count: float = 100.0  # 0.1 kPa
+    payload_kg_per_count: float = 0.01  # 10 g
 
     def __post_init__(self) -> None:
         for name in ("command_base", "status_base"):
@@ -84,7 +89,7 @@ class RegisterMap:
                 raise ValueError(f"{name} must be a register address 0..65535")
         if self.command_base < self.status_base + STATUS_COUNT and self.status_base < self.command_base + COMMAND_COUNT:
             raise ValueError("the command and status blocks overlap")
-        for name in ("valve_v_per_count", "angle_rad_per_count", "pressure_pa_per_count"):
+        for name in ("valve_v_per_count", "angle_rad_per_count", "pressure_pa_per_count", "payload_kg_per_count"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number")
@@ -112,6 +117,11 @@ class RegisterMap:
         regs[VALVE_APPLIED] = to_int16(status.valve_applied_v / self.valve_v_per_count)
         regs[WATCHDOG_ECHO] = status.watchdog_echo & 0xFFFF
         regs[SAMPLE_PERIOD_US] = min(max(round(status.sample_period_s * 1e6), 0), 0xFFFF)
+        payload = status.payload_kg
+        if payload is None or not math.isfinite(payload):
+            regs[PAYLOAD] = PAYLOAD_NONE
+        else:
+            regs[PAYLOAD] = min(max(round(payload / self.payload_kg_per_count), 0), PAYLOAD_NONE - 1)
         return regs
 
     def decode_status(self, registers: Sequence[int]) -> DeviceStatus:
@@ -125,6 +135,7 @@ class RegisterMap:
             valve_applied_v=from_int16(registers[VALVE_APPLIED]) * self.valve_v_per_count,
             watchdog_echo=registers[WATCHDOG_ECHO],
             sample_period_s=registers[SAMPLE_PERIOD_US] * 1e-6,
+            payload_kg=None if registers[PAYLOAD] == PAYLOAD_NONE else registers[PAYLOAD] * self.payload_kg_per_count,
         )
 
 
@@ -137,6 +148,7 @@ class DeviceStatus:
     valve_applied_v: float
     watchdog_echo: int
     sample_period_s: float
+    payload_kg: float | None = None  # measured or emulated; None: the device cannot say
 
     @property
     def faults(self) -> StatusBit:

@@ -39,6 +39,7 @@ class Sample:
     pressure_gauge: float  # Pa
     counter: int = -1  # the device's own sample counter, where it has one (-1: none)
     device_time_s: float | None = None  # the device's own timestamp, where it has one
+    payload_kg: float | None = None  # the payload on the arm as the rig measures or emulates it, where it can
 
 
 @dataclass(frozen=True)

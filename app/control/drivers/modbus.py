@@ -75,6 +75,7 @@ class ModbusSettings(BaseSettings):
     valve_v_per_count: float = Field(0.001, gt=0)
     angle_deg_per_count: float = Field(0.01, gt=0)
     pressure_pa_per_count: float = Field(100.0, gt=0)
+    payload_kg_per_count: float = Field(0.01, gt=0)
 
     def register_map(self) -> r.RegisterMap:
         return r.RegisterMap(
@@ -83,6 +84,7 @@ class ModbusSettings(BaseSettings):
             valve_v_per_count=self.valve_v_per_count,
             angle_rad_per_count=math.radians(self.angle_deg_per_count),
             pressure_pa_per_count=self.pressure_pa_per_count,
+            payload_kg_per_count=self.payload_kg_per_count,
         )
 
     @property
@@ -150,6 +152,7 @@ class ModbusDriver:
             status.pressure_gauge_pa,
             status.sample_count,
             status.sample_count * status.sample_period_s,
+            status.payload_kg,
         )
 
     def write(self, u: float) -> None:
@@ -230,6 +233,9 @@ class ModbusDriver:
             "exchanges": self.exchanges,
             "device_status": _bit_names(status.bits) if status else None,
             "device_sample_count": status.sample_count if status else None,
+            # what the device says is on the arm (a load cell; the emulator: its emulated payload), or None
+            "payload_kg": status.payload_kg if status else None,
+            "payload_source": "device" if status and status.payload_kg is not None else None,
             "max_rate_hz": self.max_rate_hz,
             "last_error": self.last_error,
         }

@@ -26,7 +26,7 @@ class SimulatorDriver:
     def read(self, deadline_s: float) -> Sample:
         sensors = self.rig.sense()
         self._count += 1
-        return Sample(sensors.theta, sensors.pressure_gauge, self._count, self._count * self._dt)
+        return Sample(sensors.theta, sensors.pressure_gauge, self._count, self._count * self._dt, self.rig.payload_kg)
 
     def write(self, u: float) -> None:
         self.rig.apply(u)
@@ -58,6 +58,7 @@ class SimulatorDriver:
             "address": "in-process",
             "link": "up",
             "payload_kg": self.rig.payload_kg,
+            "payload_source": "simulated",
             "angle_deg": math.degrees(self.rig.theta),
         }
 

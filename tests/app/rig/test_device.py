@@ -124,3 +124,56 @@ def test_sensors_are_scaled_and_a_scheduled_payload_arrives_on_time():
     assert bench.device.rig.payload_kg == 0.0
     bench.run(0.002)
     assert bench.device.rig.payload_kg == 23.0
+
+
+@pytest.mark.parametrize(
+    "cause, bit", [("sensor_fault", r.StatusBit.SENSOR_FAULT), ("device_fault", r.StatusBit.DEVICE_FAULT)]
+)
+def test_a_sensor_or_device_fault_holds_the_valve_latches_and_clears_only_once_its_cause_has_gone(cause, bit):
+    bench = Bench()
+    bench.arm()
+    bench.write(1.5)
+    bench.run(0.002)
+    setattr(bench.device.faults, cause, True)
+    bench.write(1.5)
+    bench.run(0.001)
+    status = bench.status()
+    assert bit in status.bits and r.StatusBit.VALVE_HELD in status.bits and r.StatusBit.READY not in status.bits
+    assert status.valve_applied_v == 0.0
+    bench.arm()  # the fault-clear procedure while the cause is there: refused
+    assert bit in bench.status().bits and bench.device.resets_refused >= 1
+    setattr(bench.device.faults, cause, False)
+    bench.run(0.001)
+    assert bit in bench.status().bits  # latched: the cause going does not arm the device by itself
+    bench.arm()
+    assert bench.status().bits == r.StatusBit.READY
+
+
+def test_the_echoed_registers_of_a_reply_are_the_previous_transactions():
+    # a function-23 reply reads the status block the device's last scan wrote: the command written in the same
+    # transaction shows only after the next scan (docs/modbus.md)
+    bench = Bench()
+    bench.arm()
+    echoes = []
+    for _ in range(5):
+        bench.write(0.2)  # the transaction's write ...
+        echoes.append((bench.watchdog, bench.status().watchdog_echo))  # ... and its read, before a scan
+        bench.run(DT)  # scans between transactions (2 kHz against a 500-Hz or 1-kHz controller)
+    assert all(echo == written - 1 for written, echo in echoes)
+
+
+def test_the_status_block_carries_the_emulated_payload():
+    bench = Bench(payload_schedule=[PayloadStep(0.0, 23.0, 0.0)])
+    bench.run(0.002)
+    assert bench.status().payload_kg == pytest.approx(23.0, abs=0.01)
+
+
+def test_only_the_two_blocks_are_mapped_and_the_status_block_is_read_only():
+    bank = Bench().device.bank
+    assert bank.read(MAP.status_base, r.STATUS_COUNT) is not None
+    assert bank.read(MAP.command_base, r.COMMAND_COUNT) is not None
+    assert bank.read(MAP.command_base + r.COMMAND_COUNT, 1) is None  # between the blocks
+    assert bank.read(MAP.status_base, r.STATUS_COUNT + 1) is None  # past the status block
+    assert bank.read(MAP.command_base, MAP.status_base + 1) is None  # across both
+    assert not bank.write(MAP.status_base, [0])
+    assert bank.write(MAP.command_base + r.CONTROL, [0])

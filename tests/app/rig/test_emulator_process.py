@@ -1,6 +1,11 @@
 """`pamlab rig-emulator` as a separate process: its arguments, its clock, its HTTP endpoint, and its
 framing as pymodbus's own client sees it."""
 
+import os
+import select
+import socket
+import subprocess
+import sys
 import time
 import urllib.error
 
@@ -9,7 +14,9 @@ from pymodbus.client import ModbusTcpClient
 
 from app.cli import main
 from app.rig import registers as r
-from app.rig.emulator_process import start_emulator
+from app.rig.emulator import derive_http_port
+from app.rig.emulator_process import BANNER, REPO, START_TIMEOUT_S, EmulatorProcess, start_emulator
+from app.rig.modbus_server import MAX_CLIENTS
 
 MAP = r.RegisterMap()
 
@@ -95,3 +102,76 @@ def test_payload_from_the_command_line(tmp_path):
         assert emu.state()["payload_kg"] == 30.0
     finally:
         emu.stop()
+
+
+def test_the_http_port_follows_the_modbus_port_unless_given():
+    assert derive_http_port(5020, None) == 5021
+    assert derive_http_port(5030, None) == 5031  # a second emulator does not collide on 5021
+    assert derive_http_port(0, None) == 0
+    assert derive_http_port(5030, 6000) == 6000
+    with pytest.raises(ValueError, match="--http-port"):
+        derive_http_port(65535, None)
+
+
+def test_an_http_port_equal_to_the_modbus_port_is_refused_naming_both(capsys):
+    with pytest.raises(SystemExit) as exited:
+        main(["rig-emulator", "--port", "5040", "--http-port", "5040"])
+    assert exited.value.code == 2
+    err = capsys.readouterr().err
+    assert "--http-port" in err and "--port" in err
+
+
+def _free_pair() -> int:
+    """A port p with p + 1 free too (checked, not guaranteed to stay free: a retry covers the race)."""
+    for _ in range(50):
+        with socket.socket() as a:
+            a.bind(("127.0.0.1", 0))
+            port = a.getsockname()[1]
+            if port >= 65535:
+                continue
+            with socket.socket() as b:
+                try:
+                    b.bind(("127.0.0.1", port + 1))
+                except OSError:
+                    continue
+        return port
+    raise AssertionError("no two adjacent free ports")
+
+
+def test_an_emulator_started_on_another_port_serves_http_on_the_next_one(tmp_path):
+    port = _free_pair()
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    process = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "rig-emulator", "--port", str(port)],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=(tmp_path / "emu.log").open("ab"),
+        text=True,
+    )
+    try:
+        assert process.stdout is not None
+        ready, _, _ = select.select([process.stdout], [], [], START_TIMEOUT_S)
+        line = process.stdout.readline() if ready else ""
+        match = BANNER.search(line)
+        assert match is not None, line
+        assert int(match["port"]) == port and int(match["http"]) == port + 1
+        emu = EmulatorProcess(process, port, port + 1)
+        assert emu.state()["max_clients"] == MAX_CLIENTS
+    finally:
+        process.terminate()
+        process.wait(10)
+        if process.stdout is not None:
+            process.stdout.close()
+
+
+@pytest.mark.parametrize("cause", ["sensor_fault", "device_fault"])
+def test_http_raises_and_clears_the_devices_own_faults(emulator, cause):
+    state = emulator.faults(**{cause: True})
+    assert state["faults"][cause] is True
+    assert state["fault_bits"] == [cause.upper()]
+    state = emulator.faults(clear=True)
+    assert state["faults"][cause] is False and state["fault_bits"] == [cause.upper()]  # latched until reset
+    with pytest.raises(urllib.error.HTTPError) as refused:
+        emulator.faults(**{cause: "yes"})
+    assert refused.value.code == 400

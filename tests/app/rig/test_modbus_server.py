@@ -1,10 +1,11 @@
 """The emulator's Modbus framing, request by request, without sockets."""
 
+import socket
 import struct
 
 import pytest
 
-from app.rig.modbus_server import MBAP, Delivery, ModbusTcpServer, RegisterBank
+from app.rig.modbus_server import MAX_CLIENTS, MBAP, Block, Delivery, ModbusTcpServer, RegisterBank
 
 
 @pytest.fixture
@@ -55,3 +56,42 @@ def test_bad_requests_get_modbus_exceptions(server, pdu, code):
 def test_another_unit_gets_gateway_target_failed(server):
     reply = server.respond(adu(struct.pack(">BHH", 3, 100, 1), unit=9))
     assert reply[MBAP.size :] == bytes([0x83, 0x0B])
+
+
+def test_addresses_outside_the_mapped_blocks_answer_illegal_data_address():
+    bank = RegisterBank(size=200, blocks=[Block(0, 3, True), Block(100, 9, False)])
+    srv = ModbusTcpServer(bank, host="127.0.0.1", port=0, unit=1, clock=lambda: 0.0, decide=Delivery)
+    try:
+        assert srv.respond(adu(struct.pack(">BHH", 3, 100, 9)))[MBAP.size] == 3  # the status block: a reply
+        for pdu in (
+            struct.pack(">BHH", 3, 3, 1),  # between the blocks
+            struct.pack(">BHH", 3, 100, 10),  # one past the status block
+            struct.pack(">BHH", 6, 100, 1),  # the status block is the device's: not written
+            struct.pack(">BHHB2H", 16, 2, 2, 4, 1, 2),  # a write running off the command block
+            struct.pack(">BHHHHB3H", 23, 50, 9, 0, 3, 6, 0, 1, 0),  # function 23 reading unmapped registers
+        ):
+            assert srv.respond(adu(pdu))[MBAP.size :] == bytes([pdu[0] | 0x80, 2]), pdu
+    finally:
+        srv.close()
+
+
+def test_connections_beyond_the_devices_limit_are_closed_at_once():
+    bank = RegisterBank(size=200)
+    srv = ModbusTcpServer(bank, host="127.0.0.1", port=0, unit=1, clock=lambda: 0.0, decide=Delivery)
+    socks = []
+    try:
+        for _ in range(MAX_CLIENTS + 1):
+            socks.append(socket.create_connection(srv.address, timeout=5))
+            srv.poll(0.5)
+        assert len(srv.clients) == MAX_CLIENTS and srv.refused == 1
+        last = socks[-1]
+        last.settimeout(5)
+        assert last.recv(10) == b""  # closed by the device
+        socks[0].sendall(adu(struct.pack(">BHH", 3, 100, 4)))  # the ones taken are served
+        srv.poll(0.5)
+        socks[0].settimeout(5)
+        assert socks[0].recv(100)[MBAP.size] == 3
+    finally:
+        for sock in socks:
+            sock.close()
+        srv.close()

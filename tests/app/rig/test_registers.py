@@ -57,4 +57,14 @@ def test_a_map_with_overlapping_blocks_or_bad_scales_is_refused():
         r.RegisterMap(command_base=102, status_base=100)
     with pytest.raises(ValueError, match="positive"):
         r.RegisterMap(angle_rad_per_count=0.0)
-    r.RegisterMap(command_base=8, status_base=0)  # adjacent is fine
+    r.RegisterMap(command_base=r.STATUS_COUNT, status_base=0)  # adjacent is fine
+
+
+def test_the_payload_register_scales_and_says_when_the_device_cannot_tell():
+    base = r.DeviceStatus(r.StatusBit.READY, 1, 0.1, 2e5, 0.0, 1, 0.0005)
+    assert base.payload_kg is None
+    assert MAP.encode_status(base)[r.PAYLOAD] == r.PAYLOAD_NONE
+    assert MAP.decode_status(MAP.encode_status(base)).payload_kg is None
+    for kg in (0.0, 23.0, 44.99, 45.0):
+        words = MAP.encode_status(r.DeviceStatus(r.StatusBit.READY, 1, 0.1, 2e5, 0.0, 1, 0.0005, kg))
+        assert MAP.decode_status(words).payload_kg == pytest.approx(kg, abs=0.005)

@@ -12,7 +12,7 @@ import os
 import pytest
 from pymodbus.client import ModbusTcpClient
 
-from app.control.drivers import DriverConfig, DriverFault, Sample, StaleRead, make_driver
+from app.control.drivers import DriverConfig, DriverFault, RigLost, Sample, StaleRead, make_driver
 from app.control.drivers.modbus import ModbusDriver, ModbusSettings
 from app.rig import registers as r
 from app.rig.emulator_process import start_emulator
@@ -259,3 +259,48 @@ def test_an_unreachable_rig_fails_clearly_and_frees_its_lock(emulator):
 def test_a_rate_above_the_rigs_is_refused_before_any_io():
     with pytest.raises(ValueError, match="PAMLAB_CONTROL_RATE_HZ"):
         ModbusDriver(ModbusSettings(port=9, max_rate_hz=500), dt=0.001)
+
+
+@pytest.mark.parametrize("cause", ["sensor_fault", "device_fault"])
+def test_a_device_fault_bit_is_a_driver_fault_and_clears_only_once_its_cause_has_gone(emulator, cause):
+    driver = open_driver(emulator, reset_timeout_s=0.3)
+    try:
+        fresh(driver)
+        emulator.faults(**{cause: True})
+        with pytest.raises(DriverFault, match=cause.upper()) as raised:
+            for _ in range(200):
+                with contextlib.suppress(StaleRead):
+                    driver.read(DEADLINE_S)
+        assert not isinstance(raised.value, RigLost)  # the rig is there and says what is wrong: a run fails
+        assert driver.info()["link"] == "device fault"
+        with pytest.raises(DriverFault, match="did not clear"):
+            driver.clear_fault()  # refused while the cause is there
+        emulator.faults(**{cause: False})
+        driver.clear_fault()
+        assert math.isfinite(fresh(driver).theta)
+    finally:
+        driver.close()
+
+
+def test_the_emulated_payload_reaches_the_sample_and_the_drivers_figures(emulator):
+    emulator.http("POST", "/payload", {"payload_kg": 23, "ramp_s": 0})
+    driver = open_driver(emulator)
+    try:
+        assert fresh(driver).payload_kg == pytest.approx(23.0, abs=0.01)
+        info = driver.info()
+        assert info["payload_kg"] == pytest.approx(23.0, abs=0.01) and info["payload_source"] == "device"
+    finally:
+        driver.close()
+
+
+def test_a_restarted_emulator_is_a_lost_rig(emulator):
+    driver = open_driver(emulator)
+    try:
+        fresh(driver)
+        emulator.stop()
+        with pytest.raises(RigLost):
+            for _ in range(200):
+                with contextlib.suppress(StaleRead):
+                    driver.read(DEADLINE_S)
+    finally:
+        driver.close()

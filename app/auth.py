@@ -11,7 +11,8 @@ import secrets
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
@@ -25,12 +26,46 @@ _RANK = {role: i for i, role in enumerate(ROLES)}
 # and the web process's heartbeat thread its share of the other (RFC 9106's p=4 took four threads and up to
 # a second on a loaded 2-core rig PC)
 _HASHER = PasswordHasher(time_cost=2, memory_cost=19 * 1024, parallelism=1)
-# one hash at a time: a burst of sign-ins queues here instead of taking every core
-_HASHING = threading.Lock()
+# sign-ins that may wait for the hash at once, the one hashing included: more are answered at once
+# (HashingBusy, 503), so that a flood of sign-ins delays a legitimate one by three hashes at most
+HASH_QUEUE = 3
+
+
+class HashingBusy(RuntimeError):
+    """As many sign-ins as HASH_QUEUE are waiting for the hash already."""
+
+
+class HashQueue:
+    """One hash at a time (a burst queues here instead of taking every core), with a bounded queue for
+    sign-ins in front of it; the hashes of signed-in admins (new users, new passwords) always wait."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.queued = 0  # sign-ins waiting for the hash or being hashed
+        self._hashing = threading.Lock()
+        self._count = threading.Lock()
+
+    @contextmanager
+    def turn(self, bounded: bool) -> Iterator[None]:
+        if bounded:
+            with self._count:
+                if self.queued >= self.capacity:
+                    raise HashingBusy(f"{self.capacity} sign-ins are being checked already; retry in a second")
+                self.queued += 1
+        try:
+            with self._hashing:
+                yield
+        finally:
+            if bounded:
+                with self._count:
+                    self.queued -= 1
+
+
+HASHING = HashQueue(HASH_QUEUE)
 
 
 def hash_password(password: str) -> str:
-    with _HASHING:
+    with HASHING.turn(bounded=False):
         return _HASHER.hash(password)
 
 
@@ -40,8 +75,9 @@ class PasswordCheck:
     rehash: bool  # the stored hash is of an older scheme or weaker parameters: store a new one
 
 
-def check_password(password: str, stored: str) -> PasswordCheck:
-    with _HASHING:
+def check_password(password: str, stored: str, bounded: bool = False) -> PasswordCheck:
+    """With `bounded` (a sign-in), HashingBusy at once when the queue in front of the hash is full."""
+    with HASHING.turn(bounded):
         if stored.startswith("scrypt$"):
             return PasswordCheck(_verify_scrypt(password, stored), rehash=True)
         try:
@@ -59,8 +95,8 @@ def verify_password(password: str, stored: str) -> bool:
 _UNKNOWN_USER_HASH = _HASHER.hash(secrets.token_urlsafe(16))
 
 
-def spend_equal_work(password: str) -> None:
-    check_password(password, _UNKNOWN_USER_HASH)
+def spend_equal_work(password: str, bounded: bool = False) -> None:
+    check_password(password, _UNKNOWN_USER_HASH, bounded)
 
 
 def _verify_scrypt(password: str, stored: str) -> bool:
@@ -91,10 +127,16 @@ class Principal:
     username: str
     role: str
     expires_at: float = math.inf  # UNIX time the token it came from expires
+    user_id: int = 0  # the users row: a user removed and added again under the same name is another one
+    token_version: int = 0  # the user's token version when the token was signed (users.token_version)
 
 
 class TokenError(ValueError):
     pass
+
+
+# a token from this service is never issued in the future; this much clock step is forgiven
+CLOCK_STEP_S = 5.0
 
 
 class Tokens:
@@ -105,12 +147,14 @@ class Tokens:
     def issue(self, user: Principal, scope: str | None = None) -> str:
         """A bearer token for the API; with a scope, a token good for that one use only (and never the API),
         expiring with the token `user` came from."""
-        now = datetime.now(UTC)
+        now = datetime.now(UTC).replace(microsecond=0)  # iat and exp are whole seconds: exp - iat is exact
         expires = now + timedelta(minutes=self._minutes)
         if scope is not None and math.isfinite(user.expires_at):
             expires = min(expires, datetime.fromtimestamp(user.expires_at, UTC))
         claims: dict[str, object] = {
             "sub": user.username,
+            "uid": user.user_id,
+            "ver": user.token_version,
             "role": user.role,
             "iat": now,
             "exp": expires,
@@ -121,17 +165,43 @@ class Tokens:
         return jwt.encode(claims, self._key, algorithm="HS256")
 
     def verify(self, token: str, scope: str | None = None) -> Principal:
-        """The user and role the token claims; its signature, expiry and scope checked, nothing else read."""
+        """The user, role and token version the token claims; its signature, issue time, expiry, lifetime
+        and scope checked, nothing else read (the database's view of the user is the caller's to check)."""
         try:
-            claims = jwt.decode(token, self._key, algorithms=["HS256"], options={"require": ["exp", "sub"]})
+            claims = jwt.decode(
+                token,
+                self._key,
+                algorithms=["HS256"],
+                options={"require": ["exp", "iat", "sub", "uid", "ver"]},
+                leeway=CLOCK_STEP_S,
+            )
         except jwt.PyJWTError as exc:
             raise TokenError(str(exc)) from None
         role = claims.get("role")
-        if role not in ROLES or not isinstance(claims.get("sub"), str) or not isinstance(claims["exp"], int | float):
+        if (
+            role not in ROLES
+            or not isinstance(claims["sub"], str)
+            or not _is_int(claims["uid"])
+            or not _is_int(claims["ver"])
+            or not _is_number(claims["exp"])
+            or not _is_number(claims["iat"])
+        ):
             raise TokenError("malformed token")
+        # a validly signed token that outlives what this service issues (a leaked key's, or an older
+        # configuration's) is refused: no token lasts longer than PAMLAB_TOKEN_MINUTES
+        if claims["exp"] - claims["iat"] > self._minutes * 60:
+            raise TokenError(f"a token for longer than {self._minutes} min")
         if claims.get("scope") != scope:
             raise TokenError(f"a token for {claims.get('scope') or 'the API'}, not for {scope or 'the API'}")
-        return Principal(claims["sub"], role, float(claims["exp"]))
+        return Principal(claims["sub"], role, float(claims["exp"]), claims["uid"], claims["ver"])
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 TICKET_LIFETIME_S = 30.0

@@ -53,12 +53,25 @@ def claimed_principal(svc: Services, token: str, scope: str | None = None) -> Pr
 
 
 def principal_from_token(svc: Services, token: str, scope: str | None = None) -> Principal:
-    """The token's user as the database has it now: removed users are refused, a changed role applies at once."""
+    """The token's user as the database has it now: the same user (id and name) with the same token
+    version, so that a removed user, a password or role change and "sign out everywhere" end its tokens."""
     claimed = claimed_principal(svc, token, scope)
-    user = svc.users.lookup(claimed.username)
-    if user is None:
-        raise _unauthorised("user no longer exists")
-    return Principal(user.username, user.role, claimed.expires_at)
+    now = svc.users.by_id(claimed.user_id)
+    problem = session_ended(claimed, now)
+    if problem is not None or now is None:
+        raise _unauthorised(problem or "user removed")
+    return Principal(now.username, now.role, claimed.expires_at, now.user_id, now.token_version)
+
+
+def session_ended(claimed: Principal, now: Principal | None) -> str | None:
+    """Why a session of `claimed` has ended, given its user as the database has it now; None: it has not."""
+    if now is None or now.username != claimed.username:
+        return "user removed"
+    if now.token_version != claimed.token_version:
+        if now.role != claimed.role:
+            return f"role changed to {now.role}; sign in again"
+        return "signed out (new password, or signed out everywhere); sign in again"
+    return None
 
 
 def current_user(request: Request, svc: ServicesDep, token: Annotated[str, Depends(oauth2)]) -> Principal:

@@ -10,6 +10,7 @@ from fastapi.responses import JSONResponse, StreamingResponse
 from fastapi.security import OAuth2PasswordRequestForm
 
 from app.api.deps import Admin, AsyncServicesDep, ClaimedViewer, Operator, ServicesDep, Viewer
+from app.auth import HashingBusy
 from app.schemas import api as s
 from app.schemas.api import errors
 from app.schemas.motion import PAYLOAD_MAX_KG
@@ -41,7 +42,7 @@ def health(svc: ServicesDep) -> JSONResponse:
     return JSONResponse(report, status_code=200 if report["ok"] else 503)
 
 
-@router.post("/auth/token", responses=errors(401, 413, 422, 429))
+@router.post("/auth/token", responses=errors(401, 413, 422, 429, 503))
 def token(request: Request, svc: ServicesDep, form: Annotated[OAuth2PasswordRequestForm, Depends()]) -> s.TokenOut:
     client = request.client.host if request.client else "unknown"
     try:
@@ -50,11 +51,19 @@ def token(request: Request, svc: ServicesDep, form: Annotated[OAuth2PasswordRequ
         raise HTTPException(
             status.HTTP_429_TOO_MANY_REQUESTS, str(exc), headers={"Retry-After": str(math.ceil(exc.retry_after_s))}
         ) from None
+    except HashingBusy as exc:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, str(exc), headers={"Retry-After": "1"}) from None
     if user is None:
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED, "wrong user name or password", headers={"WWW-Authenticate": "Bearer"}
         )
     return s.TokenOut(access_token=svc.tokens.issue(user), role=user.role, username=user.username)
+
+
+@router.post("/auth/logout-all", status_code=status.HTTP_204_NO_CONTENT, responses=errors(401, 404))
+def logout_all(svc: ServicesDep, user: Viewer) -> None:
+    """Sign out everywhere: every token of the caller, this one included, is refused from now on."""
+    svc.users.sign_out_everywhere(user)
 
 
 @router.get("/me", responses=READ)

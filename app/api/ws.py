@@ -2,8 +2,9 @@
 
 Browsers cannot set headers on a WebSocket, and a bearer token in the URL would end up in access logs, so a
 client signs in with ?ticket= (single use, from POST /api/ws-ticket) or with {"token": "..."} as its first
-message. A foreign Origin is refused. The connection is closed when its token expires or its user is removed
-or has another role. A client may send {"rate_hz": N} at any time.
+message; a ticket's user is checked against the database before the socket is accepted. A foreign Origin is
+refused. The connection is closed when its token expires or its session ends (user removed, another role or
+password, signed out everywhere). A client may send {"rate_hz": N} at any time.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from contextlib import suppress
 
 from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect, status
 
-from app.api.deps import Services, principal_from_token
+from app.api.deps import Services, principal_from_token, session_ended
 from app.auth import Principal
 
 router = APIRouter()
@@ -47,6 +48,12 @@ async def telemetry(websocket: WebSocket, ticket: str = "", rate_hz: float = 50.
     if ticket and user is None:
         await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="unknown, used or expired ticket")
         return
+    if user is not None:
+        # the ticket's user as the database has it now: removed, or signed out since the ticket, is refused
+        problem = session_ended(user, await asyncio.to_thread(svc.users.by_id, user.user_id))
+        if problem is not None:
+            await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=problem)
+            return
     await websocket.accept()
     if user is None:
         user = await _first_message_sign_in(websocket, svc)
@@ -119,7 +126,8 @@ async def _first_message_sign_in(websocket: WebSocket, svc: Services) -> Princip
 
 
 async def end_with_session(websocket: WebSocket, svc: Services, user: Principal) -> None:
-    """Close the connection once its token expires or its user is removed or given another role."""
+    """Close the connection once its token expires, or its user is removed, given another role or a new
+    password, or signs out everywhere."""
     generation, checked = svc.users.generation, time.monotonic()
     while True:
         await asyncio.sleep(SESSION_CHECK_S)
@@ -129,9 +137,9 @@ async def end_with_session(websocket: WebSocket, svc: Services, user: Principal)
         if svc.users.generation == generation and time.monotonic() - checked < USER_RECHECK_S:
             continue
         generation, checked = svc.users.generation, time.monotonic()
-        now = await asyncio.to_thread(svc.users.lookup, user.username)
-        if now is None or now.role != user.role:
-            await _close(websocket, "user removed" if now is None else f"role changed to {now.role}; sign in again")
+        problem = session_ended(user, await asyncio.to_thread(svc.users.by_id, user.user_id))
+        if problem is not None:
+            await _close(websocket, problem)
             return
 
 

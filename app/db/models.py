@@ -19,11 +19,17 @@ class Base(DeclarativeBase):
 
 class User(Base):
     __tablename__ = "users"
+    # ids are never reused (SQLite would give a removed last row's id to the next user): a token names its
+    # user by id, and a user removed and added again under the same name is another user
+    __table_args__ = ({"sqlite_autoincrement": True},)
     id: Mapped[int] = mapped_column(primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
     password_hash: Mapped[str] = mapped_column(String(256))
     role: Mapped[str] = mapped_column(String(16))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    # in every token of the user; raised by a password or role change and by "sign out everywhere", which
+    # so ends every token signed before
+    token_version: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
 
 
 class Run(Base):

@@ -8,91 +8,149 @@ import secrets
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.auth import ROLES, Principal, check_password, hash_password, spend_equal_work
+from app.auth import ROLES, HashingBusy, Principal, check_password, hash_password, spend_equal_work
 from app.db import models as m
 from app.services import audit
 from app.services.errors import Conflict, Invalid, NotFound
 from pamcore.controllers.gains import GainChanges
 
-# sign-in throttling, per (client address, user name): a few free tries, then a back-off that doubles
-FREE_FAILURES = 5
+# sign-in throttling, per client address and per (client address, user name): a few free tries, then a
+# back-off that doubles. Each try is counted before its password is checked, so tries sent together do
+# not all reach the hash.
+FREE_FAILURES = 5  # per (address, name): the fifth failure starts the back-off
+ADDRESS_FREE_FAILURES = 20  # per address, whatever the names tried
 FIRST_BACKOFF_S = 1.0
 MAX_BACKOFF_S = 300.0
 FORGET_AFTER_S = 3600.0
-MAX_TRACKED = 10_000  # pairs remembered; the least recently failed is forgotten first
+MAX_TRACKED = 10_000  # keys remembered; the least recently tried is forgotten first
+MERGE_THROTTLED_S = 3600.0  # throttled tries of one (address, name) share one audit row for this long
 MIN_SECRET_CHARS = 32
 
 
 class SignInThrottled(RuntimeError):
-    def __init__(self, retry_after_s: float) -> None:
+    def __init__(self, retry_after_s: float, per_user: bool = True) -> None:
         wait = math.ceil(retry_after_s)
-        super().__init__(f"too many failed sign-ins from this address for this user; retry in {wait} s")
+        whom = "from this address for this user" if per_user else "from this address"
+        super().__init__(f"too many failed sign-ins {whom}; retry in {wait} s")
         self.retry_after_s = retry_after_s
 
 
 @dataclass
 class _Failures:
-    count: int = 0
+    count: int = 0  # failed tries
+    checking: int = 0  # tries counted, whose password is being checked
     blocked_until: float = 0.0
     last: float = 0.0
 
 
 class SignInThrottle:
-    """Growing back-off per (client address, user name). Never locks an account: the same user from another
-    address, or after the back-off, may always try again."""
+    """Growing back-off per key (a client address, or an address and a user name): `free` failures, then
+    1 s, doubling up to 5 min. Never locks an account: the same user from another address, or after the
+    back-off, may always try again."""
 
-    def __init__(self, clock: Callable[[], float] = time.monotonic, max_tracked: int = MAX_TRACKED) -> None:
+    def __init__(
+        self, clock: Callable[[], float] = time.monotonic, max_tracked: int = MAX_TRACKED, free: int = FREE_FAILURES
+    ) -> None:
         self._clock = clock
         self._max_tracked = max_tracked
-        self._pairs: OrderedDict[tuple[str, str], _Failures] = OrderedDict()
+        self._free = free
+        self._keys: OrderedDict[Hashable, _Failures] = OrderedDict()
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
-        return len(self._pairs)
+        return len(self._keys)
 
-    def wait_s(self, key: tuple[str, str]) -> float:
+    def wait_s(self, key: Hashable) -> float:
+        """How long the next try must wait (0: it may go now)."""
         now = self._clock()
         with self._lock:
-            failures = self._pairs.get(key)
-            if failures is None:
-                return 0.0
-            if now - failures.last > FORGET_AFTER_S:
-                del self._pairs[key]
-                return 0.0
-            return max(0.0, failures.blocked_until - now)
+            failures = self._current(key, now)
+            return 0.0 if failures is None else max(0.0, failures.blocked_until - now)
 
-    def failed(self, key: tuple[str, str]) -> None:
+    def begin(self, key: Hashable) -> float:
+        """Count a try before its password is checked: 0.0, and the try is counted; or the wait in seconds,
+        and it is not. Past the free tries only one try at a time is checked."""
         now = self._clock()
         with self._lock:
-            failures = self._pairs.pop(key, None) or _Failures()
+            failures = self._current(key, now) or _Failures()
+            wait = max(0.0, failures.blocked_until - now)
+            if wait == 0.0 and failures.checking > 0 and failures.count + failures.checking >= self._free:
+                wait = FIRST_BACKOFF_S
+            if wait > 0.0:
+                return wait
+            failures.checking += 1
+            failures.last = now
+            self._keep(key, failures)
+            return 0.0
+
+    def failed(self, key: Hashable) -> None:
+        now = self._clock()
+        with self._lock:
+            failures = self._keys.pop(key, None) or _Failures()
+            failures.checking = max(0, failures.checking - 1)
             failures.count += 1
             failures.last = now
-            beyond = failures.count - FREE_FAILURES
-            if beyond > 0:
-                failures.blocked_until = now + min(FIRST_BACKOFF_S * 2.0 ** min(beyond - 1, 30), MAX_BACKOFF_S)
-            self._pairs[key] = failures
-            while len(self._pairs) > self._max_tracked:
-                self._pairs.popitem(last=False)
+            beyond = failures.count - self._free  # 0 at the last free failure: the back-off starts there
+            if beyond >= 0:
+                failures.blocked_until = now + min(FIRST_BACKOFF_S * 2.0 ** min(beyond, 30), MAX_BACKOFF_S)
+            self._keep(key, failures)
 
-    def succeeded(self, key: tuple[str, str]) -> None:
+    def succeeded(self, key: Hashable) -> None:
+        """The try signed in: the key's failures are forgotten."""
         with self._lock:
-            self._pairs.pop(key, None)
+            self._keys.pop(key, None)
+
+    def release(self, key: Hashable) -> None:
+        """The try ended unchecked, or signed in where its failures must stay (an address): uncounted."""
+        with self._lock:
+            failures = self._keys.get(key)
+            if failures is not None:
+                failures.checking = max(0, failures.checking - 1)
+
+    def _current(self, key: Hashable, now: float) -> _Failures | None:
+        failures = self._keys.get(key)
+        if failures is not None and failures.checking == 0 and now - failures.last > FORGET_AFTER_S:
+            del self._keys[key]
+            return None
+        return failures
+
+    def _keep(self, key: Hashable, failures: _Failures) -> None:
+        self._keys[key] = failures
+        self._keys.move_to_end(key)
+        while len(self._keys) > self._max_tracked:
+            self._keys.popitem(last=False)
+
+
+@dataclass
+class _MergedRow:
+    row_id: int
+    count: int
+    since: float
 
 
 class UserService:
-    def __init__(self, sessions: sessionmaker[Session], throttle: SignInThrottle | None = None) -> None:
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        throttle: SignInThrottle | None = None,
+        address_throttle: SignInThrottle | None = None,
+    ) -> None:
         self.sessions = sessions
         self.throttle = throttle or SignInThrottle()
+        self.address_throttle = address_throttle or SignInThrottle(free=ADDRESS_FREE_FAILURES)
         # bumped by every removal, role or password change made through this process: open sessions re-check
         self.generation = 0
+        self._merged: OrderedDict[tuple[str, str], _MergedRow] = OrderedDict()
+        self._merging = threading.Lock()
 
     def add(self, username: str, password: str, role: str, by: str = "cli") -> dict[str, Any]:
         request = {"username": username, "role": role}
@@ -122,18 +180,26 @@ class UserService:
         if username == by.username:
             audit.record(self.sessions, by.username, "delete_user", request, "refused", "own account")
             raise Conflict("an admin cannot delete their own account")
+        last_admin = False
         with self.sessions.begin() as session:
+            admins = _lock_admins(session)
             user = session.scalar(select(m.User).where(m.User.username == username))
-            if user is not None:
+            if user is not None and user.role == "admin" and admins <= 1:
+                last_admin = True
+            elif user is not None:
                 session.delete(user)
                 session.add(m.AuditEntry(actor=by.username, action="delete_user", request=request, outcome="applied"))
+        if last_admin:
+            audit.record(self.sessions, by.username, "delete_user", request, "refused", "the last admin")
+            raise Conflict(f"{username} is the last admin: make another user admin first")
         if user is None:
             audit.record(self.sessions, by.username, "delete_user", request, "refused", "no such user")
             raise NotFound(f"user {username!r}")
         self.generation += 1
 
     def update(self, username: str, by: str, role: str | None = None, password: str | None = None) -> dict[str, Any]:
-        """Change a user's role or password (an admin's own role is theirs to keep: no admin demotes themself)."""
+        """Change a user's role or password (an admin's own role is theirs to keep: no admin demotes themself,
+        and the last admin stays one). Either ends the user's sessions: their token version goes up."""
         request: dict[str, Any] = {"username": username, "role": role, "password": "***" if password else None}
         if role is not None and role not in ROLES:
             audit.record(self.sessions, by, "update_user", request, "invalid", "unknown role")
@@ -142,9 +208,15 @@ class UserService:
             audit.record(self.sessions, by, "update_user", request, "refused", "own role")
             raise Conflict("an admin cannot demote their own account")
         new_hash = hash_password(password) if password else None
+        last_admin = False
         with self.sessions.begin() as session:
+            admins = _lock_admins(session)
             user = session.scalar(select(m.User).where(m.User.username == username))
-            if user is not None:
+            if user is not None and role is not None and role != "admin" and user.role == "admin" and admins <= 1:
+                last_admin = True
+            elif user is not None:
+                if (role is not None and role != user.role) or new_hash is not None:
+                    user.token_version += 1
                 if role is not None:
                     user.role = role
                 if new_hash is not None:
@@ -152,39 +224,98 @@ class UserService:
                 session.flush()
                 out = self._out(user)
                 session.add(m.AuditEntry(actor=by, action="update_user", request=request, outcome="applied"))
+        if last_admin:
+            audit.record(self.sessions, by, "update_user", request, "refused", "the last admin")
+            raise Conflict(f"{username} is the last admin: make another user admin first")
         if user is None:
             audit.record(self.sessions, by, "update_user", request, "refused", "no such user")
             raise NotFound(f"user {username!r}")
         self.generation += 1
         return out
 
+    def sign_out_everywhere(self, user: Principal) -> None:
+        """End every session of the user, the caller's own included: their token version goes up."""
+        request = {"username": user.username}
+        with self.sessions.begin() as session:
+            row = session.get(m.User, user.user_id)
+            if row is not None:
+                row.token_version += 1
+                session.add(m.AuditEntry(actor=user.username, action="logout_all", request=request, outcome="applied"))
+        if row is None:
+            audit.record(self.sessions, user.username, "logout_all", request, "refused", "no such user")
+            raise NotFound(f"user {user.username!r}")
+        self.generation += 1
+
     def authenticate(self, username: str, password: str, client: str = "unknown") -> Principal | None:
         """The user, or None for a wrong name or password (which cost the same); SignInThrottled while the
-        (client address, user name) pair is backing off."""
-        key = (client, username[:64])
+        client address, or the (client address, user name) pair, is backing off; HashingBusy when the queue
+        in front of the password hash is full."""
+        address, key = (client,), (client, username[:64])
         request = {"username": username[:64], "client": client}
-        wait = self.throttle.wait_s(key)
+        # the address first: a flood that sprays user names is slowed by its address alone
+        wait = self.address_throttle.begin(address)
         if wait > 0:
-            audit.record(self.sessions, username, "sign_in", request, "throttled", f"retry in {wait:.1f} s")
+            self._throttled(key, request, "throttled", f"this address is backing off: retry in {wait:.1f} s")
+            raise SignInThrottled(wait, per_user=False)
+        wait = self.throttle.begin(key)
+        if wait > 0:
+            self.address_throttle.release(address)
+            self._throttled(key, request, "throttled", f"retry in {wait:.1f} s")
             raise SignInThrottled(wait)
         rehash = False
-        with self.sessions() as session:
-            user = session.scalar(select(m.User).where(m.User.username == username))
-            if user is None:
-                spend_equal_work(password)
-                principal = None
-            else:
-                check = check_password(password, user.password_hash)
-                principal = Principal(user.username, user.role) if check.ok else None
-                rehash = check.ok and check.rehash
+        try:
+            with self.sessions() as session:
+                user = session.scalar(select(m.User).where(m.User.username == username))
+                if user is None:
+                    spend_equal_work(password, bounded=True)
+                    principal = None
+                else:
+                    check = check_password(password, user.password_hash, bounded=True)
+                    principal = self._principal(user) if check.ok else None
+                    rehash = check.ok and check.rehash
+        except BaseException as exc:
+            self.throttle.release(key)
+            self.address_throttle.release(address)
+            if isinstance(exc, HashingBusy):
+                self._throttled(key, request, "refused", "the sign-in queue was full (HTTP 503)")
+            raise
+        with self._merging:
+            self._merged.pop(key, None)  # the next throttled try of this pair starts a row of its own
         if principal is None:
             self.throttle.failed(key)
+            self.address_throttle.failed(address)
             audit.record(self.sessions, username, "sign_in", request, "refused", "wrong user name or password")
             return None
         self.throttle.succeeded(key)
+        self.address_throttle.release(address)  # an address's failures stay: one good account clears nothing
+        audit.record(self.sessions, principal.username, "sign_in", request, "applied")
         if rehash:
             self._store_hash(principal.username, hash_password(password))
         return principal
+
+    def _throttled(self, key: tuple[str, str], request: dict[str, Any], outcome: str, detail: str) -> None:
+        """One audit row for the repeated throttled tries of a pair, counted, the last one's time in its
+        detail; a new row after an hour, or after a try of the pair that was checked."""
+        now, at = time.monotonic(), datetime.now(UTC)
+        with self._merging, self.sessions.begin() as session:
+            merged = self._merged.get(key)
+            row = session.get(m.AuditEntry, merged.row_id) if merged is not None else None
+            fresh = merged is not None and now - merged.since < MERGE_THROTTLED_S
+            if merged is not None and row is not None and row.outcome == outcome and fresh:
+                merged.count += 1
+                row.request = {**request, "count": merged.count}
+                row.detail = f"{merged.count} tries, the last at {at.isoformat(timespec='seconds')}: {detail}"
+                return
+            row = m.AuditEntry(
+                actor=request["username"], action="sign_in", request={**request, "count": 1}, outcome=outcome
+            )
+            row.detail = detail
+            session.add(row)
+            session.flush()
+            self._merged[key] = _MergedRow(row.id, 1, now)
+            self._merged.move_to_end(key)
+            while len(self._merged) > MAX_TRACKED:
+                self._merged.popitem(last=False)
 
     def _store_hash(self, username: str, password_hash: str) -> None:
         with self.sessions.begin() as session:
@@ -195,7 +326,17 @@ class UserService:
     def lookup(self, username: str) -> Principal | None:
         with self.sessions() as session:
             user = session.scalar(select(m.User).where(m.User.username == username))
-            return Principal(user.username, user.role) if user is not None else None
+            return self._principal(user) if user is not None else None
+
+    def by_id(self, user_id: int) -> Principal | None:
+        """The user of that id as the database has it now (its role and token version)."""
+        with self.sessions() as session:
+            user = session.get(m.User, user_id)
+            return self._principal(user) if user is not None else None
+
+    @staticmethod
+    def _principal(user: m.User) -> Principal:
+        return Principal(user.username, user.role, user_id=user.id, token_version=user.token_version)
 
     def ensure_admin(self, password: str | None) -> str | None:
         """On first start: create `admin`. Returns the generated password when none was given."""
@@ -239,6 +380,15 @@ class UserService:
     @staticmethod
     def _out(user: m.User) -> dict[str, Any]:
         return {"id": user.id, "username": user.username, "role": user.role, "created_at": user.created_at}
+
+
+def _lock_admins(session: Session) -> int:
+    """The number of admins, their rows locked until the transaction ends: two admins removing or demoting
+    each other at once cannot both see the other as the one left (a write first, so that SQLite takes its
+    write lock before the count, and PostgreSQL waits on rows another transaction is changing)."""
+    touch = update(m.User).where(m.User.role == "admin").values(role=m.User.role)
+    result = session.execute(touch.execution_options(synchronize_session=False))
+    return int(result.rowcount)  # type: ignore[attr-defined]
 
 
 def new_secret() -> str:

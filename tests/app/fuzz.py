@@ -48,7 +48,10 @@ def load_schema(base_url: str) -> schemathesis.BaseSchema:
                 {
                     "include-path-regex": STATEFUL_RULES,
                     "checks": {"positive_data_acceptance": {"expected-statuses": VALID_ALSO_REFUSED_WITH}},
-                }
+                },
+                # it ends the fuzzing user's own sessions, and every case after it would be a 401
+                # (tests/app/services/test_users.py and tests/app/test_security.py test it)
+                {"include-path": "/api/auth/logout-all", "enabled": False},
             ]
         }
     )

@@ -23,6 +23,7 @@ COOKIE = "cookie"  # the 3D view: signed in by the cookie of POST /api/view3d/se
 NEEDS: dict[tuple[str, str], str] = {
     ("GET", "/api/health"): PUBLIC,
     ("POST", "/api/auth/token"): PUBLIC,
+    ("POST", "/api/auth/logout-all"): "viewer",
     ("GET", "/api/me"): "viewer",
     ("POST", "/api/ws-ticket"): "viewer",
     ("GET", "/api/status"): "viewer",
@@ -132,6 +133,8 @@ def test_role_route_matrix_and_an_audit_row_after_each_change(matrix_server: Ser
         "admin": admin,
     }
     actors = {"none": "-", "viewer": "mia-viewer", "operator": "mia-operator", "admin": "admin"}
+    # reads the audit log: another admin, whose session outlives the admin's own sign-out everywhere
+    auditor = matrix_server.client(matrix_server.add_user(admin, "mia-auditor", "admin"))
     checked = 0
     for (method, path), needs in sorted(NEEDS.items()):
         if method == "WS" or needs == COOKIE or path == "/view3d":
@@ -141,7 +144,7 @@ def test_role_route_matrix_and_an_audit_row_after_each_change(matrix_server: Ser
             url = url.replace(placeholder, value)
         for role in ROLES:
             kwargs = {k: _fill(v, role) for k, v in BODIES.get((method, path), {}).items()}
-            before = newest_audit_id(admin)
+            before = newest_audit_id(auditor)
             answer = clients[role].request(method, url, params=QUERIES.get((method, path)), **kwargs)
             where = f"{role} {method} {path}: {answer.status_code} {answer.text[:200]}"
             if needs != PUBLIC and role == "none":
@@ -151,10 +154,13 @@ def test_role_route_matrix_and_an_audit_row_after_each_change(matrix_server: Ser
             else:
                 assert answer.status_code not in (401, 403) and answer.status_code < 500, where
             if method != "GET" and path not in UNAUDITED:
-                row = _audit_row_after(admin, before, estop=path == "/api/estop")
+                row = _audit_row_after(auditor, before, estop=path == "/api/estop")
                 assert row is not None, f"no audit row: {where}"
                 assert row["actor"] == actors[role], (where, row)
             checked += 1
+            if path == "/api/auth/logout-all" and role != "none":  # that user's sessions ended: sign in again
+                password = ADMIN_PASSWORD if role == "admin" else f"{actors[role]}-password"
+                clients[role].headers["Authorization"] = f"Bearer {matrix_server.token(actors[role], password)}"
         if path == "/api/estop":
             admin.post("/api/reset").raise_for_status()  # so that the commands after it are not all refused
     assert checked == 4 * sum(1 for (m, p), n in NEEDS.items() if m != "WS" and n != COOKIE and p != "/view3d")

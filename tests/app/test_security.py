@@ -41,7 +41,8 @@ def test_back_off_grows_per_address_and_user_and_never_locks_the_account():
     for _ in range(FREE_FAILURES + 12):
         waits.append(throttle.wait_s(attacker))
         throttle.failed(attacker)
-    assert waits[: FREE_FAILURES + 1] == [0.0] * (FREE_FAILURES + 1)
+    # five free tries (README), then a wait: the sixth is not checked
+    assert waits[:FREE_FAILURES] == [0.0] * FREE_FAILURES and waits[FREE_FAILURES] > 0
     backoffs = [throttle.wait_s(attacker)]
     for _ in range(3):
         clock.now += backoffs[-1]
@@ -66,7 +67,8 @@ def test_growing_back_off_doubles():
         clock.now += throttle.wait_s(key)
         throttle.failed(key)
         seen.append(throttle.wait_s(key))
-    assert seen[FREE_FAILURES:] == pytest.approx([1.0, 2.0, 4.0, 8.0])
+    assert seen[: FREE_FAILURES - 1] == [0.0] * (FREE_FAILURES - 1)
+    assert seen[FREE_FAILURES - 1 :] == pytest.approx([1.0, 2.0, 4.0, 8.0, 16.0])
 
 
 def test_an_old_scrypt_hash_signs_in_once_and_is_replaced_by_argon2id(tmp_path: Path):
@@ -110,7 +112,7 @@ def sign_in(server: Server, username: str, password: str, address: str) -> httpx
 def test_100_wrong_sign_ins_from_one_address_do_not_keep_admin_out_from_another(secure_server: Server):
     answers = [sign_in(secure_server, "admin", "wrong-password", "127.0.0.66") for _ in range(100)]
     codes = [a.status_code for a in answers]
-    assert codes[:FREE_FAILURES] == [401] * FREE_FAILURES
+    assert codes[:FREE_FAILURES] == [401] * FREE_FAILURES and codes[FREE_FAILURES] == 429  # five free tries
     assert codes.count(429) > 90
     throttled = next(a for a in answers if a.status_code == 429)
     assert int(throttled.headers["Retry-After"]) >= 1
@@ -171,7 +173,8 @@ def test_a_websocket_ends_with_its_token_and_its_user(secure_server: Server):
     assert code == 1008 and "role" in reason
 
     soon = time.time() + 2.0
-    short = jwt.encode({"sub": "admin", "role": "admin", "exp": soon}, SECRET_KEY, algorithm="HS256")
+    claims = jwt.decode(admin.headers["Authorization"].split()[1], SECRET_KEY, algorithms=["HS256"])
+    short = jwt.encode({**claims, "iat": int(time.time()), "exp": soon}, SECRET_KEY, algorithm="HS256")
     code, reason = asyncio.run(_closed_after(url, {"token": short}, lambda: None))
     assert code == 1008 and "expired" in reason and time.time() >= soon
 
@@ -248,7 +251,7 @@ def test_a_ticket_is_single_use_and_short_lived():
 
 def test_the_e_stop_signs_in_from_the_token_alone_without_the_database():
     class NoDatabase:
-        def lookup(self, username: str) -> None:
+        def by_id(self, user_id: int) -> None:
             raise AssertionError("the database was read")
 
     class Services:
@@ -278,3 +281,75 @@ def test_the_e_stop_signs_in_from_the_token_alone_without_the_database():
     assert asyncio.run(call("POST", "/stop", None)).status_code == 401
     with pytest.raises(AssertionError, match="database"):
         asyncio.run(call("GET", "/read", token))  # every other route reads the user
+
+
+def test_a_removed_users_token_does_not_work_for_a_new_user_of_the_same_name(secure_server: Server):
+    admin = secure_server.client(secure_server.token())
+    old = secure_server.client(secure_server.add_user(admin, "ghost", "viewer"))
+    admin.delete("/api/users/ghost").raise_for_status()
+    again = {"username": "ghost", "password": "other-password", "role": "admin"}
+    admin.post("/api/users", json=again).raise_for_status()
+    answer = old.get("/api/users")
+    assert answer.status_code == 401 and answer.json()["detail"] == "user removed"
+    admin.delete("/api/users/ghost").raise_for_status()
+
+
+def test_tokens_without_an_issue_time_or_longer_than_the_configured_lifetime_are_refused(secure_server: Server):
+    claims = jwt.decode(secure_server.token(), SECRET_KEY, algorithms=["HS256"])
+    forever = jwt.encode({**claims, "exp": 253402300799}, SECRET_KEY, algorithm="HS256")  # the year 9999
+    undated = jwt.encode({k: v for k, v in claims.items() if k != "iat"}, SECRET_KEY, algorithm="HS256")
+    anonymous = secure_server.client()
+    for token in (forever, undated):
+        assert anonymous.get("/api/me", headers={"Authorization": f"Bearer {token}"}).status_code == 401
+        assert anonymous.post("/api/estop", headers={"Authorization": f"Bearer {token}"}).status_code == 401
+
+
+def test_signing_out_everywhere_ends_every_session_of_the_caller_only(secure_server: Server):
+    admin = secure_server.client(secure_server.token())
+    first = secure_server.add_user(admin, "leaver", "operator")
+    second = secure_server.token("leaver", "leaver-password")
+    answer = secure_server.client(first).post("/api/auth/logout-all")
+    assert answer.status_code == 204
+    for token in (first, second):
+        refused = secure_server.client(token).get("/api/me")
+        assert refused.status_code == 401 and "signed out" in refused.json()["detail"]
+    assert admin.get("/api/me").status_code == 200  # another user's session goes on
+    assert secure_server.client(secure_server.token("leaver", "leaver-password")).get("/api/me").status_code == 200
+    rows = admin.get("/api/audit", params={"limit": 50}).json()
+    assert any(r["action"] == "logout_all" and r["actor"] == "leaver" and r["outcome"] == "applied" for r in rows)
+
+
+def test_a_ticket_of_a_user_removed_since_opens_no_socket(secure_server: Server):
+    admin = secure_server.client(secure_server.token())
+    leaving = secure_server.client(secure_server.add_user(admin, "ticketed", "viewer"))
+    ticket = leaving.post("/api/ws-ticket").json()["ticket"]
+    admin.delete("/api/users/ticketed").raise_for_status()
+    url = secure_server.url.replace("http", "ws") + f"/ws/telemetry?rate_hz=1&ticket={ticket}"
+
+    async def attempt() -> str:
+        try:
+            async with websockets.connect(url) as ws:
+                return json.loads(await asyncio.wait_for(ws.recv(), 10))["type"]
+        except websockets.exceptions.InvalidStatus as exc:
+            return f"refused {exc.response.status_code}"
+
+    assert asyncio.run(attempt()) == "refused 403"
+
+
+def test_a_flood_spraying_user_names_from_one_address_reaches_the_hash_a_bounded_number_of_times(
+    secure_server: Server,
+):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from app.services.users import ADDRESS_FREE_FAILURES
+
+    def flood(flooder: int) -> list[int]:
+        return [sign_in(secure_server, f"spray-{flooder}-{i}", "guess", "127.0.0.90").status_code for i in range(25)]
+
+    with ThreadPoolExecutor(4) as pool:
+        codes = [code for codes in pool.map(flood, range(4)) for code in codes]
+    assert set(codes) <= {401, 429, 503}
+    checked = codes.count(401)
+    # the address's free tries, and one try each time its back-off (1 s, 2 s, 4 s, ...) ran out
+    assert ADDRESS_FREE_FAILURES <= checked <= ADDRESS_FREE_FAILURES + 6, codes
+    assert sign_in(secure_server, "admin", ADMIN_PASSWORD, "127.0.0.91").status_code == 200

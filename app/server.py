@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import ipaddress
+import json
+from collections.abc import Awaitable, Callable
+from typing import Any
 
 import uvicorn
+from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from app.logs import log_to_stderr
 from app.main import create_app
@@ -20,15 +24,28 @@ def is_loopback(host: str) -> bool:
         return False  # a host name: it may resolve to anything
 
 
+def is_loopback_network(address: str) -> bool:
+    return ipaddress.ip_network(address, strict=False).is_loopback
+
+
 def exposure_problems(settings: Settings, users_exist: bool) -> list[str]:
     """Why the service may not listen on a non-loopback address as configured (nothing on loopback)."""
     if is_loopback(settings.host):
         return []
     problems = []
-    if not (settings.ssl_certfile and settings.ssl_keyfile) and not settings.behind_proxy:
+    tls = bool(settings.ssl_certfile and settings.ssl_keyfile)
+    if not tls and not settings.behind_proxy:
         problems.append(
             f"--host {settings.host} is reachable from the network: configure TLS (PAMLAB_SSL_CERTFILE and "
             "PAMLAB_SSL_KEYFILE) or, when a reverse proxy in front ends TLS, set PAMLAB_BEHIND_PROXY=1"
+        )
+    elif not tls and all(is_loopback_network(p) for p in settings.proxy_addresses):
+        # plain HTTP on the network, for a proxy on this machine: anyone could go past the proxy (and their
+        # password cross the network in the clear before any refusal)
+        problems.append(
+            f"--host {settings.host} with PAMLAB_BEHIND_PROXY=1 and a proxy on this machine: bind 127.0.0.1 "
+            "(the default), where the proxy reaches the service; for a proxy on another machine, name its "
+            "address in PAMLAB_PROXY_ADDRESSES"
         )
     if not settings.admin_password and not users_exist:
         problems.append(
@@ -38,12 +55,54 @@ def exposure_problems(settings: Settings, users_exist: bool) -> list[str]:
     return problems
 
 
+class ProxyOnly:
+    """Behind a reverse proxy (PAMLAB_BEHIND_PROXY=1): every request and WebSocket from a peer that is not
+    one of PAMLAB_PROXY_ADDRESSES is refused (403) before the app sees it, so that nobody uses the plain-HTTP
+    port past the proxy; the client address is the proxy's X-Forwarded-For, trusted from those peers only."""
+
+    def __init__(self, app: Any, proxies: list[str]) -> None:
+        self.app: Any = ProxyHeadersMiddleware(app, trusted_hosts=proxies)
+        self.proxies = [ipaddress.ip_network(p, strict=False) for p in proxies]
+
+    def from_proxy(self, client: tuple[str, int] | None) -> bool:
+        if client is None:
+            return False
+        try:
+            peer = ipaddress.ip_address(client[0])
+        except ValueError:
+            return False
+        if isinstance(peer, ipaddress.IPv6Address) and peer.ipv4_mapped is not None:
+            peer = peer.ipv4_mapped
+        return any(peer in network for network in self.proxies)
+
+    async def __call__(
+        self,
+        scope: dict[str, Any],
+        receive: Callable[[], Awaitable[dict[str, Any]]],
+        send: Callable[[dict[str, Any]], Awaitable[None]],
+    ) -> None:
+        if scope["type"] not in ("http", "websocket") or self.from_proxy(scope.get("client")):
+            await self.app(scope, receive, send)
+            return
+        if scope["type"] == "websocket":
+            await receive()  # the handshake's connect
+            await send({"type": "websocket.close", "code": 1008, "reason": "only through the proxy"})
+            return
+        body = json.dumps({"detail": "this service answers only through its reverse proxy"}).encode()
+        headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+        await send({"type": "http.response.start", "status": 403, "headers": headers})
+        await send({"type": "http.response.body", "body": body})
+
+
 def serve(settings: Settings) -> None:
     # the web process's own log: state changes, faults, command outcomes and runs (INFO and up); only
     # pamlab's loggers, so the libraries' chatter stays at their own defaults
     log_to_stderr("web")
+    app: Any = create_app(settings)
+    if settings.behind_proxy:
+        app = ProxyOnly(app, settings.proxy_addresses)
     uvicorn.run(
-        create_app(settings),
+        app,
         host=settings.host,
         port=settings.port,
         log_level="warning",
@@ -51,5 +110,5 @@ def serve(settings: Settings) -> None:
         ws_ping_timeout=10.0,
         ssl_keyfile=str(settings.ssl_keyfile) if settings.ssl_keyfile else None,
         ssl_certfile=str(settings.ssl_certfile) if settings.ssl_certfile else None,
-        proxy_headers=settings.behind_proxy,  # the client address (for sign-in throttling) from the proxy
+        proxy_headers=False,  # behind a proxy, ProxyOnly reads its headers, from the proxy's addresses only
     )

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import ipaddress
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -24,6 +25,10 @@ class Settings(BaseSettings):
     ssl_keyfile: Path | None = None
     ssl_certfile: Path | None = None
     behind_proxy: bool = Field(False, description="TLS ends at a reverse proxy in front of the service")
+    proxy_addresses: list[str] = Field(
+        default_factory=lambda: ["127.0.0.1", "::1"],
+        description="with behind_proxy: the proxy's addresses (or networks); every other peer is refused",
+    )
     token_minutes: int = Field(12 * 60, ge=1, le=7 * 24 * 60)
     control_rate_hz: float = Field(
         1000.0, ge=50.0, le=2000.0, description="default: 1000 Hz, or the driver's own default (Modbus: 500 Hz)"
@@ -43,6 +48,16 @@ class Settings(BaseSettings):
     max_speed_deg_s: float = Field(90.0, ge=5.0, le=500.0, description="measured joint speed above this: HOLD")
     stale_reads: int = Field(10, ge=1, le=1000, description="stale driver reads in a row: FAULT")
     max_body_bytes: int = Field(64 * 1024, ge=1024)
+
+    @field_validator("proxy_addresses")
+    @classmethod
+    def _addresses(cls, value: list[str]) -> list[str]:
+        for address in value:
+            try:
+                ipaddress.ip_network(address, strict=False)
+            except ValueError:
+                raise ValueError(f"{address!r} is not an IP address or network") from None
+        return value
 
     @model_validator(mode="before")
     @classmethod

@@ -4,12 +4,17 @@ translucent ghost of the desired pose. Updated at 30 Hz from the latest telemetr
 
 from __future__ import annotations
 
+import asyncio
+import hmac
 import math
+import secrets
 import threading
 from collections.abc import Callable
 
 import numpy as np
 import viser
+import viser.infra
+from websockets.asyncio.server import ServerConnection
 
 from app.control.ring import INDEX
 from pamcore import layout as ix
@@ -19,6 +24,20 @@ from pamcore.plant import PlantParams, nominal_model
 
 UPDATE_HZ = 30.0
 SUPPLY_PA = 0.83e6
+# New at every start of the web process, and known to it alone: its /view3d proxy (app/api/view3d.py)
+# sends it with every request to viser, and a WebSocket to viser's port without it is closed before viser
+# sends anything, so that the arm's state reaches nobody on the machine past the panel's sign-in.
+PROXY_KEY = secrets.token_urlsafe(32)
+PROXY_KEY_HEADER = "x-pamlab-view3d-key"
+
+
+class ViewPortTaken(OSError):
+    pass
+
+
+def _carries_key(connection: ServerConnection) -> bool:
+    offered = connection.request.headers.get(PROXY_KEY_HEADER, "") if connection.request is not None else ""
+    return hmac.compare_digest(offered.encode(), PROXY_KEY.encode())
 
 
 def _about_y(angle: float) -> tuple[float, float, float, float]:
@@ -39,6 +58,11 @@ class ArmView:
         self.p = self.params.pack()
         self._latest = latest
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self._admit_only_the_proxy()
+        if port and self.server.get_port() != port:
+            # viser moves to the next free port by itself: whatever holds this one would get the proxy's key
+            self.server.stop()
+            raise ViewPortTaken(f"the 3D view's port {port} is taken: set PAMLAB_VISER_PORT to a free one (or 0)")
         self.server.gui.configure_theme(show_logo=False)
         self.server.gui.main_panel.minimize()
         self.server.initial_camera.position = (0.35, -1.6, 0.15)
@@ -70,6 +94,23 @@ class ArmView:
         self.tendon = scene.add_line_segments(
             "/tendon", points=np.zeros((3, 2, 3)), colors=(30, 30, 30), thickness=0.006
         )
+
+    def _admit_only_the_proxy(self) -> None:
+        """Close every viser WebSocket that does not carry PROXY_KEY, in viser's own connect step (before its
+        first message); viser offers no hook in front of its HTTP answers, which are its stock client files."""
+        infra = self.server._websock_server
+        live = infra._live_connections
+
+        async def admit(client: viser.infra.WebsockClientConnection) -> None:
+            connection = live.get(client.client_id)
+            if connection is not None and not _carries_key(connection):
+                await connection.close(1008, "the 3D view is served through pamlab's /view3d only")
+
+        infra.on_client_connect(admit)
+        loop = infra._background_event_loop
+        for connection in tuple(live.values()):  # any that came in before the check was in place
+            if loop is not None and not _carries_key(connection):
+                asyncio.run_coroutine_threadsafe(connection.close(1008, "not through pamlab's /view3d"), loop)
 
     def start(self) -> None:
         self._thread.start()

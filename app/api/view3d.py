@@ -1,5 +1,6 @@
 """The 3D view through the web process: viser listens on loopback only, and /view3d/ (its page) and
-/view3d (its WebSocket) are served from there to a signed-in browser.
+/view3d (its WebSocket) are served from there to a signed-in browser. Every request to viser carries the
+web process's per-start key (app/view3d.py), without which viser's WebSocket is closed before it opens.
 
 An iframe cannot send a bearer header, so POST /api/view3d/session sets a cookie that only /view3d sees
 (HttpOnly, SameSite=Strict): a token scoped to the 3D view (the API refuses it), expiring with the caller's
@@ -24,6 +25,7 @@ from app.api.ws import end_with_session, origin_allowed
 from app.auth import Principal
 from app.schemas import api as s
 from app.schemas.api import errors
+from app.view3d import PROXY_KEY, PROXY_KEY_HEADER
 
 COOKIE = "pamlab_view3d"
 SCOPE = "view3d"
@@ -69,7 +71,7 @@ async def view3d_page(request: Request, path: str, pamlab_view3d: Annotated[str 
     if not svc.settings.viser_port:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "the 3D view is off")
     async with httpx.AsyncClient(base_url=f"http://{LOOPBACK}:{svc.settings.viser_port}", timeout=10.0) as client:
-        upstream = await client.get(f"/{path}", headers={"accept-encoding": "identity"})
+        upstream = await client.get(f"/{path}", headers={"accept-encoding": "identity", PROXY_KEY_HEADER: PROXY_KEY})
     return Response(
         upstream.content,
         status_code=upstream.status_code,
@@ -94,6 +96,7 @@ async def view3d_socket(websocket: WebSocket, pamlab_view3d: Annotated[str | Non
         upstream = await websockets.connect(
             f"ws://{LOOPBACK}:{svc.settings.viser_port}/",
             subprotocols=[websockets.Subprotocol(p) for p in offered] or None,
+            additional_headers={PROXY_KEY_HEADER: PROXY_KEY},  # viser closes a socket without it
             max_size=MAX_MESSAGE_BYTES,
             compression=None,
         )

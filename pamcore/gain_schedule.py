@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -158,3 +159,99 @@ class GainScheduler:
 
 def _json(values: dict[str, float]) -> dict[str, float | None]:
     return {k: (v if math.isfinite(v) else None) for k, v in values.items()}
+
+
+Score = Callable[[list[Gains], np.ndarray], tuple[np.ndarray, np.ndarray]]
+"""(gain sets, payload of each run [kg]) -> (nu, omega) of each run, e.g. pamcore.batch.score_runs."""
+
+
+@dataclass(frozen=True)
+class ScheduleCheck:
+    """The schedule against fixed gain sets at each checked payload: J (eq 18) of the scheduled gains and
+    of the best fixed set, normalised over {scheduled, every fixed set} at that payload."""
+
+    payloads_kg: tuple[float, ...]
+    j_scheduled: tuple[float, ...]
+    j_best_fixed: tuple[float, ...]
+    best_fixed: tuple[int, ...]  # index of the best fixed set at each payload
+
+    @property
+    def losses_kg(self) -> tuple[float, ...]:
+        """Payloads where the schedule is worse than the best fixed set."""
+        return tuple(m for m, s, f in zip(self.payloads_kg, self.j_scheduled, self.j_best_fixed, strict=True) if s > f)
+
+    @property
+    def at_least_as_good(self) -> bool:
+        return not self.losses_kg
+
+
+def _j(nu: np.ndarray, omega: np.ndarray, w_nu: float, w_omega: float) -> np.ndarray:
+    """Eq 18 along the last axis (its minimum normalises)."""
+    return w_nu * nu / np.min(nu, axis=-1, keepdims=True) + w_omega * omega / np.min(omega, axis=-1, keepdims=True)
+
+
+def refine_schedule(
+    schedule: GainSchedule,
+    fixed: Sequence[Gains],
+    payloads_kg: Sequence[float],
+    score: Score,
+    *,
+    w_nu: float = 0.25,
+    w_omega: float = 0.75,
+    max_knots: int = 64,
+    replace_knots: bool = True,
+) -> tuple[GainSchedule, ScheduleCheck, list[float], list[float]]:
+    """Check the schedule at each payload against every fixed set (each held at every payload), and where it
+    loses put a knot there with the best fixed set's gains (the worst loss first, one at a time, since a knot
+    changes the interpolation on both sides), until it loses nowhere or has max_knots knots. At a payload
+    that is a knot already the knot's set is replaced, unless replace_knots is false (J normalised over
+    this comparison, not over the grid a knot was tuned on, can rank another set first even there).
+
+    Interpolated gains between knots are not a tuned set: the flat basins around the optima (paper §4.2)
+    make them good mostly, not always. Each payload becomes a knot at most once, holding its best set, so
+    this ends. Returns (schedule, its check, payloads of added knots, payloads of replaced knots)."""
+    payloads = np.asarray(payloads_kg, dtype=float)
+    count = len(fixed)
+    if count == 0:
+        raise ParameterError("fixed", "needs at least one fixed gain set to compare with")
+    nu_f, om_f = score([g for _ in payloads for g in fixed], np.repeat(payloads, count))
+    nu_f, om_f = nu_f.reshape(payloads.size, count), om_f.reshape(payloads.size, count)
+    gains_at = [schedule.at(float(m)) for m in payloads]
+    nu_s, om_s = score(gains_at, payloads)
+    nu_s, om_s = np.array(nu_s, dtype=float), np.array(om_s, dtype=float)
+    added: list[float] = []
+    replaced: list[float] = []
+    while True:
+        j = _j(np.column_stack([nu_s, nu_f]), np.column_stack([om_s, om_f]), w_nu, w_omega)
+        j_s, j_f = j[:, 0], j[:, 1:]
+        best = np.argmin(j_f, axis=1)
+        j_best = j_f[np.arange(payloads.size), best]
+        check = ScheduleCheck(
+            tuple(map(float, payloads)), tuple(map(float, j_s)), tuple(map(float, j_best)), tuple(map(int, best))
+        )
+        loss = j_s - j_best
+        if not replace_knots:  # a knot keeps the set it was given
+            loss = np.where([float(m) in schedule.payloads_kg for m in payloads], -np.inf, loss)
+        worst = int(np.argmax(loss))
+        m = float(payloads[worst])
+        knot = m in schedule.payloads_kg
+        if not loss[worst] > 0 or (len(schedule.payloads_kg) >= max_knots and not knot):
+            return schedule, check, added, replaced
+        i = int(np.searchsorted(schedule.payloads_kg, m))
+        winner = fixed[int(best[worst])]
+        if knot:
+            schedule = dataclasses.replace(schedule, gains=(*schedule.gains[:i], winner, *schedule.gains[i + 1 :]))
+            replaced.append(m)
+        else:
+            schedule = dataclasses.replace(
+                schedule,
+                payloads_kg=(*schedule.payloads_kg[:i], m, *schedule.payloads_kg[i:]),
+                gains=(*schedule.gains[:i], winner, *schedule.gains[i:]),
+            )
+            added.append(m)
+        new_at = [schedule.at(float(p)) for p in payloads]
+        changed = [k for k in range(payloads.size) if new_at[k] != gains_at[k]]
+        gains_at = new_at
+        if changed:
+            nu_c, om_c = score([gains_at[k] for k in changed], payloads[changed])
+            nu_s[changed], om_s[changed] = nu_c, om_c

@@ -126,6 +126,11 @@ class ScheduleIn(_In):
     from_job: int | None = Field(None, ge=1, le=2**31 - 1)
     metric: Literal["j", "mean_j", "worst_j"] = Field("j", description="which optimum of the job per payload")
     slew_s: Annotated[float, Field(ge=0.0, le=60.0, allow_inf_nan=False)] = 1.0
+    add_knots: bool = Field(
+        False,
+        description="where the check finds the schedule worse than the best fixed set, put a knot there "
+        "(until it is worse nowhere on 0-45 kg); else the answer's check only says where it loses",
+    )
 
     @model_validator(mode="after")
     def _one_source(self) -> ScheduleIn:
@@ -144,6 +149,9 @@ class ScheduleOut(BaseModel):
     payloads_kg: list[float]
     gains: list[dict[str, float | None]]
     slew_s: float
+    check: dict[str, Any] | None = Field(
+        None, description="the save's check against the best fixed gains, 0-45 kg by 1 kg, and the knots it added"
+    )
     source_job_id: int | None
     created_by: str
     created_at: datetime

@@ -52,7 +52,7 @@ class TuningService:
         audit: AuditLog | None = None,
     ) -> None:
         self.store = TuningStore(sessions)
-        self.schedules = ScheduleService(sessions)
+        self.schedules = ScheduleService(sessions, self._schedule_executor)
         self.database_url = database_url
         self.broadcast = broadcast  # TelemetryHub.broadcast: thread-safe
         self.config = config or ClusterConfig.from_env()
@@ -165,6 +165,12 @@ class TuningService:
         if self.audit is not None:
             self.audit.now(user.username, "tuning_cancel", {"job_id": job_id}, "applied", None)
         return self.get(job_id)
+
+    def _schedule_executor(self) -> DaskExecutor:
+        """A schedule's check runs on the cluster, as jobs do (never in the web process)."""
+        if not self._ready.wait(CLUSTER_WAIT_S) or self._client is None:
+            raise Conflict(self._cluster_error or "the tuning cluster is not ready: a schedule is checked on it")
+        return DaskExecutor(self._client)
 
     def get(self, job_id: int, points: bool = False) -> dict[str, Any]:
         out = self.store.get(job_id, with_points=points)

@@ -6,7 +6,7 @@ import pytest
 from pamcore.controllers import make_controller
 from pamcore.controllers.base import Measurement, Reference
 from pamcore.controllers.gains import FuzzyGains, PIDGains
-from pamcore.gain_schedule import GainSchedule, GainScheduler
+from pamcore.gain_schedule import GainSchedule, GainScheduler, refine_schedule
 from pamcore.params import ParameterError
 
 SCHEDULE = GainSchedule(
@@ -86,3 +86,41 @@ def test_a_scheduled_change_is_bumpless_for_pid():
     slope = 2.5 * 0.1 * 1e-3  # the integral's own change per tick
     assert largest_jump(lambda c, g: c.set_gains(g)) < 1.05 * slope
     assert largest_jump(raw) > 1.25 * slope  # slewing alone keeps even this small; the absorption removes the rest
+
+
+def _curved_score(gains, payloads):
+    """nu, omega of a plant whose best k_p is 1 + (m / 45)^2: tracking worsens with the distance from it,
+    so straight interpolation between knots at 0 and 45 kg misses the curve in the middle."""
+    kp = np.array([g.k_p for g in gains])
+    best = 1.0 + (np.asarray(payloads) / 45.0) ** 2
+    return 1.0 + (kp - best) ** 2, 1.0 + 0.5 * (kp - best) ** 2
+
+
+def test_refining_adds_knots_where_the_schedule_loses_to_a_fixed_set():
+    schedule = GainSchedule(payloads_kg=(0.0, 45.0), gains=(PIDGains(k_p=1.0), PIDGains(k_p=2.0)))
+    fixed = [PIDGains(k_p=1.0), PIDGains(k_p=1.25), PIDGains(k_p=2.0)]  # 1.25 is best near 22.5 kg
+    payloads = [float(m) for m in range(46)]
+    _, before, added, replaced = refine_schedule(schedule, fixed, payloads, _curved_score, max_knots=2)
+    assert added == [] and before.losses_kg and set(before.losses_kg) < set(range(1, 45))
+    refined, check, added, replaced = refine_schedule(schedule, fixed, payloads, _curved_score)
+    assert check.at_least_as_good and added and replaced == []
+    worst = max(range(46), key=lambda k: before.j_scheduled[k] - before.j_best_fixed[k])
+    assert added[0] == payloads[worst] and set(added) <= set(range(1, 45))  # the worst loss first
+    # the check is what the score says: at each payload the schedule's J against every fixed set's, eq 18
+    for m in payloads:
+        sets = [refined.at(m), *fixed]
+        nu, omega = _curved_score(sets, np.full(len(sets), m))
+        j = 0.25 * nu / nu.min() + 0.75 * omega / omega.min()
+        assert j[0] <= j[1:].min() + 1e-12, m
+    # and it stops at max_knots, saying where it still loses
+    capped, still, added, _ = refine_schedule(schedule, fixed, payloads, _curved_score, max_knots=3)
+    assert len(capped.payloads_kg) == 3 and len(added) == 1 and not still.at_least_as_good
+
+
+def test_a_losing_knot_takes_the_better_fixed_set():
+    schedule = GainSchedule(
+        payloads_kg=(0.0, 22.0, 45.0), gains=(PIDGains(k_p=1.0), PIDGains(k_p=3.0), PIDGains(k_p=2.0))
+    )
+    fixed = [PIDGains(k_p=1.0), PIDGains(k_p=1.25), PIDGains(k_p=2.0)]
+    refined, check, _, replaced = refine_schedule(schedule, fixed, [float(m) for m in range(46)], _curved_score)
+    assert 22.0 in replaced and refined.at(22.0).k_p == 1.25 and check.at_least_as_good

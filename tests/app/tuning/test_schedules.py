@@ -75,3 +75,61 @@ def test_bad_schedules_are_refused(sessions):
     with pytest.raises(ValueError):
         ScheduleIn.model_validate({"name": "x", "controller": "pid"})
     assert service.latest() == []
+
+
+def test_a_saved_schedule_is_at_least_as_good_as_the_best_fixed_gains_from_0_to_45_kg(sessions):
+    """The issue's case: fuzzy tuned at 11, 23 and 45 kg (the J optima of bench/bench_schedule.py's 7 x 7
+    grid of g1 x h, g2 0.6; the 23-kg set is also the best fixed set over the three). Between the knots the
+    interpolated gains lost to a fixed set (at 40 kg among others); the save adds knots until they lose
+    nowhere on 0-45 kg, which an independent run of pamcore's scored kernel confirms."""
+    import numpy as np
+
+    from pamcore.batch import NU, OMEGA, score_runs
+    from pamcore.controllers import make_controller
+    from pamcore.controllers.gains import FuzzyGains, pack
+    from pamcore.gain_schedule import GainSchedule
+    from pamcore.metrics import combined_score
+    from pamcore.plant import default_plant
+    from pamcore.trajectory import lift_hold_return
+
+    g1 = np.round(np.linspace(0.2, 0.9, 7), 10)
+    h = np.round(np.linspace(0.3, 1.5, 7), 10)
+    tuned = {11.0: (g1[1], h[2]), 23.0: (g1[2], h[2]), 45.0: (g1[3], h[3])}
+    knots = [FuzzyGains(g1=float(a), g2=0.6, h=float(b)) for a, b in tuned.values()]
+    c = make_controller("fuzzy")
+    trajectory, plant = lift_hold_return(), default_plant()
+    payloads = np.arange(46.0)
+
+    def losses(schedule: GainSchedule) -> list[float]:
+        """Payloads where the schedule's J (eq 18 over it and the fixed sets there) is above a fixed set's."""
+        sets = [[schedule.at(m), *knots] for m in payloads]
+        rows = np.stack([pack(g) for row in sets for g in row])
+        at = np.repeat(payloads, len(sets[0]))
+        s = score_runs(c.kind, c.model_vector, rows, [plant], np.zeros(at.size, int), at, trajectory)
+        out = []
+        for k, m in enumerate(payloads):
+            j = combined_score(*(s[k * 4 : (k + 1) * 4, col] for col in (NU, OMEGA)))
+            if j[0] > j[1:].min():
+                out.append(float(m))
+        return out
+
+    as_tuned = losses(GainSchedule(payloads_kg=tuple(tuned), gains=tuple(knots)))
+    assert 40.0 in as_tuned, as_tuned
+
+    points = [{"payload_kg": m, "gains": {"g1": float(a), "g2": 0.6, "h": float(b)}} for m, (a, b) in tuned.items()]
+    service = ScheduleService(sessions, LocalExecutor)
+    # by default the save keeps its knots and says where it loses
+    told = service.save(
+        USER, ScheduleIn.model_validate({"name": "fuzzy lift", "controller": "fuzzy", "points": points})
+    )
+    assert told["payloads_kg"] == [11.0, 23.0, 45.0] and told["check"]["losses_kg"] == as_tuned
+    assert not told["check"]["at_least_as_good"] and told["check"]["added_knots_kg"] == []
+    assert f"worse than the best fixed set at {len(as_tuned)} payloads" in told["check"]["summary"]
+    spec = ScheduleIn.model_validate({"name": "fuzzy lift", "controller": "fuzzy", "points": points, "add_knots": True})
+    saved = service.save(USER, spec)
+    assert saved["version"] == 2
+    check = saved["check"]
+    assert check["at_least_as_good"] and check["losses_kg"] == [] and "at every payload" in check["summary"]
+    assert check["added_knots_kg"] and set(check["added_knots_kg"]) <= set(saved["payloads_kg"])
+    assert {11.0, 23.0, 45.0} <= set(saved["payloads_kg"])
+    assert losses(ScheduleService(sessions).schedule("fuzzy lift")) == []

@@ -238,10 +238,18 @@ def test_secret_rotate_in_the_database_and_in_a_file(capsys, tmp_path, monkeypat
         ({}, "TLS"),
         ({"PAMLAB_BEHIND_PROXY": "1"}, "admin password"),
         ({"PAMLAB_ADMIN_PASSWORD": "a-long-password"}, "TLS"),
+        # plain HTTP on the network for a proxy on this machine: anyone could go past the proxy
+        ({"PAMLAB_BEHIND_PROXY": "1", "PAMLAB_ADMIN_PASSWORD": "a-long-password"}, "bind 127.0.0.1"),
     ],
 )
 def test_serve_refuses_an_exposed_address_without_password_and_tls(capsys, tmp_path, monkeypatch, env, needle):
-    for name in ("PAMLAB_ADMIN_PASSWORD", "PAMLAB_BEHIND_PROXY", "PAMLAB_SSL_CERTFILE", "PAMLAB_SSL_KEYFILE"):
+    for name in (
+        "PAMLAB_ADMIN_PASSWORD",
+        "PAMLAB_BEHIND_PROXY",
+        "PAMLAB_PROXY_ADDRESSES",
+        "PAMLAB_SSL_CERTFILE",
+        "PAMLAB_SSL_KEYFILE",
+    ):
         monkeypatch.delenv(name, raising=False)
     for name, value in env.items():
         monkeypatch.setenv(name, value)
@@ -256,7 +264,8 @@ def test_exposure_is_allowed_with_a_password_and_tls_or_a_proxy():
     from app.settings import Settings
 
     assert exposure_problems(Settings(host="127.0.0.1"), users_exist=False) == []
-    assert exposure_problems(Settings(host="0.0.0.0", behind_proxy=True), users_exist=True) == []
+    proxied = Settings(host="0.0.0.0", behind_proxy=True, proxy_addresses=["192.0.2.10"])  # on another machine
+    assert exposure_problems(proxied, users_exist=True) == []
     tls = Settings(host="0.0.0.0", ssl_certfile="c.pem", ssl_keyfile="k.pem", admin_password="a-long-password")
     assert exposure_problems(tls, users_exist=False) == []
     assert len(exposure_problems(Settings(host="rig.example"), users_exist=False)) == 2

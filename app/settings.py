@@ -41,6 +41,12 @@ class Settings(BaseSettings):
     allowed_origins: list[str] = Field(default_factory=list, description="extra Origins allowed on the WebSocket")
     telemetry_flush_s: float = Field(0.1, gt=0.0, le=5.0)
     sim_plant: Literal["paper-sim", "rig-like"] = Field("paper-sim", description="plant preset of the simulated rig")
+    sim_rig: str | None = Field(
+        None,
+        min_length=1,
+        max_length=64,
+        description="the simulated arm that outlives control processes; default: one per database",
+    )
     heartbeat_timeout_s: float = Field(1.0, ge=0.05, le=10.0, description="web process silent this long: HOLD")
     presence_timeout_s: float = Field(2.0, ge=0.1, le=60.0, description="panel connection gone this long: HOLD")
     following_error_deg: float = Field(40.0, ge=1.0, le=90.0, description="|desired - angle| above this ...")

@@ -14,6 +14,19 @@ from pamcore import sensing
 from pamcore.plant import PlantParams, rk4_step
 from pamcore.sim import initial_state
 
+# what SimulatedRig.store() writes, in order: rad, rad/s, Pa (absolute), kg, kg, kg, s, s
+STATE_FIELDS = (
+    "theta",
+    "omega",
+    "pressure_abs",
+    "payload_kg",
+    "payload_from_kg",
+    "payload_to_kg",
+    "ramp_left_s",
+    "ramp_s",
+)
+STATE_SIZE = len(STATE_FIELDS)
+
 
 @dataclass(frozen=True)
 class Sensors:
@@ -42,6 +55,27 @@ class SimulatedRig:
         self.theta, self.omega, self.pressure_abs = (float(v) for v in initial_state(self.params, theta, payload_kg))
         self.payload_kg = self._payload_from = self._payload_to = payload_kg
         self._ramp_left_s = 0.0
+
+    def store(self, out: np.ndarray) -> None:
+        """The arm's state into out[:STATE_SIZE] (see STATE_FIELDS): what a rig keeps when its controller
+        restarts. The transport delay's queue is not kept: a restarted controller begins at the safe output."""
+        out[0] = self.theta
+        out[1] = self.omega
+        out[2] = self.pressure_abs
+        out[3] = self.payload_kg
+        out[4] = self._payload_from
+        out[5] = self._payload_to
+        out[6] = self._ramp_left_s
+        out[7] = self._ramp_s
+
+    def restore(self, state: np.ndarray) -> None:
+        """The arm as store() left it; refuses a state that is not finite or has a negative payload."""
+        values = np.asarray(state[:STATE_SIZE], dtype=float)
+        if values.shape != (STATE_SIZE,) or not np.all(np.isfinite(values)) or min(values[3:6]) < 0.0:
+            raise ValueError(f"not a stored arm state: {values!r}")
+        self.theta, self.omega, self.pressure_abs = float(values[0]), float(values[1]), float(values[2])
+        self.payload_kg, self._payload_from, self._payload_to = float(values[3]), float(values[4]), float(values[5])
+        self._ramp_left_s, self._ramp_s = float(values[6]), float(values[7])
 
     def change_payload(self, payload_kg: float, ramp_s: float) -> None:
         """Ramp the payload linearly to payload_kg over ramp_s (0: at once)."""

@@ -74,7 +74,9 @@ class ThreadHealth:
 
 
 class ControlClient:
-    def __init__(self, config: LoopConfig) -> None:
+    def __init__(self, config: LoopConfig, initial: Trip | None = None) -> None:
+        """`initial`: the state the first control process begins latched in (a start after an unclean end
+        of the previous service holds, app/services/takeover.py); None: IDLE on a simulator, HOLD on a rig."""
         self.config = config
         self._ctx = mp.get_context("spawn")
         self._ids = itertools.count(1)
@@ -89,7 +91,7 @@ class ControlClient:
         self.restarts = 0
         self._restart_times: deque[float] = deque()
         self.listener_failures = 0
-        self._current = self._new_process(Generation())
+        self._current = self._new_process(Generation(initial=initial))
         self._watcher: threading.Thread | None = None
 
     # -- set-up ---------------------------------------------------------------------------------------

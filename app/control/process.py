@@ -49,7 +49,7 @@ class LoopConfig:
     seed: int = 0
     rest_angle_deg: float = 10.0
     plant: str = "paper-sim"
-    # after the web process is gone: hold this long, keeping the ring for its restart's recovery, then exit
+    # after the web process is gone: hold this long, then exit, leaving the ring for the next start's recovery
     orphan_grace_s: float = 15.0
     realtime: bool = True  # ask for SCHED_FIFO where the process may have it; falls back quietly
     limits: Limits = field(default_factory=Limits)
@@ -215,6 +215,10 @@ def run(
         heartbeat.close(unlink=True)
         sys.exit(3)
     driver.write_safe()
+    initial = generation.initial
+    if initial is None and not driver.simulated:
+        # a fresh service cannot know what happened to a real arm while no loop drove it
+        initial = Trip(State.HOLD, "the service started on a rig: check the arm, then reset")
     # only now: the warm-up's compiling and loading at real-time priority would hold a core for seconds
     # against every other real-time loop on the machine
     notes = _tune_scheduling(config.realtime)
@@ -225,10 +229,11 @@ def run(
         config.limits,
         first_tick=generation.first_tick,
         first_seq=generation.first_seq,
-        initial=generation.initial,
+        initial=initial,
     )
     normal_exit = "shut down by the web process"
     exit_reason = normal_exit
+    orphaned_at: float | None = None
     try:
         next_gc = time.monotonic() + GC_PERIOD_S
         loop.emit(
@@ -252,7 +257,6 @@ def run(
         start = time.monotonic()
         deadline = start
         exec_time = 0.0
-        orphaned_at: float | None = None
         while not loop.shutdown:
             if signals.received:
                 exit_reason = f"control process ended by {signals.received}"
@@ -301,6 +305,8 @@ def run(
         finally:
             out.put_nowait(c.Event("exited", loop.tick_count, time.time(), "control", None, {"reason": exit_reason}))
             _flush(out)
-            ring.close(unlink=True)
+            # an orphan leaves its ring for the next start of the service, which stores the samples and
+            # state changes its web process never received, and then removes it (app/services/takeover.py)
+            ring.close(unlink=orphaned_at is None)
             heartbeat.close(unlink=True)
             sys.stdout.flush()

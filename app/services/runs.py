@@ -21,6 +21,7 @@ from app.auth import Principal
 from app.control import commands as c
 from app.control.client import ControlUnavailable
 from app.control.ring import INDEX, TelemetryRing
+from app.control.supervisor import State
 from app.db import models as m
 from app.schemas.api import RunCreate
 from app.schemas.motion import LiftHoldReturnSpec, TrajectorySpec, trajectory_from_record
@@ -348,6 +349,9 @@ class RunService:
             for run in runs:
                 samples = load_samples(session, run.id)
                 recovered = self._recover(session, run.id, samples, salvaged)
+                last_stored = int(samples[-1, 0]) if len(samples) else -1
+                for transition in _state_changes(salvaged, run.id, last_stored):
+                    session.add(transition)
                 if recovered:
                     samples = load_samples(session, run.id)
                 run.status = "aborted"
@@ -375,6 +379,43 @@ class RunService:
         if len(rows):
             session.add(chunk(run_id, rows))
         return len(rows)
+
+
+ORPHAN_REASON = (
+    "the orphaned control process held the arm: its web process was gone "
+    "(recovered from its telemetry ring by the next start)"
+)
+
+
+def _state_changes(salvaged: np.ndarray | None, run_id: int, after_tick: int) -> list[m.Event]:
+    """The state changes the previous control process made after `after_tick` while `run_id` was its run
+    (or the last run it had), read from its ring: the events it sent died with its web process."""
+    if salvaged is None or len(salvaged) < 2:
+        return []
+    rows = salvaged[np.argsort(salvaged[:, INDEX["tick"]], kind="stable")]
+    ids = rows[:, INDEX["run_id"]]
+    # each row's run: its own, or the last one before it (a run ends as the loop holds)
+    owner = np.maximum.accumulate(np.where(ids > 0, np.arange(len(ids)), -1))
+    owner_run = np.where(owner >= 0, ids[np.maximum(owner, 0)], 0)
+    state, tick = rows[:, INDEX["state"]], rows[:, INDEX["tick"]]
+    changed = np.nonzero(state[1:] != state[:-1])[0] + 1
+    return [
+        m.Event(
+            run_id=run_id,
+            at=datetime.fromtimestamp(float(rows[k, INDEX["wall"]]), UTC),
+            tick=int(tick[k]),
+            kind="state",
+            actor="control",
+            data={
+                "old": State(int(state[k - 1])).name,
+                "new": State(int(state[k])).name,
+                "reason": ORPHAN_REASON,
+                "recovered_from_ring": True,
+            },
+        )
+        for k in changed
+        if tick[k] > after_tick and owner_run[k - 1] == run_id
+    ]
 
 
 def note_ring(sessions: sessionmaker[Session], current: str) -> None:
@@ -406,6 +447,15 @@ def previous_ring(sessions: sessionmaker[Session], current: str) -> np.ndarray |
         return ring.history()
     finally:
         ring.close()
+
+
+def discard_ring(name: str) -> None:
+    """The previous start's ring, once read and its control process gone (an orphan leaves it behind)."""
+    try:
+        ring = TelemetryRing(name)
+    except FileNotFoundError:
+        return
+    ring.close(unlink=True)
 
 
 EXPORT_PIECE_ROWS = 5000

@@ -14,6 +14,16 @@ from app.control.ring import INDEX, TelemetryRing
 from app.control.supervisor import State
 from tests.app.conftest import Server, start_server, stop_server
 
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/status") as status:
+        return "\nState:\tZ" not in status.read()
+
+
 RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
 
 
@@ -23,6 +33,7 @@ def test_kill_9_of_the_web_process_holds_within_50_ms_and_keeps_the_run(server: 
     operator = server.client(server.token())
     run_id = operator.post("/api/runs", json=RUN).json()["id"]
     ring_name = operator.get("/api/status").json()["telemetry_ring"]
+    orphan = operator.get("/api/status").json()["control_pid"]
     ring = TelemetryRing(ring_name)
     time.sleep(7.5)  # into the lift, valve open
     killed_at = time.time()
@@ -48,7 +59,16 @@ def test_kill_9_of_the_web_process_holds_within_50_ms_and_keeps_the_run(server: 
 
     restarted = start_server(server.database_url, tmp_path / "restart.log")
     try:
-        run = restarted.client(restarted.token()).get(f"/api/runs/{run_id}").json()
+        again = restarted.client(restarted.token())
+        # the orphan held the arm until this start took over: it is gone, and one loop alone drives the arm
+        assert not _alive(orphan)
+        status = again.get("/api/status").json()
+        assert status["control_pid"] != orphan
+        # a start after an unclean end comes up latched: nothing moves before a reset
+        assert status["state"] == "HOLD" and "previous service" in status["reason"], status
+        assert again.post("/api/runs", json=RUN).status_code == 409
+        assert status["angle_deg"] > 20.0  # the simulated arm is where the orphan held it, not at rest
+        run = again.get(f"/api/runs/{run_id}").json()
         assert run["status"] == "aborted"
         assert run["sample_count"] > 7_000  # 7.5 s of the run at 1 kHz
         kill_tick = int(before[-1, INDEX["tick"]])
@@ -57,5 +77,11 @@ def test_kill_9_of_the_web_process_holds_within_50_ms_and_keeps_the_run(server: 
         aborted = next(e for e in run["events"] if e["kind"] == "aborted")
         assert aborted["data"]["recovered_from_ring"] > 0  # the unflushed tail came from the old ring
         assert run["metrics"] is not None and run["metrics"]["phases"]["lift"]["rms_error_deg"] > 0
+        # the orphan's RUNNING -> HOLD, which only its log had, is among the run's events (from its ring)
+        held = [e for e in run["events"] if e["kind"] == "state" and e["data"].get("recovered_from_ring")]
+        assert [(e["data"]["old"], e["data"]["new"]) for e in held] == [("RUNNING", "HOLD")], held
+        assert 0 < held[0]["tick"] - kill_tick < 500
+        assert again.post("/api/reset").status_code == 200
+        assert again.get("/api/status").json()["state"] == "IDLE"
     finally:
         stop_server(restarted)

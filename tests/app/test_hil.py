@@ -30,7 +30,20 @@ def _serve(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, name: str, driver: s
     monkeypatch.setenv("PAMLAB_RUNTIME_DIR", str(tmp_path / "run"))
     for key, value in env.items():
         monkeypatch.setenv(key, value)
-    return start_server(f"sqlite:///{tmp_path / f'{name}.db'}", tmp_path / f"{name}.log")
+    server = start_server(f"sqlite:///{tmp_path / f'{name}.db'}", tmp_path / f"{name}.log")
+    if driver != "sim":
+        started_latched(server)
+    return server
+
+
+def started_latched(server: Server) -> None:
+    """A fresh service on a rig begins in HOLD (it cannot know what the arm did while no loop drove it),
+    and moves only after a reset."""
+    client = server.client(server.token())
+    status = client.get("/api/status").json()
+    assert status["state"] == "HOLD" and "started on a rig" in status["reason"], status
+    assert client.post("/api/runs", json=RUN).status_code == 409
+    assert client.post("/api/reset").status_code == 200, client.get("/api/status").json()
 
 
 def _run_to_completion(server: Server) -> dict:

@@ -72,8 +72,9 @@ def test_a_web_process_stopped_for_2_s_holds_within_the_bound_and_stays_held(ser
 def test_kill_9_of_the_control_process_aborts_the_run_and_restarts_it_in_hold(server: Server):
     operator = server.client(server.token())
     run_id = operator.post("/api/runs", json=RUN).json()["id"]
-    time.sleep(3.0)
-    pid = operator.get("/api/status").json()["control_pid"]
+    time.sleep(7.0)  # into the lift: the arm is up
+    before = operator.get("/api/status").json()
+    pid = before["control_pid"]
     killed = time.monotonic()
     os.kill(pid, signal.SIGKILL)
     down = wait_for(lambda: (s := operator.get("/api/status").json())["state"] == "FAULT" and s, 5.0)
@@ -84,8 +85,12 @@ def test_kill_9_of_the_control_process_aborts_the_run_and_restarts_it_in_hold(se
     restarted = wait_for(lambda: (s := operator.get("/api/status").json())["control_alive"] and s, 10.0, 0.1)
     assert time.monotonic() - killed < 10.0
     assert restarted["state"] == "HOLD" and restarted["control_pid"] != pid
+    # the simulated arm outlives its control process, as a real one would: not put back at rest (10 deg)
+    assert before["angle_deg"] > 20.0
+    assert abs(restarted["angle_deg"] - before["angle_deg"]) < 8.0, (before["angle_deg"], restarted["angle_deg"])
+    assert restarted["driver"]["resumed"] is True
     run = wait_for(lambda: (r := operator.get(f"/api/runs/{run_id}").json())["status"] == "aborted" and r, 5.0)
-    assert run["sample_count"] > 2500 and "died" in run["status_reason"]
+    assert run["sample_count"] > 6500 and "died" in run["status_reason"]
     assert run["sample_count"] == run["end_tick"] - run["start_tick"] + 1  # every sample up to the death
     # the fresh process does not move until told: reset, then a run starts as before
     time.sleep(1.0)

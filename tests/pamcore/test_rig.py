@@ -57,3 +57,41 @@ def test_stepwise_rig_matches_the_batch_simulator_with_sensor_noise(plant):
         )
         rig.apply(cmd.u)
     assert np.array_equal(np.array(measured), batch.theta_measured)
+
+
+def test_a_restored_arm_goes_on_exactly_as_the_one_that_stored_it(plant):
+    """store/restore: a rig restarted mid-motion (mid payload ramp) continues the same trajectory to the
+    last bit, once the transport delay's queue has emptied (a restarted controller begins at the safe output)."""
+    rig = SimulatedRig(plant, theta=math.radians(50), payload_kg=11.0, dt=1e-3, seed=3)
+    rig.change_payload(30.0, 1.0)
+    for k in range(400):
+        rig.apply(0.8 * math.sin(k / 50))
+    for _ in range(200):
+        rig.apply(0.0)  # the delay line holds only zeros now
+    state = np.empty(8)
+    rig.store(state)
+    twin = SimulatedRig(plant, theta=math.radians(10), payload_kg=0.0, dt=1e-3, seed=3)
+    twin.restore(state)
+    for k in range(1500):
+        u = 0.5 * math.cos(k / 70)
+        rig.apply(u)
+        twin.apply(u)
+        assert (twin.theta, twin.omega, twin.pressure_abs, twin.payload_kg) == (
+            rig.theta,
+            rig.omega,
+            rig.pressure_abs,
+            rig.payload_kg,
+        )
+    assert rig.payload_kg == pytest.approx(30.0)
+    assert math.degrees(twin.theta) > 15.0  # it did not start over at rest
+
+
+def test_restore_refuses_what_is_not_an_arm_state(plant):
+    rig = SimulatedRig(plant, theta=0.2, payload_kg=0.0, dt=1e-3)
+    with pytest.raises(ValueError):
+        rig.restore(np.array([0.2, 0.0, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError):
+        rig.restore(np.array([0.2, 0.0, 2e5, -1.0, 0.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError):
+        rig.restore(np.zeros(5))
+    assert rig.theta == 0.2

@@ -6,6 +6,7 @@ import math
 from typing import Any
 
 from app.control.drivers import DriverConfig, Sample, register
+from app.control.drivers.sim_memory import ArmMemory
 from pamcore.plant import PlantParams, default_plant, plant_preset
 from pamcore.rig import SimulatedRig
 
@@ -18,10 +19,32 @@ class SimulatorDriver:
     safe_output_v = 0.0
     max_rate_hz = 2000.0
 
-    def __init__(self, *, dt: float, rest_angle_rad: float, seed: int = 0, params: PlantParams | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        dt: float,
+        rest_angle_rad: float,
+        seed: int = 0,
+        params: PlantParams | None = None,
+        memory: ArmMemory | None = None,
+    ) -> None:
         self.rig = SimulatedRig(params or default_plant(), theta=rest_angle_rad, payload_kg=0.0, dt=dt, seed=seed)
         self._dt = dt
         self._count = 0
+        # where the arm outlives this process (app/control/drivers/sim_memory.py); None: it starts at rest
+        self._memory = memory
+        self.resumed = False
+        if memory is not None:
+            stored = memory.stored()
+            if stored is not None:
+                self.rig.restore(stored)
+                self.resumed = True
+            self._keep()
+
+    def _keep(self) -> None:
+        if self._memory is not None:
+            self.rig.store(self._memory.state)
+            self._memory.written()
 
     def read(self, deadline_s: float) -> Sample:
         sensors = self.rig.sense()
@@ -30,12 +53,16 @@ class SimulatorDriver:
 
     def write(self, u: float) -> None:
         self.rig.apply(u)
+        self._keep()
 
     def write_safe(self) -> None:
         self.rig.apply(self.safe_output_v)
+        self._keep()
 
     def close(self) -> None:
-        pass
+        if self._memory is not None:
+            self._memory.close()
+            self._memory = None
 
     def clear_fault(self) -> None:
         pass  # a simulated rig has no latched device fault
@@ -50,6 +77,7 @@ class SimulatorDriver:
     def attach_payload(self, payload_kg: float) -> None:
         """Before a run: the person was strapped in while the arm was supported, so it starts at rest."""
         self.rig.settle(self.rig.theta, payload_kg)
+        self._keep()
 
     def info(self) -> dict[str, Any]:
         return {
@@ -60,12 +88,18 @@ class SimulatorDriver:
             "payload_kg": self.rig.payload_kg,
             "payload_source": "simulated",
             "angle_deg": math.degrees(self.rig.theta),
+            # the arm was found where the previous control process left it (not put back at rest)
+            "resumed": self.resumed,
         }
 
 
 def _make(config: DriverConfig) -> SimulatorDriver:
-    params = plant_preset(config.plant)  # paper-sim or rig-like (physics.md §2.3), from PAMLAB_SIM_PLANT
-    return SimulatorDriver(dt=config.dt, rest_angle_rad=config.rest_angle_rad, seed=config.seed, params=params)
+    params = plant_preset(config.plant)  # paper-sim or rig-like, from PAMLAB_SIM_PLANT (docs/model.md)
+    rig = config.options.get("sim_rig")
+    memory = ArmMemory(str(rig)) if rig else None
+    return SimulatorDriver(
+        dt=config.dt, rest_angle_rad=config.rest_angle_rad, seed=config.seed, params=params, memory=memory
+    )
 
 
 register("sim", _make)

@@ -140,7 +140,12 @@ const canOperate = () => ["operator", "admin"].includes(pamlab.user?.role);
 const VIEWER_TITLE = "viewer accounts may watch and press STOP only";
 
 // which state each command is for: the button says why it is greyed out
-const STATES_FOR = { start: ["IDLE"], "run-stop": ["RUNNING", "LOWERING"], reset: LATCHED, lower: ["IDLE", "HOLD", "RUNNING"] };
+const STATES_FOR = {
+  start: ["IDLE"], "run-stop": ["RUNNING", "LOWERING", "POSITIONING"], reset: LATCHED, lower: ["IDLE", "HOLD", "RUNNING"],
+  move: ["IDLE"],
+};
+const START_BAND_DEG = 3; // a run starts only with the arm this close to its trajectory's start (the loop's band)
+const PAYLOAD_WARN_KG = 2; // the rig's payload and the typed one differ by more than this: say so
 
 function applyRole() {
   const role = pamlab.user?.role || "viewer";
@@ -303,7 +308,8 @@ function showState(state) {
   const el = $("#state");
   el.textContent = state;
   el.className = `state state-${state}`;
-  if (state === "RUNNING" || state === "LOWERING") pamlab.afterReset = false;
+  if (["RUNNING", "LOWERING", "POSITIONING"].includes(state)) pamlab.afterReset = false;
+  pamlab.awayDismissed = false; // a dismissed "away from the start" banner comes back after the next motion
   applyRole();
   showBanner();
 }
@@ -349,6 +355,15 @@ function showBanner() {
   } else if (state === "IDLE" && pamlab.afterReset && aboveRest()) {
     spec = { cls: "info", title: "Reset done", cause: "next: lower the arm to its rest angle before the next run", when: "",
              actions: [["lower", "Lower to rest"], ["dismiss", "Dismiss"]] };
+  } else if (state === "IDLE" && awayFromStart() && !pamlab.awayDismissed) {
+    const start = formStartDeg();
+    spec = { cls: "info", title: "The arm is away from the run's start",
+             cause: `it is at ${fmt(lastAngle(), 1)}°, the trajectory starts at ${fmt(start, 1)}°`,
+             when: "next: Move it there, or tick “start from where the arm is”",
+             actions: [["move", `Move to ${fmt(start, 1)}°`], ["dismiss", "Dismiss"]] };
+  } else if (state === "POSITIONING") {
+    spec = { cls: "info", title: "POSITIONING — the arm moves at a limited rate",
+             cause: pamlab.status?.reason || "", when: "STOP holds it where it is", actions: [] };
   }
   const key = JSON.stringify(spec);
   if (key === bannerKey) return;
@@ -382,8 +397,62 @@ function aboveRest() {
   return !lastSample || lastSample.angle_deg === null || lastSample.angle_deg > rest + 2;
 }
 
+// the angle the run form's trajectory starts at
+function formStartDeg() {
+  const spec = trajectorySpec($("#run-form"));
+  if (spec.kind === "steps") return spec.initial_angle_deg;
+  if (spec.kind === "waypoints") return spec.points.length ? spec.points[0].angle_deg : NaN;
+  return spec.rest_angle_deg;
+}
+
+function lastAngle() {
+  const a = lastSample?.angle_deg ?? pamlab.status?.angle_deg;
+  return a === undefined ? null : a;
+}
+
+function awayFromStart() {
+  const angle = lastAngle();
+  const start = formStartDeg();
+  return angle !== null && Number.isFinite(start) && Math.abs(angle - start) > START_BAND_DEG;
+}
+
+async function moveTo(angle) {
+  return command("/api/move", { angle_deg: angle, rate_deg_s: 5 }, `moving to ${fmt(angle, 1)}° at 5 °/s`);
+}
+
+// the payload the rig says is on the arm (simulated, emulated, a load cell) beside the one typed for the run
+function showRigPayload() {
+  const el = $("#rig-payload");
+  const d = pamlab.status?.driver;
+  if (!d || !d.name) { el.hidden = true; return; }
+  const typed = pamlab.status?.current_run && pamlab.runPayload !== undefined ? pamlab.runPayload
+    : Number($("#run-form").payload_kg.value);
+  const rig = d.payload_kg;
+  el.hidden = false;
+  if (rig === null || rig === undefined) {
+    el.classList.remove("warn");
+    el.textContent = "the rig cannot weigh the payload: compare the online estimate (est) with the typed one";
+    return;
+  }
+  const source = d.payload_source === "simulated" ? "simulated" : "on the rig";
+  const off = Number.isFinite(typed) && Math.abs(rig - typed) > PAYLOAD_WARN_KG;
+  el.classList.toggle("warn", off);
+  el.textContent = `${source}: ${fmt(rig, 1)} kg · typed: ${fmt(typed, 1)} kg` +
+    (off ? ` — they differ by ${fmt(Math.abs(rig - typed), 1)} kg: the controller's model would be told the typed one` : "");
+}
+$("#run-form").payload_kg.addEventListener("input", showRigPayload);
+
 async function bannerAction(action) {
-  if (action === "dismiss") { pamlab.afterReset = false; showBanner(); return; }
+  if (action === "dismiss") {
+    if (pamlab.stateName === "IDLE" && !pamlab.afterReset) pamlab.awayDismissed = true;
+    pamlab.afterReset = false;
+    showBanner();
+    return;
+  }
+  if (action === "move") {
+    if (await moveTo(formStartDeg())) showBanner();
+    return;
+  }
   if (action === "reset") {
     if (await command("/api/reset", undefined, "reset: IDLE")) { pamlab.afterReset = true; showState("IDLE"); showBanner(); }
   } else if (action === "lower") {
@@ -798,8 +867,11 @@ $("#run-form").addEventListener("submit", async (ev) => {
   // a schedule sets every gain at the start and as the payload moves: no typed gains go with it
   if (chosen.schedule) body.schedule = { name: chosen.schedule.name, version: chosen.schedule.version };
   if (pamlab.sessionId) body.presence_session = pamlab.sessionId; // the arm holds if this panel's link is gone
+  if (form.position_first.checked) body.position_rate_deg_s = 5; // outside the start band: a ramp there first
   try {
     const run = await api("/api/runs", { method: "POST", body });
+    pamlab.pendingRun = run.id;
+    pamlab.runPayload = body.payload_kg;
     $("#run-error").textContent = "";
     const using = chosen.schedule ? chosen.label : `the ${chosen.label}`;
     note(`run ${run.id} started: ${controller} with ${using}${feed ? ", on the online payload estimate" : ""}`, "ok");
@@ -819,12 +891,17 @@ async function command(path, body, done) {
   }
 }
 $("#run-stop").addEventListener("click", () => {
-  const run = pamlab.status?.current_run ?? (pamlab.run && pamlab.run.endT === null ? pamlab.run.id : null);
+  const positioning = pamlab.stateName === "POSITIONING" ? pamlab.pendingRun : null;
+  const run = pamlab.status?.current_run ?? (pamlab.run && pamlab.run.endT === null ? pamlab.run.id : positioning);
   if (run) command(`/api/runs/${run}/stop`, undefined, `run ${run} stopped: HOLD`);
   else note("no run in progress", "error");
 });
 $("#reset").addEventListener("click", () => bannerAction("reset"));
 $("#lower").addEventListener("click", () => bannerAction("lower"));
+$("#move-form").addEventListener("submit", (ev) => {
+  ev.preventDefault();
+  moveTo(Number(new FormData(ev.target).get("angle_deg")));
+});
 $("#sim-form").addEventListener("submit", (ev) => {
   ev.preventDefault();
   const f = new FormData(ev.target);
@@ -1119,6 +1196,7 @@ async function pollStatus() {
     const changed = !pamlab.status || pamlab.status.controller !== s.controller || JSON.stringify(pamlab.status.gains) !== JSON.stringify(s.gains);
     pamlab.status = s;
     showDriver(s.driver);
+    showRigPayload();
     if (!pamlab.connected) {
       showState(s.state);
       $("#angle").textContent = fmt(s.angle_deg, 1);

@@ -198,6 +198,11 @@ def lower(svc: ServicesDep, user: Operator, body: s.LowerIn | None = None) -> s.
     return _ack(svc.control.lower(user, body.target_angle_deg, body.rate_deg_s))
 
 
+@router.post("/move", responses=COMMAND)
+def move(svc: ServicesDep, user: Operator, body: s.MoveIn) -> s.AckOut:
+    return _ack(svc.control.move(user, body.angle_deg, body.rate_deg_s))
+
+
 @router.post("/sim/payload", responses=COMMAND)
 def sim_payload(svc: ServicesDep, user: Operator, body: s.SimPayloadIn) -> s.AckOut:
     return _ack(svc.control.sim_payload(user, body.payload_kg, body.ramp_s))

@@ -20,6 +20,8 @@ class StartRun:
     actor: str
     feed_estimate: bool = False  # the feedforward and the schedule use the online estimate, not the typed payload
     schedule: GainSchedule | None = None  # gains scheduled on that payload, tick by tick
+    # the arm away from the trajectory's start: None refuses the start; a rate moves it there first (POSITIONING)
+    position_rate_rad_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,15 @@ class Lower:
 
 
 @dataclass(frozen=True)
+class Move:
+    """Move the arm from IDLE to an angle, up or down, on a linear ramp at a limited rate (POSITIONING)."""
+
+    target_rad: float
+    rate_rad_s: float
+    actor: str
+
+
+@dataclass(frozen=True)
 class SimPayload:
     payload_kg: float
     ramp_s: float
@@ -78,7 +89,7 @@ class Shutdown:
     actor: str = "system"
 
 
-Command = StartRun | StopRun | SetController | SetGains | EStop | Reset | Lower | SimPayload | Hold | Shutdown
+Command = StartRun | StopRun | SetController | SetGains | EStop | Reset | Lower | Move | SimPayload | Hold | Shutdown
 
 
 @dataclass(frozen=True)

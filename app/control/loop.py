@@ -19,13 +19,14 @@ from typing import Any
 import numpy as np
 
 from app.control import commands as c
-from app.control.adaptive import Adaptive
+from app.control.adaptive import Adaptive, rig_estimator_params
 from app.control.drivers import Driver, DriverFault, PayloadDriver, RigLost, Sample, StaleRead
 from app.control.ring import FIELDS, INDEX
 from app.control.supervisor import LATCHED, MOVING, RECOVERY_MARGIN_RAD, Limits, State, Supervisor, Trip
 from app.simulation import json_safe
 from pamcore.controllers import Controller, Measurement, Reference, make_controller
 from pamcore.controllers.gains import GainChanges, with_changes
+from pamcore.motion import MotionLimits, check_motion
 from pamcore.params import ParameterError
 from pamcore.plant import nominal_model
 from pamcore.trajectory import Segment, Trajectory
@@ -46,7 +47,8 @@ FRESH_SAMPLE_TICKS = 3
 class ActiveReference:
     trajectory: Trajectory
     start_tick: int
-    run_id: int | None  # None while lowering
+    run_id: int | None  # None while lowering or moving
+    purpose: str = "run"  # run, lower, move, or position (the ramp to a run's start)
 
     def sample(self, tick: int, dt: float) -> tuple[float, float, float, bool]:
         t = (tick - self.start_tick) * dt
@@ -79,7 +81,9 @@ class ControlLoop:
         self.typed_payload_kg = 0.0
         # the payload estimate runs whatever the state (its figures are recorded); a run may feed it to the
         # model and to a gain schedule
-        self.adaptive = Adaptive.for_run(nominal_model(), 0.0)
+        # calibrated for this rig: the model alone reads 45 kg as 47.5 on paper-sim (pamcore.payload_estimate)
+        self.estimator_params = rig_estimator_params(driver)
+        self.adaptive = Adaptive.for_run(nominal_model(), 0.0, params=self.estimator_params)
         self.shutdown = False
         self._payload_driver = driver if isinstance(driver, PayloadDriver) else None
         self._row = np.zeros(len(FIELDS))
@@ -92,6 +96,8 @@ class ControlLoop:
         self._tick_reading = (math.nan, math.nan)
         self._run_stale_reads = 0  # stale ticks since the run started, for its end event
         self._run_driver: dict[str, Any] = {}  # the driver's figures at the run's start
+        self._pending_start: c.StartRun | None = None  # a run waiting for its positioning ramp
+        self._start_due = False  # the positioning ramp has brought the arm to the run's start
         self._liveness = (False, False)  # (web process silent, loop late), as last recorded
         self._read_deadline_s = READ_DEADLINE_FRACTION * dt
         if initial is not None:
@@ -156,6 +162,8 @@ class ControlLoop:
         if reason:
             raise _Refused("state", f"cannot reset: {reason}; lower the arm into range first")
         self._set_state(State.IDLE, f"reset by {cmd.actor}", cmd.actor, wall)
+        if state == State.FAULT:
+            self._event("driver_info", wall, "control", self._driver_info())  # the link as the reset left it
         return self._status()
 
     def _start_run(self, cmd: c.StartRun, wall: float) -> dict[str, Any]:
@@ -164,14 +172,24 @@ class ControlLoop:
             raise _Refused("state", f"a run starts from IDLE, not {state.name}")
         start = cmd.trajectory.start_rad
         theta, _ = self._fresh_reading(wall, "start a run")
-        if not math.isfinite(theta) or abs(theta - start) > START_BAND_RAD:
+        if not math.isfinite(theta):
+            raise _Refused("state", "cannot start a run: the angle reading is not finite")
+        away = abs(theta - start) > START_BAND_RAD
+        if away and cmd.position_rate_rad_s is None:
             raise _Refused(
                 "state",
                 f"the arm is at {math.degrees(theta):.1f} deg and the trajectory "
-                f"starts at {math.degrees(start):.1f} deg: lower or move it there first",
+                f"starts at {math.degrees(start):.1f} deg: move it there first, or start with a positioning ramp",
             )
+        path = self._ramp(theta, start, cmd.position_rate_rad_s) if away and cmd.position_rate_rad_s else None
         controller = self._build(cmd.controller, cmd.gains)
-        adaptive = Adaptive.for_run(controller.model, cmd.payload_kg, feed=cmd.feed_estimate, schedule=cmd.schedule)
+        adaptive = Adaptive.for_run(
+            controller.model,
+            cmd.payload_kg,
+            feed=cmd.feed_estimate,
+            schedule=cmd.schedule,
+            params=self.estimator_params,
+        )
         scheduled = adaptive.initial_gains(cmd.payload_kg)
         if scheduled is not None:
             controller.set_gains(scheduled)
@@ -183,7 +201,30 @@ class ControlLoop:
         self.model_payload_kg = self.typed_payload_kg = cmd.payload_kg
         self.adaptive = adaptive
         self.controller = controller
-        controller.align(0.0, Reference(start), self._measurement())
+        if path is not None:
+            # the run waits outside the record until the ramp has brought the arm to its start (_finish_reference)
+            controller.align(self._last_u, Reference(theta), self._measurement())
+            self.reference = ActiveReference(path, self.tick_count, None, "position")
+            self._pending_start = cmd
+            rate_deg_s = math.degrees(cmd.position_rate_rad_s or 0.0)
+            self._set_state(
+                State.POSITIONING,
+                f"positioning for run {cmd.run_id}: {math.degrees(theta):.1f} -> {math.degrees(start):.1f} deg "
+                f"at {rate_deg_s:.1f} deg/s, by {cmd.actor}",
+                cmd.actor,
+                wall,
+            )
+            positioning = {
+                "from_deg": math.degrees(theta),
+                "to_deg": math.degrees(start),
+                "duration_s": path.duration_s,
+            }
+            return {"run_id": cmd.run_id, "positioning": positioning, **self._controller_status()}
+        return self._begin_run(cmd, wall)
+
+    def _begin_run(self, cmd: c.StartRun, wall: float) -> dict[str, Any]:
+        start = cmd.trajectory.start_rad
+        self.controller.align(self._last_u, Reference(start), self._measurement())
         self.reference = ActiveReference(cmd.trajectory, self.tick_count, cmd.run_id)
         self._set_state(State.RUNNING, f"run {cmd.run_id} started", cmd.actor, wall, cmd.run_id)
         self._run_stale_reads = 0
@@ -251,12 +292,63 @@ class ControlLoop:
         span = (theta - cmd.target_rad) / cmd.rate_rad_s
         path = Trajectory([Segment(0.0, span, theta, cmd.target_rad, "linear")], [], span)
         self.controller.align(self._last_u, Reference(theta), self._measurement())
-        self.reference = ActiveReference(path, self.tick_count, None)
+        self.reference = ActiveReference(path, self.tick_count, None, "lower")
         why = "recovery lowering of an arm out of range" if out_of_range else "lowering"
         self._set_state(State.LOWERING, f"{why} by {cmd.actor}", cmd.actor, wall)
         if out_of_range:
             self.supervisor.recovery_ceiling_rad = ceiling
         return {"target_deg": math.degrees(cmd.target_rad), "duration_s": span, "recovery": out_of_range}
+
+    def _move(self, cmd: c.Move, wall: float) -> dict[str, Any]:
+        """Bring the arm from IDLE to an angle, up or down, at a limited rate (a lowering can only go down)."""
+        state = self.supervisor.state
+        if state != State.IDLE:
+            raise _Refused("state", f"a move starts from IDLE, not {state.name}")
+        if not math.isfinite(cmd.target_rad):
+            raise _Refused("invalid", "the move's target must be a finite angle")
+        lim = self.supervisor.limits
+        if not math.radians(lim.angle_min_deg) <= cmd.target_rad <= math.radians(lim.angle_max_deg):
+            raise _Refused("invalid", f"{math.degrees(cmd.target_rad):.1f} deg is outside the rig's range")
+        theta, pressure = self._fresh_reading(wall, "move")
+        reason = self.supervisor.check_reading(theta, pressure)
+        if reason:
+            raise _Refused("state", f"cannot move: {reason}")
+        if abs(theta - cmd.target_rad) <= LOWERING_DONE_BAND_RAD:
+            raise _Refused("state", f"the arm is at {math.degrees(theta):.1f} deg already")
+        path = self._ramp(theta, cmd.target_rad, cmd.rate_rad_s)
+        # the model carries what the rig says is on the arm, where it says (else the last run's payload)
+        self.model_payload_kg = self._payload_kg()
+        self.controller.align(self._last_u, Reference(theta), self._measurement())
+        self.reference = ActiveReference(path, self.tick_count, None, "move")
+        rate_deg_s = math.degrees(cmd.rate_rad_s)
+        self._set_state(
+            State.POSITIONING,
+            f"moving {math.degrees(theta):.1f} -> {math.degrees(cmd.target_rad):.1f} deg at {rate_deg_s:.1f} deg/s "
+            f"by {cmd.actor}",
+            cmd.actor,
+            wall,
+        )
+        return {
+            "from_deg": math.degrees(theta),
+            "target_deg": math.degrees(cmd.target_rad),
+            "duration_s": path.duration_s,
+        }
+
+    def _ramp(self, from_rad: float, to_rad: float, rate_rad_s: float) -> Trajectory:
+        """A linear ramp at a rate the rig allows, checked as every trajectory is (pamcore.motion)."""
+        lim = self.supervisor.limits
+        if not (math.isfinite(rate_rad_s) and 0 < rate_rad_s <= lim.max_rate_rad_s):
+            raise _Refused(
+                "invalid", f"the rate must be above 0 and at most {math.degrees(lim.max_rate_rad_s):.0f} deg/s"
+            )
+        motion = MotionLimits(max_rate_rad_s=lim.max_rate_rad_s)
+        span = max(abs(to_rad - from_rad) / rate_rad_s, motion.min_segment_s)
+        path = Trajectory([Segment(0.0, span, from_rad, to_rad, "linear")], [], span)
+        try:
+            check_motion(path, motion, self.dt)
+        except ParameterError as exc:
+            raise _Refused("invalid", str(exc)) from None
+        return path
 
     def _sim_payload(self, cmd: c.SimPayload, wall: float) -> dict[str, Any]:
         if self._payload_driver is None:
@@ -322,6 +414,12 @@ class ControlLoop:
                 self.handle(envelope, wall)
             except Exception as exc:
                 self._fail(exc, wall)  # the other commands of this tick are still answered
+        if self._start_due:
+            self._start_due = False
+            pending, self._pending_start = self._pending_start, None
+            if pending is not None and self.supervisor.state == State.POSITIONING:
+                self._read(wall)
+                self._begin_run(pending, wall)
         theta, pressure = self._read(wall)
         row[INDEX["theta"]] = theta
         row[INDEX["pressure"]] = pressure
@@ -538,11 +636,40 @@ class ControlLoop:
             self._set_state(State.IDLE, f"run {ref.run_id} completed", "control", wall)
             return
         late = (self.tick_count - ref.start_tick) * self.dt - ref.trajectory.duration_s
-        if abs(theta - target) < LOWERING_DONE_BAND_RAD or late > LOWERING_GRACE_S:
+        there = abs(theta - target) < LOWERING_DONE_BAND_RAD
+        if ref.purpose == "position" and self._pending_start is not None:
+            if there:
+                self._start_due = True  # the run begins at the next tick's start, as one a command starts
+            elif late > LOWERING_GRACE_S:
+                run_id = self._pending_start.run_id
+                self._end_run(
+                    "failed",
+                    f"the arm stayed at {math.degrees(theta):.1f} deg, {math.degrees(abs(theta - target)):.1f} deg "
+                    f"from the start, {LOWERING_GRACE_S:g} s after the ramp ended",
+                    "control",
+                    wall,
+                )
+                self._set_state(State.IDLE, f"positioning for run {run_id} did not reach the start", "control", wall)
+            return
+        if there or late > LOWERING_GRACE_S:
             self.reference = None
-            self._set_state(State.IDLE, "lowered", "control", wall)
+            done = "lowered" if ref.purpose == "lower" else f"moved to {math.degrees(theta):.1f} deg"
+            self._set_state(State.IDLE, done, "control", wall)
 
     def _end_run(self, status: str, reason: str, actor: str, wall: float) -> None:
+        pending, self._pending_start, self._start_due = self._pending_start, None, False
+        if pending is not None:
+            # a run still positioning ends before its start: its record says why, and it has no samples
+            self.emit(
+                c.Event(
+                    "run_ended",
+                    self.tick_count,
+                    wall,
+                    actor,
+                    pending.run_id,
+                    {"status": status, "reason": f"during its positioning ramp: {reason}", **self._run_figures()},
+                )
+            )
         if self.reference is not None and self.reference.run_id is not None:
             self.emit(
                 c.Event(
@@ -633,5 +760,6 @@ _HANDLERS = {
     c.SetController: ControlLoop._set_controller,
     c.SetGains: ControlLoop._set_gains,
     c.Lower: ControlLoop._lower,
+    c.Move: ControlLoop._move,
     c.SimPayload: ControlLoop._sim_payload,
 }

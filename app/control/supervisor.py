@@ -23,10 +23,11 @@ class State(IntEnum):
     LOWERING = 3
     ESTOP = 4
     FAULT = 5
+    POSITIONING = 6  # an operator's move, or the ramp that brings the arm to a run's start
 
 
 LATCHED = (State.HOLD, State.ESTOP, State.FAULT)
-MOVING = (State.RUNNING, State.LOWERING)
+MOVING = (State.RUNNING, State.LOWERING, State.POSITIONING)
 # a later trip may only escalate: HOLD < FAULT < ESTOP
 _SEVERITY = {State.HOLD: 1, State.FAULT: 2, State.ESTOP: 3}
 RECOVERY_MARGIN_RAD = math.radians(2.0)  # a recovery lowering may not rise more than this above its start
@@ -207,7 +208,8 @@ class Supervisor:
         """The command the driver may apply in the current state (u must be finite: the loop checks)."""
         if self.state == State.RUNNING:
             return min(max(u, -5.0), 5.0)
-        if self.state == State.LOWERING:
+        if self.state in (State.LOWERING, State.POSITIONING):
+            # a move is as gentle as a lowering: the valve opened no further either way
             v = self.limits.lowering_vent_limit_v
             return min(max(u, -v), v)
         return 0.0  # IDLE and every latched state: closed centre

@@ -190,6 +190,11 @@ class RunCreate(_In):
         False, description="the feedforward (and a schedule) use the online payload estimate, not payload_kg"
     )
     schedule: ScheduleRef | None = Field(None, description="gains scheduled on the payload, tick by tick")
+    position_rate_deg_s: Annotated[float, Field(ge=0.1, le=10.0, allow_inf_nan=False)] | None = Field(
+        None,
+        description="the arm more than 3 deg from the trajectory's start: bring it there first on a ramp at this rate "
+        "(state POSITIONING; the run's record begins at the start), then start. Omitted: such a start is refused (409)",
+    )
 
 
 class EventOut(BaseModel):
@@ -233,6 +238,11 @@ class RunList(BaseModel):
 class LowerIn(_In):
     target_angle_deg: Angle | None = None
     # from 0.1 deg/s: a slower lowering never ends (and 5e-324 deg/s is 0 rad/s)
+    rate_deg_s: Annotated[float, Field(ge=0.1, le=10.0, allow_inf_nan=False)] = 5.0
+
+
+class MoveIn(_In):
+    angle_deg: Angle
     rate_deg_s: Annotated[float, Field(ge=0.1, le=10.0, allow_inf_nan=False)] = 5.0
 
 

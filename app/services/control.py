@@ -23,10 +23,25 @@ from app.services.telemetry import TelemetryPump
 from pamcore.controllers.gains import GainChanges, with_changes
 from pamcore.controllers.registry import controller_class, gains_schema
 from pamcore.params import ParameterError
+from pamcore.plant import nominal_model
+from pamcore.statics import hold_pressure
 
 log = logging.getLogger("pamlab.service")
 ESTOP_TIMEOUT_S = 2.0
 PENDING_REASON = "the control process's reason for this state is on its way"
+HOLDING_MARGIN = 0.95  # of supply pressure: above this the rig cannot hold the payload at that angle
+
+
+def check_holdable(angle_rad: float, payload_kg: float, field: str = "payload_kg") -> None:
+    """Refuse a motion that takes the payload where the supply cannot hold it (runs and moves alike)."""
+    model = nominal_model()
+    needed = hold_pressure(model, angle_rad, payload_kg)
+    if needed > HOLDING_MARGIN * model.valve.supply_gauge_pa:
+        raise Invalid(
+            field,
+            f"{payload_kg:g} kg at {math.degrees(angle_rad):.0f} deg needs "
+            f"{needed / 1e3:.0f} kPa, beyond what the supply can hold",
+        )
 
 
 def check_gains(controller: str, gains: GainChanges, field_prefix: str = "gains") -> None:
@@ -72,6 +87,7 @@ class ControlService:
         # state event with its reason may reach this process a moment later
         self.reason_for_state: str | None = None
         self.driver_info: dict[str, Any] = {}
+        self.positioning_run: int | None = None  # a run the loop is bringing the arm to the start of
         self._lock = threading.Lock()
 
     def on_message(self, message: c.Ack | c.Event) -> None:
@@ -79,6 +95,8 @@ class ControlService:
             if isinstance(message, c.Ack):
                 self.controller.seq = max(self.controller.seq, message.seq)
                 applied = message.applied
+                if message.ok and "positioning" in applied:
+                    self.positioning_run = applied.get("run_id")
             elif message.kind == "state":
                 self.state_reason = str(message.data.get("reason", ""))
                 self.reason_for_state = str(message.data.get("new"))
@@ -94,12 +112,18 @@ class ControlService:
             elif message.kind == "driver_info":
                 self.driver_info = message.data
                 return
+            elif message.kind == "run_ended":
+                if message.run_id == self.positioning_run:
+                    self.positioning_run = None
+                return
             elif message.kind in ("control_lost", "control_restarted"):
                 self.state_reason = str(message.data.get("reason", ""))
                 self.reason_for_state = None
                 log.error("%s: %s", message.kind, self.state_reason)
                 return
             elif message.kind in ("ready", "run_started"):
+                if message.run_id is not None and message.run_id == self.positioning_run:
+                    self.positioning_run = None
                 applied = {"controller": message.data.get("controller"), "gains": message.data.get("gains")}
             else:
                 return
@@ -188,12 +212,23 @@ class ControlService:
             user, "lower", request, c.Lower(math.radians(target), math.radians(rate_deg_s), user.username), "rate_deg_s"
         )
 
+    def move(self, user: Principal, angle_deg: float, rate_deg_s: float) -> c.Ack:
+        """Move the arm to an angle, up or down, at a limited rate: admitted as a run is (the supply must hold
+        what the rig says is on the arm there; the loop checks the ramp against the motion limits)."""
+        request = {"angle_deg": angle_deg, "rate_deg_s": rate_deg_s}
+        row = self.pump.newest()
+        payload = float(row[INDEX["payload_kg"]]) if row is not None else math.nan
+        if math.isfinite(payload):
+            self._checked(user, "move", request, lambda: check_holdable(math.radians(angle_deg), payload, "angle_deg"))
+        command = c.Move(math.radians(angle_deg), math.radians(rate_deg_s), user.username)
+        return self.command(user, "move", request, command, "rate_deg_s")
+
     def sim_payload(self, user: Principal, payload_kg: float, ramp_s: float) -> c.Ack:
         request = {"payload_kg": payload_kg, "ramp_s": ramp_s}
         return self.command(user, "sim_payload", request, c.SimPayload(payload_kg, ramp_s, user.username))
 
     def stop_run(self, user: Principal, run_id: int) -> c.Ack:
-        if self.current_run() != run_id:
+        if self.current_run() != run_id and self.positioning_run != run_id:
             raise Conflict(f"run {run_id} is not the run in progress")
         return self.command(user, "stop_run", {"run_id": run_id}, c.StopRun(user.username))
 

@@ -26,7 +26,7 @@ from app.db import models as m
 from app.schemas.api import RunCreate
 from app.schemas.motion import LiftHoldReturnSpec, TrajectorySpec, trajectory_from_record
 from app.schemas.telemetry import UNITS
-from app.services.control import ControlService, check_gains
+from app.services.control import ControlService, check_gains, check_holdable
 from app.services.errors import Invalid, NotFound
 from app.services.mcap_export import mcap_pieces
 from app.services.presence import PresenceWatch
@@ -35,11 +35,8 @@ from app.services.schedules import ScheduleService
 from pamcore.gain_schedule import GainSchedule
 from pamcore.metrics import W_NU, W_OMEGA, combined_score
 from pamcore.motion import peak_rates, sampled_peak_rate
-from pamcore.plant import nominal_model
-from pamcore.statics import hold_pressure
 
 log = logging.getLogger("pamlab.runs")
-HOLDING_MARGIN = 0.95  # of supply pressure: above this the rig cannot hold the payload at that angle
 
 
 @dataclass(frozen=True)
@@ -109,6 +106,9 @@ class RunService:
                     user.username,
                     feed_estimate=spec.feed_payload_estimate,
                     schedule=schedule,
+                    position_rate_rad_s=(
+                        math.radians(spec.position_rate_deg_s) if spec.position_rate_deg_s is not None else None
+                    ),
                 ),
             )
         except ControlUnavailable as exc:
@@ -184,15 +184,8 @@ class RunService:
 
     @staticmethod
     def _check_holdable(spec: RunCreate) -> None:
-        model = nominal_model()
         _, highest = spec.trajectory.to_pamcore().angle_range()
-        needed = hold_pressure(model, highest, spec.payload_kg)
-        if needed > HOLDING_MARGIN * model.valve.supply_gauge_pa:
-            raise Invalid(
-                "payload_kg",
-                f"{spec.payload_kg} kg at {math.degrees(highest):.0f} deg needs "
-                f"{needed / 1e3:.0f} kPa, beyond what the supply can hold",
-            )
+        check_holdable(highest, spec.payload_kg)
 
     def search(self, query: RunQuery) -> dict[str, Any]:
         filters = []

@@ -228,7 +228,7 @@ def test_start_far_from_the_trajectory_start_is_refused(rig):
     rig.driver.rig.settle(math.radians(50.0), 0.0)
     rig.step(2)
     ack = rig.send(c.StartRun(8, SHORT, "pid", {}, 0.0, "op"))
-    assert not ack.ok and "lower" in ack.error
+    assert not ack.ok and "positioning ramp" in ack.error
 
 
 def test_simulated_payload_change(rig):
@@ -250,3 +250,86 @@ def test_what_leaves_the_loop_is_strict_json(rig):
     for message in rig.messages:
         payload = message.data if isinstance(message, c.Event) else message.applied
         json.dumps(payload, allow_nan=False)
+
+
+def _through(rig: Rig, state: State, limit_s: float = 30.0) -> None:
+    for _ in range(int(limit_s / 0.1)):
+        rig.step(100)
+        if rig.state != state:
+            return
+    raise AssertionError(f"still {state.name} after {limit_s} s")
+
+
+@pytest.mark.parametrize(
+    ("start_deg", "target_deg", "payload_kg"), [(6.4, 10.0, 23.0), (4.0, 10.0, 40.0), (50.0, 20.0, 0.0)]
+)
+def test_a_move_brings_the_arm_up_or_down_at_a_limited_rate(start_deg, target_deg, payload_kg):
+    # a run on a weaker plant ended at 6.3 deg and /api/lower cannot raise an arm: a move can
+    rig = Rig()
+    rig.driver.rig.settle(math.radians(start_deg), payload_kg)  # before the first tick: no jump to see
+    rig.step(100)
+    ack = rig.send(c.Move(math.radians(target_deg), math.radians(5.0), "op"))
+    assert ack.ok, ack.error
+    assert ack.applied["duration_s"] == pytest.approx(abs(target_deg - start_deg) / 5.0, abs=0.05)
+    assert rig.state == State.POSITIONING
+    first = len(rig.rows)
+    _through(rig, State.POSITIONING)
+    assert rig.state == State.IDLE and "moved to" in rig.loop.supervisor.reason
+    rows = np.array(rig.rows[first:])
+    theta = np.degrees(rows[:, INDEX["theta"]])
+    assert theta[-1] == pytest.approx(target_deg, abs=2.5)  # as a lowering ends: within 2 deg, then at rest
+    speed = np.abs(np.diff(theta[::250])) / 0.25
+    assert speed.max() < 10.0  # about the commanded 5 deg/s (the sensor's quantum is 0.15 deg), never a jump
+    assert np.all(np.abs(rows[:, INDEX["u"]]) <= 1.5 + 1e-12)  # as gentle as a lowering
+    assert np.all(rows[:, INDEX["run_id"]] == 0)  # a move is no run
+    rig.step(200)
+    started = rig.send(c.StartRun(11, SHORT, "ff+pid", {}, payload_kg, "op"))
+    assert started.ok or start_deg > target_deg, started.error
+
+
+def test_a_move_is_refused_outside_idle_and_beyond_the_rate_limit(rig):
+    assert not rig.send(c.Move(math.radians(30.0), math.radians(31.0), "op")).ok
+    bad = rig.send(c.Move(math.radians(30.0), math.radians(31.0), "op"))
+    assert bad.code == "invalid" and "rate" in (bad.error or "")
+    assert rig.send(c.Move(math.radians(10.5), math.radians(5.0), "op")).error.startswith("the arm is at")
+    rig.send(c.EStop("op"))
+    refused = rig.send(c.Move(math.radians(30.0), math.radians(5.0), "op"))
+    assert not refused.ok and refused.code == "state" and "ESTOP" in refused.error
+
+
+def test_a_run_starts_from_where_the_arm_is_with_a_positioning_ramp():
+    rig = Rig()
+    rig.driver.rig.settle(math.radians(30.0), 0.0)
+    rig.step(100)
+    ack = rig.send(c.StartRun(12, SHORT, "ff+pid", {}, 23.0, "op", position_rate_rad_s=math.radians(5.0)))
+    assert ack.ok, ack.error
+    assert ack.applied["positioning"]["from_deg"] == pytest.approx(30.0, abs=0.5)
+    assert ack.applied["positioning"]["to_deg"] == pytest.approx(10.0)
+    assert rig.state == State.POSITIONING and not rig.events("run_started")
+    _through(rig, State.POSITIONING)
+    assert rig.state == State.RUNNING
+    started = rig.events("run_started")
+    assert [e.run_id for e in started] == [12]
+    rig.step(int(SHORT.duration_s / DT) + 5)
+    assert rig.state == State.IDLE and [e.run_id for e in rig.events("run_completed")] == [12]
+    run_rows = np.array([r for r in rig.rows if r[INDEX["run_id"]] == 12])
+    assert len(run_rows) == int(SHORT.duration_s / DT) + 1  # the run's record is the trajectory, not the ramp
+    assert run_rows[0][INDEX["tick"]] == started[0].tick
+    assert math.degrees(run_rows[0][INDEX["theta"]]) == pytest.approx(10.0, abs=2.0)
+    error = np.degrees(run_rows[:, INDEX["theta_d"]] - run_rows[:, INDEX["theta"]])
+    assert np.sqrt(np.mean(error**2)) < 8.0
+
+
+def test_a_stop_while_positioning_ends_the_run_before_its_start():
+    rig = Rig()
+    rig.driver.rig.settle(math.radians(30.0), 0.0)
+    rig.step(100)
+    assert rig.send(c.StartRun(13, SHORT, "ff+pid", {}, 0.0, "op", position_rate_rad_s=math.radians(5.0))).ok
+    rig.step(500)
+    assert rig.send(c.StopRun("op")).ok
+    assert rig.state == State.HOLD
+    ended = rig.events("run_ended")
+    assert [e.run_id for e in ended] == [13] and ended[0].data["status"] == "stopped"
+    assert "positioning" in ended[0].data["reason"]
+    rig.step(500)
+    assert not rig.events("run_started")

@@ -49,13 +49,21 @@ class Server:
 
 
 def start_server(
-    database_url: str, log: Path, port: int | None = None, viser_port: int = 0, env: dict[str, str] | None = None
+    database_url: str,
+    log: Path,
+    port: int | None = None,
+    viser_port: int = 0,
+    env: dict[str, str] | None = None,
+    tuning_cluster: bool = False,
 ) -> Server:
+    """A `pamlab serve`; without `tuning_cluster` it starts no Dask cluster (PAMLAB_DASK_WORKERS=0): the
+    cluster's three processes cost every other server test seconds of two cores at its start."""
     port = port or free_port()
     env = {
         **os.environ,
         "PAMLAB_ADMIN_PASSWORD": ADMIN_PASSWORD,
         "PAMLAB_VISER_PORT": str(viser_port),
+        **({} if tuning_cluster else {"PAMLAB_DASK_WORKERS": "0"}),
         **(env or {}),
     }
     out = log.open("ab")

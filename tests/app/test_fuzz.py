@@ -20,7 +20,7 @@ MIN_CASES = 1000
 @pytest.fixture(scope="module")
 def fuzzed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     folder = tmp_path_factory.mktemp("fuzz")
-    srv = start_server(f"sqlite:///{folder / 'pamlab.db'}", folder / "serve.log")
+    srv = start_server(f"sqlite:///{folder / 'pamlab.db'}", folder / "serve.log", tuning_cluster=True)
     yield srv
     stop_server(srv)
 

@@ -114,7 +114,7 @@ def test_every_route_of_the_app_has_its_role_stated():
 @pytest.fixture(scope="module")
 def matrix_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     folder = tmp_path_factory.mktemp("matrix")
-    srv = start_server(f"sqlite:///{folder / 'pamlab.db'}", folder / "serve.log")
+    srv = start_server(f"sqlite:///{folder / 'pamlab.db'}", folder / "serve.log", tuning_cluster=True)
     yield srv
     stop_server(srv)
 

@@ -33,7 +33,7 @@ def schedule_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server
     tmp = tmp_path_factory.mktemp("schedule-panel")
     mp = pytest.MonkeyPatch()
     mp.setenv("PAMLAB_DASK_WORKERS", "1")  # a sweep of 8 runs; the other core stays with the control loop
-    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log")
+    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log", tuning_cluster=True)
     mp.undo()
     admin = srv.client(srv.token())
     srv.add_user(admin, "olga", "operator")

@@ -17,7 +17,7 @@ def tuning_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     tmp = tmp_path_factory.mktemp("tuning-panel")
     mp = pytest.MonkeyPatch()
     mp.setenv("PAMLAB_DASK_WORKERS", "2")
-    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log")
+    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log", tuning_cluster=True)
     mp.undo()
     admin = srv.client(srv.token())
     srv.add_user(admin, "olga", "operator")

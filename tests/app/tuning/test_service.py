@@ -68,7 +68,7 @@ async def _tuning_messages(url: str, token: str, stop: asyncio.Event) -> list[di
 
 def test_tuning_jobs_through_the_service(database_url, tmp_path, monkeypatch):
     monkeypatch.setenv("PAMLAB_DASK_WORKERS", "2")
-    server = start_server(database_url, tmp_path / "serve.log")
+    server = start_server(database_url, tmp_path / "serve.log", tuning_cluster=True)
     try:
         admin = server.client(server.token())
         operator = server.client(server.add_user(admin, "tina", "operator"))
@@ -140,7 +140,7 @@ def test_tuning_jobs_through_the_service(database_url, tmp_path, monkeypatch):
             time.sleep(0.1)
     finally:
         stop_server(server)
-    again = start_server(database_url, tmp_path / "serve2.log")
+    again = start_server(database_url, tmp_path / "serve2.log", tuning_cluster=True)
     try:
         client = again.client(again.token())
         after = client.get(f"/api/tuning/{running['id']}", params={"points": True}).json()

@@ -37,10 +37,11 @@ MIN_SECRET_CHARS = 32
 
 
 class SignInThrottled(RuntimeError):
-    def __init__(self, retry_after_s: float, per_user: bool = True) -> None:
+    def __init__(self, retry_after_s: float, per_user: bool = True, busy: bool = False) -> None:
         wait = math.ceil(retry_after_s)
         whom = "from this address for this user" if per_user else "from this address"
-        super().__init__(f"too many failed sign-ins {whom}; retry in {wait} s")
+        why = f"another sign-in {whom} is being checked" if busy else f"too many failed sign-ins {whom}"
+        super().__init__(f"{why}; retry in {wait} s")
         self.retry_after_s = retry_after_s
 
 
@@ -58,11 +59,16 @@ class SignInThrottle:
     back-off, may always try again."""
 
     def __init__(
-        self, clock: Callable[[], float] = time.monotonic, max_tracked: int = MAX_TRACKED, free: int = FREE_FAILURES
+        self,
+        clock: Callable[[], float] = time.monotonic,
+        max_tracked: int = MAX_TRACKED,
+        free: int = FREE_FAILURES,
+        at_once: int | None = None,
     ) -> None:
         self._clock = clock
         self._max_tracked = max_tracked
         self._free = free
+        self._at_once = at_once  # tries of one key checked at the same time, past the free ones 1 (None: no bound)
         self._keys: OrderedDict[Hashable, _Failures] = OrderedDict()
         self._lock = threading.Lock()
 
@@ -76,21 +82,24 @@ class SignInThrottle:
             failures = self._current(key, now)
             return 0.0 if failures is None else max(0.0, failures.blocked_until - now)
 
-    def begin(self, key: Hashable) -> float:
-        """Count a try before its password is checked: 0.0, and the try is counted; or the wait in seconds,
-        and it is not. Past the free tries only one try at a time is checked."""
+    def begin(self, key: Hashable) -> tuple[float, bool]:
+        """Count a try before its password is checked: (0.0, False), and the try is counted; or the wait in
+        seconds and whether it is for another try of the key being checked, and it is not counted. Past the
+        free tries only one try at a time is checked."""
         now = self._clock()
         with self._lock:
             failures = self._current(key, now) or _Failures()
             wait = max(0.0, failures.blocked_until - now)
-            if wait == 0.0 and failures.checking > 0 and failures.count + failures.checking >= self._free:
-                wait = FIRST_BACKOFF_S
             if wait > 0.0:
-                return wait
+                return wait, False
+            past_free = failures.count + failures.checking >= self._free
+            full = self._at_once is not None and failures.checking >= self._at_once
+            if failures.checking > 0 and (past_free or full):
+                return FIRST_BACKOFF_S, True
             failures.checking += 1
             failures.last = now
             self._keep(key, failures)
-            return 0.0
+            return 0.0, False
 
     def failed(self, key: Hashable) -> None:
         now = self._clock()
@@ -146,10 +155,11 @@ class UserService:
     ) -> None:
         self.sessions = sessions
         self.throttle = throttle or SignInThrottle()
-        self.address_throttle = address_throttle or SignInThrottle(free=ADDRESS_FREE_FAILURES)
+        # one try at a time per address: one address cannot fill the queue in front of the hash
+        self.address_throttle = address_throttle or SignInThrottle(free=ADDRESS_FREE_FAILURES, at_once=1)
         # bumped by every removal, role or password change made through this process: open sessions re-check
         self.generation = 0
-        self._merged: OrderedDict[tuple[str, str], _MergedRow] = OrderedDict()
+        self._merged: OrderedDict[Hashable, _MergedRow] = OrderedDict()
         self._merging = threading.Lock()
 
     def add(self, username: str, password: str, role: str, by: str = "cli") -> dict[str, Any]:
@@ -253,15 +263,17 @@ class UserService:
         address, key = (client,), (client, username[:64])
         request = {"username": username[:64], "client": client}
         # the address first: a flood that sprays user names is slowed by its address alone
-        wait = self.address_throttle.begin(address)
+        wait, busy = self.address_throttle.begin(address)
         if wait > 0:
-            self._throttled(key, request, "throttled", f"this address is backing off: retry in {wait:.1f} s")
-            raise SignInThrottled(wait, per_user=False)
-        wait = self.throttle.begin(key)
+            why = "another try from this address was being checked" if busy else "this address is backing off"
+            # one row for the address, whatever the names it sprays
+            self._throttled(address, audit.ANONYMOUS, request, "throttled", f"{why}: retry in {wait:.1f} s")
+            raise SignInThrottled(wait, per_user=False, busy=busy)
+        wait, busy = self.throttle.begin(key)
         if wait > 0:
             self.address_throttle.release(address)
-            self._throttled(key, request, "throttled", f"retry in {wait:.1f} s")
-            raise SignInThrottled(wait)
+            self._throttled(key, request["username"], request, "throttled", f"retry in {wait:.1f} s")
+            raise SignInThrottled(wait, busy=busy)
         rehash = False
         try:
             with self.sessions() as session:
@@ -277,10 +289,11 @@ class UserService:
             self.throttle.release(key)
             self.address_throttle.release(address)
             if isinstance(exc, HashingBusy):
-                self._throttled(key, request, "refused", "the sign-in queue was full (HTTP 503)")
+                self._throttled(address, audit.ANONYMOUS, request, "refused", "the sign-in queue was full (HTTP 503)")
             raise
-        with self._merging:
-            self._merged.pop(key, None)  # the next throttled try of this pair starts a row of its own
+        with self._merging:  # the next throttled try of this pair, or address, starts a row of its own
+            self._merged.pop(key, None)
+            self._merged.pop(address, None)
         if principal is None:
             self.throttle.failed(key)
             self.address_throttle.failed(address)
@@ -293,9 +306,9 @@ class UserService:
             self._store_hash(principal.username, hash_password(password))
         return principal
 
-    def _throttled(self, key: tuple[str, str], request: dict[str, Any], outcome: str, detail: str) -> None:
-        """One audit row for the repeated throttled tries of a pair, counted, the last one's time in its
-        detail; a new row after an hour, or after a try of the pair that was checked."""
+    def _throttled(self, key: Hashable, actor: str, request: dict[str, Any], outcome: str, detail: str) -> None:
+        """One audit row for the repeated throttled tries of a pair (or an address), counted, with the last
+        one's name and time; a new row after an hour, or after a try of the pair (or address) was checked."""
         now, at = time.monotonic(), datetime.now(UTC)
         with self._merging, self.sessions.begin() as session:
             merged = self._merged.get(key)
@@ -306,9 +319,7 @@ class UserService:
                 row.request = {**request, "count": merged.count}
                 row.detail = f"{merged.count} tries, the last at {at.isoformat(timespec='seconds')}: {detail}"
                 return
-            row = m.AuditEntry(
-                actor=request["username"], action="sign_in", request={**request, "count": 1}, outcome=outcome
-            )
+            row = m.AuditEntry(actor=actor, action="sign_in", request={**request, "count": 1}, outcome=outcome)
             row.detail = detail
             session.add(row)
             session.flush()

@@ -348,8 +348,8 @@ def test_a_flood_spraying_user_names_from_one_address_reaches_the_hash_a_bounded
 
     with ThreadPoolExecutor(4) as pool:
         codes = [code for codes in pool.map(flood, range(4)) for code in codes]
-    assert set(codes) <= {401, 429, 503}
-    checked = codes.count(401)
-    # the address's free tries, and one try each time its back-off (1 s, 2 s, 4 s, ...) ran out
-    assert ADDRESS_FREE_FAILURES <= checked <= ADDRESS_FREE_FAILURES + 6, codes
+    assert set(codes) <= {401, 429, 503} and 429 in codes
+    # one try at a time from the address, at most its free tries, and one each time its back-off (1 s, 2 s,
+    # 4 s, ...) ran out: not the 100 that 100 user names with five free tries each had
+    assert codes.count(401) <= ADDRESS_FREE_FAILURES + 6, codes
     assert sign_in(secure_server, "admin", ADMIN_PASSWORD, "127.0.0.91").status_code == 200

@@ -164,26 +164,43 @@ def test_the_sixth_try_of_a_pair_waits(users: UserService):
 def test_an_address_spraying_user_names_is_slowed_by_its_address(users: UserService):
     for i in range(ADDRESS_FREE_FAILURES):
         assert users.authenticate(f"name-{i}", "wrong-password", "10.0.0.66") is None
-    with pytest.raises(SignInThrottled, match="from this address;"):
-        users.authenticate("fresh-name", "wrong-password", "10.0.0.66")
+    for i in range(50):
+        with pytest.raises(SignInThrottled, match="from this address;"):
+            users.authenticate(f"fresh-name-{i}", "wrong-password", "10.0.0.66")
     assert users.authenticate("admin", "admin-password", "10.0.0.2") is not None  # elsewhere: at once
+    with users.sessions() as session:
+        throttled = session.scalars(select(m.AuditEntry).where(m.AuditEntry.outcome == "throttled")).all()
+    assert len(throttled) == 1  # the address's row, whatever the names
+    assert throttled[0].actor == "-" and throttled[0].request["count"] == 50
+    assert throttled[0].request["username"] == "fresh-name-49" and "backing off" in (throttled[0].detail or "")
 
 
 def test_tries_sent_together_past_the_free_ones_are_checked_one_at_a_time():
     clock = FakeClock()
     throttle = SignInThrottle(clock, free=3)
-    key = ("10.0.0.5",)
-    for _ in range(2):
-        assert throttle.begin(key) == 0.0
-        throttle.failed(key)
-    assert throttle.begin(key) == 0.0  # the last free try, still being checked ...
-    assert throttle.begin(key) > 0.0  # ... so the one beside it waits instead of reaching the hash
+    key = ("10.0.0.5", "olga")
+    assert throttle.begin(key) == (0.0, False) and throttle.begin(key) == (0.0, False)  # free: side by side
     throttle.failed(key)
+    throttle.failed(key)
+    assert throttle.begin(key) == (0.0, False)  # the last free try, still being checked ...
+    assert throttle.begin(key) == (1.0, True)  # ... so the one beside it waits instead of reaching the hash
+    throttle.failed(key)
+    assert throttle.begin(key) == (1.0, False)  # backing off
     clock.now += throttle.wait_s(key)
-    assert throttle.begin(key) == 0.0
-    assert throttle.begin(key) > 0.0 and throttle.begin(key) > 0.0
+    assert throttle.begin(key) == (0.0, False)
+    assert throttle.begin(key)[1] and throttle.begin(key)[1]
     throttle.release(key)  # ended unchecked: not a failure, and the next may go
-    assert throttle.begin(key) == 0.0
+    assert throttle.begin(key) == (0.0, False)
+
+
+def test_an_address_is_checked_one_try_at_a_time(users: UserService):
+    address = ("10.0.0.5",)
+    assert users.address_throttle.begin(address) == (0.0, False)
+    assert users.address_throttle.begin(address) == (1.0, True)  # not even a free one beside it
+    with pytest.raises(SignInThrottled, match="another sign-in from this address is being checked"):
+        users.authenticate("admin", "admin-password", "10.0.0.5")
+    users.address_throttle.release(address)
+    assert users.authenticate("admin", "admin-password", "10.0.0.5") is not None
 
 
 def test_throttled_tries_share_one_audit_row_with_their_count_and_sign_ins_are_audited(users: UserService):

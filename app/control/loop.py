@@ -345,7 +345,9 @@ class ControlLoop:
         span = max(abs(to_rad - from_rad) / rate_rad_s, motion.min_segment_s)
         path = Trajectory([Segment(0.0, span, from_rad, to_rad, "linear")], [], span)
         try:
-            check_motion(path, motion, self.dt)
+            # one linear segment: its closed form is the check that matters; sampled coarser than the tick so a
+            # slow ramp (up to 15 min at 0.1 deg/s) does not cost the tick a million samples
+            check_motion(path, motion, max(self.dt, span / 2000))
         except ParameterError as exc:
             raise _Refused("invalid", str(exc)) from None
         return path

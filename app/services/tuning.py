@@ -22,7 +22,7 @@ from app.schemas.tuning import TuningSpec
 from app.services.audit import AuditLog
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.schedules import ScheduleService
-from app.tuning.cluster import ClusterConfig, close, connect
+from app.tuning.cluster import ClusterConfig, attach, close, connect, launch, stop_process
 from app.tuning.jobs import Progress
 from app.tuning.runner import execute, submit
 from app.tuning.spec import Plan, plan
@@ -84,19 +84,35 @@ class TuningService:
             self._ready.set()
             return
         try:
-            self._client, self._cluster = connect(self.config)
+            if self.config.scheduler:
+                self._client, _ = connect(self.config)
+            else:
+                with self._lock:  # stop() sees either no process and _stopping, or the process
+                    if self._stopping:
+                        raise RuntimeError("the service stopped first")
+                    self._cluster = launch(self.config)
+                self._client = attach(self._cluster)
         except Exception as exc:
-            log.exception("the tuning cluster did not start")
+            if self._stopping:
+                log.info("the service stopped while its tuning cluster started")
+            else:
+                log.exception("the tuning cluster did not start")
             self._cluster_error = f"the tuning cluster did not start: {exc}"
         self._ready.set()
 
     def stop(self) -> None:
         """Jobs still running end `interrupted` with the points they have; queued ones are marked so at the
         next start."""
-        self._stopping = True
+        with self._lock:
+            self._stopping = True
+            starting = self._cluster if self._client is None else None
         for active in list(self._active.values()):
             active.cancel.set()
         self._queue.put(None)
+        if starting is not None:
+            # still starting (seconds; minutes on a loaded machine): end it now, which also ends the
+            # start-up thread's wait for it, rather than leave it to finish starting on its own
+            stop_process(starting)
         for t in self._threads:
             t.join(timeout=10)
         if self._client is not None:
@@ -104,6 +120,8 @@ class TuningService:
                 close(self._client, self._cluster)
             except Exception:  # shutting down: nothing to do about a cluster that will not close
                 log.exception("closing the tuning cluster")
+        elif self._cluster is not None:
+            stop_process(self._cluster)
 
     def health(self) -> dict[str, Any]:
         workers = None

@@ -4,7 +4,15 @@ or an existing cluster named by PAMLAB_DASK_SCHEDULER=tcp://host:port.
 The local cluster (scheduler, nannies, workers) lives in its own process, started niced, so every thread
 of it runs at low priority from the start and none of them shares a GIL with the web process: a niced
 thread inside the web process could hold the GIL while the kernel keeps it waiting for a core, and stall
-the event loop's heartbeat to the control process. The cluster process ends when its parent does.
+the event loop's heartbeat to the control process.
+
+The cluster process dies with its parent, also while it is still starting: it watches its stdin (a pipe
+whose only writer is the web process, so it reads end-of-file the moment the web process closes it or
+dies, however it dies) from its first line, closes the cluster and, if that does not end it in
+EXIT_GRACE_S, exits at once; Dask's worker processes exit when their nanny's process is gone. It runs
+in its own session, so a Ctrl-C at the terminal reaches only the web process, which stops it in order.
+It serves no HTTP (no dashboard, no /health or /info pages): only the scheduler's and workers' TCP
+comms on 127.0.0.1.
 
 Environment:
 - PAMLAB_DASK_SCHEDULER: address of an existing scheduler; its workers need pamlab installed.
@@ -14,18 +22,22 @@ Environment:
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
+import multiprocessing.util
 import os
+import select
 import subprocess
 import sys
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from distributed import WorkerPlugin
-
 DEFAULT_NICE = 10
+EXIT_GRACE_S = 10.0  # the cluster process's own close after its parent went, before it exits regardless
+STOP_WAIT_S = 12.0  # the web process's wait for that close, before it kills the cluster process
 
 # The local cluster's housekeeping, slowed or off. Dask's defaults (event-loop health ticks every 20 ms, a
 # statistical profiler sampling every worker's threads every 10 ms, the nanny's memory poll every 100 ms, a
@@ -73,29 +85,36 @@ def lower_priority(nice: int) -> None:
                 pass
 
 
-class LowPriority(WorkerPlugin):
-    """A Dask worker plugin: lower_priority at worker start, then a tiny batch to load the compiled kernels."""
+def launch(config: ClusterConfig) -> subprocess.Popen[bytes]:
+    """Start the local cluster's process; it prints the scheduler's address when it is up (attach)."""
+    root = str(Path(__file__).resolve().parents[2])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+    return subprocess.Popen(
+        [sys.executable, "-m", "app.tuning.cluster", "--workers", str(config.workers), "--nice", str(config.nice)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        env=env,
+        cwd=root,
+        start_new_session=True,  # a Ctrl-C at the terminal is the service's to handle: it stops the cluster
+    )
 
-    name = "pamlab-low-priority"
 
-    def __init__(self, nice: int) -> None:
-        self.nice = nice
+def attach(proc: subprocess.Popen[bytes]) -> Any:
+    """A client of a launched cluster, once it is up. Blocks while it starts: call it from a thread; a
+    stop (stop_process) from another thread ends the wait."""
+    from distributed import Client
 
-    def setup(self, worker: Any) -> None:
-        lower_priority(self.nice)
-        warm_up()
-
-
-def warm_up() -> None:
-    """Load (or compile) the scored batch kernel with one 0.2-s run."""
-    from pamcore.batch import score_runs
-    from pamcore.controllers import make_controller
-    from pamcore.plant import default_plant
-    from pamcore.trajectory import steps
-
-    c = make_controller("fuzzy")
-    short = steps(initial_deg=10.0, steps_deg=[(0.1, 11.0)], duration_s=0.2, ramp_s=0.05)
-    score_runs(c.kind, c.model_vector, c.gain_vector[None, :], [default_plant()], np.zeros(1, int), np.ones(1), short)
+    assert proc.stdout is not None
+    line = proc.stdout.readline().decode().strip()
+    if not line.startswith("tcp://"):
+        stop_process(proc)
+        proc.stdout.close()
+        raise RuntimeError(f"the local tuning cluster did not start (exit {proc.returncode})")
+    try:
+        return Client(line, timeout=30)
+    except Exception:
+        stop_process(proc)
+        raise
 
 
 def connect(config: ClusterConfig) -> tuple[Any, Any]:
@@ -104,32 +123,58 @@ def connect(config: ClusterConfig) -> tuple[Any, Any]:
 
     if config.scheduler:
         return Client(config.scheduler, timeout=30), None
-    root = str(Path(__file__).resolve().parents[2])
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "app.tuning.cluster", "--workers", str(config.workers), "--nice", str(config.nice)],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        env=env,
-        cwd=root,
-    )
-    assert proc.stdout is not None
-    line = proc.stdout.readline().decode().strip()
-    if not line.startswith("tcp://"):
-        proc.kill()
-        raise RuntimeError(f"the local tuning cluster did not start (exit {proc.wait()})")
+    proc = launch(config)
+    return attach(proc), proc
+
+
+def stop_process(proc: subprocess.Popen[bytes], wait_s: float = STOP_WAIT_S) -> None:
+    """End the cluster process: close its stdin (it closes the cluster and exits), and kill it if it has
+    not gone in wait_s; its workers exit with it."""
+    with contextlib.suppress(OSError):
+        if proc.stdin is not None:
+            proc.stdin.close()
     try:
-        return Client(line, timeout=30), proc
-    except Exception:
+        proc.wait(wait_s)
+    except subprocess.TimeoutExpired:
         proc.kill()
-        raise
+        proc.wait(5)
+
+
+def _watch_parent(parent: int, up: threading.Event, gone: threading.Event) -> None:
+    """Until stdin reads end-of-file (the web process closed it, or died) or the process is re-parented.
+    Then a cluster that is up gets EXIT_GRACE_S to close; one still starting (which cannot be interrupted,
+    and takes seconds, on a loaded machine minutes) is left at once."""
+    fd = sys.stdin.fileno()
+    while os.getppid() == parent:
+        readable, _, _ = select.select([fd], [], [], 1.0)
+        if readable and not os.read(fd, 4096):
+            break
+    gone.set()
+    if up.is_set():
+        time.sleep(EXIT_GRACE_S)
+    _leave()
+
+
+def _leave() -> None:
+    """Exit now, from any thread. The worker processes are killed (multiprocessing's exit would join
+    them), and the semaphores of their queues unlinked by multiprocessing's own finalizers (else its
+    resource tracker unlinks them and warns of "leaked semaphore objects")."""
+    for child in multiprocessing.active_children():
+        child.kill()
+    with contextlib.suppress(Exception):
+        getattr(multiprocessing.util, "_run_finalizers")(0)  # noqa: B009 (untyped private function)
+    os._exit(1)
 
 
 def serve_local(workers: int, nice: int) -> None:
-    """The local cluster's process: niced first, then the cluster; prints the scheduler's address and runs
-    until its parent exits or closes its stdin."""
+    """The local cluster's process: watching its parent first, niced, then the cluster; prints the
+    scheduler's address and runs until its parent exits or closes its stdin."""
+    up, gone = threading.Event(), threading.Event()
+    threading.Thread(target=_watch_parent, args=(os.getppid(), up, gone), name="parent-watch", daemon=True).start()
     import dask
-    from distributed import Client, LocalCluster
+    from distributed import Client, Nanny, SpecCluster
+
+    from app.tuning.nodes import LowPriority, QuietScheduler, QuietWorker
 
     if nice > 0:
         os.nice(nice)
@@ -142,45 +187,40 @@ def serve_local(workers: int, nice: int) -> None:
     # scipy.signal: more than a second here) while the job waits: import it before taking work.
     import app.tuning.work  # noqa: F401
 
-    parent = os.getppid()
     dask.config.set(QUIET_DASK)  # nannies hand their config to the worker processes they start
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
+    host = "127.0.0.1"
+    # what LocalCluster(processes=True, threads_per_worker=1, dashboard_address=None) builds, with the
+    # HTTP-less scheduler and workers
+    worker = {
+        "cls": Nanny,
+        "options": {"host": host, "nthreads": 1, "worker_class": QuietWorker, "silence_logs": 40, "dashboard": False},
+    }
+    cluster = SpecCluster(
+        scheduler={"cls": QuietScheduler, "options": {"host": host, "port": 0, "dashboard": False}},
+        workers=dict.fromkeys(range(workers), worker),
+        worker=worker,
         silence_logs=40,
     )
     client = Client(cluster)
-    client.register_plugin(LowPriority(nice), name=LowPriority.name)
-    print(cluster.scheduler_address, flush=True)
-    closed = threading.Event()
-
-    def watch_stdin() -> None:
-        sys.stdin.read()
-        closed.set()
-
-    threading.Thread(target=watch_stdin, daemon=True).start()
     try:
-        while not closed.wait(0.5) and os.getppid() == parent:
-            pass
+        client.register_plugin(LowPriority(nice), name=LowPriority.name)
+        up.set()
+        print(cluster.scheduler_address, flush=True)
+        gone.wait()
+    except BrokenPipeError:
+        pass  # the web process went while the cluster started
     finally:
         client.close()
-        cluster.close()
+        cluster.close(timeout=EXIT_GRACE_S)
 
 
 def close(client: Any, cluster: Any) -> None:
     try:
-        client.close()
+        client.close(timeout=5)
     finally:
         if cluster is not None:
-            try:
-                cluster.stdin.close()
-                cluster.wait(20)
-            except (OSError, subprocess.TimeoutExpired):
-                cluster.kill()
-                cluster.wait(5)
+            stop_process(cluster)
+            cluster.stdout.close()
 
 
 if __name__ == "__main__":

@@ -1,22 +1,31 @@
-"""Online payload estimate from angle and pressure through the model: the static torque balance whenever
-the arm is nearly still.
+"""Online payload estimate from angle and pressure through the model: the torque balance whenever the arm
+is nearly still.
 
-At rest the muscle group's torque (eq 4/7 blended half and half, as the plant has it at zero velocity)
-holds gravity, eq 8 with alpha = omega = 0:
+A still arm's muscle group holds gravity, eq 8 with alpha = 0 at the arm's (small) rate omega:
 
-    tau_m(P, theta) = (m_arm l_com + m l_arm) g sin(theta) + tau_f,   |tau_f| <= tau_c
+    tau_m(P, theta, blend(omega)) - tau_f(omega) = (m_arm l_com + m l_arm) g sin(theta)
 
-so m = (tau_m / (g sin theta) - m_arm l_com) / l_arm, with a band of tau_c / (g sin theta l_arm) from
-the static friction the model cannot see, and the pressure sensor's noise carried through d tau_m / dP.
-The angle and pressure are low-passed (two first-order stages) before the balance; "still" is the
-filtered angle's rate below a threshold for a while; the estimate is a running mean over the still time,
-its confidence grows with that time and shrinks with the band, and decays while the arm moves (the
-payload may change during a motion). Near theta = 0 gravity holds no torque and there is no estimate.
+so m = ((tau_m - tau_f) / (g sin theta) - m_arm l_com) / l_arm. "Nearly still" is not stopped: an arm
+creeping at a few hundredths of a rad/s has its muscles well past the eq 4/7 midpoint (the plant's blend
+at that rate), up to +-1.6 kg at 45 kg, so the blend and the friction are the plant's at the filtered
+rate (balance_payload), not a fixed half and zero: that was the 1-3 kg scatter 3 s into a hold.
+The balance's muscle force is the rig's, not the model's: paper-sim's muscles pull 0.95 of the model's,
+with a 90-kPa deficit below 0.275 MPa (docs/model.md §2.1), which read 45 kg as 47.5. calibrate() fits
+that force scale and deficit to holds at known payloads (calibration_holds() records them on a
+simulated rig; a real one is held with weights). Sigma carries the friction band, the pressure noise
+and what the force is not known to: the calibration's residual, or uncalibrated, 5 % of the force and
+a deficit of up to 100 kPa. The angle and pressure are low-passed (two first-order stages) before the
+balance; "still" is the filtered angle's rate below a threshold for a while; the estimate is a running
+mean over the still time, its confidence grows with that time and shrinks with sigma, and decays while
+the arm moves (the payload may change during a motion). Near theta = 0 gravity holds no torque and
+there is no estimate.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,10 +33,10 @@ import numpy as np
 from numba import njit
 
 from pamcore import layout as ix
-from pamcore.arm import joint_geometry
+from pamcore.arm import friction_torque, joint_geometry
 from pamcore.muscle import muscle_state
-from pamcore.params import bounded, check_bounds
-from pamcore.plant import PlantParams, group_torque
+from pamcore.params import ParameterError, bounded, check_bounds
+from pamcore.plant import PlantParams, extension_weight, group_torque
 
 AT_REST = 0.5  # the eq 4/7 blend at zero velocity
 SIGMA_REFERENCE_KG = 1.0  # a band of this size halves the confidence
@@ -40,7 +49,10 @@ E_AVERAGE = 3
 E_DECAY = 4
 E_MIN_SIN = 5
 E_PRESSURE_SIGMA = 6
-E_SIZE = 7
+E_MODEL_SIGMA = 7
+E_FORCE_SIGMA = 8
+E_DEFICIT_SIGMA = 9
+E_SIZE = 10
 # slots of the state vector
 X_THETA_1 = 0
 X_THETA_2 = 1
@@ -65,9 +77,25 @@ class EstimatorParams:
     decay_s: float = bounded(5.0, "s", 0.1, 600.0, "confidence time constant while moving")
     min_sin: float = bounded(0.2, "-", 0.01, 1.0, "no estimate where sin(theta) is below this")
     pressure_sigma_pa: float = bounded(2000.0, "Pa", 0.0, 1e5, "pressure sensor noise, 1 sigma")
+    # the rig's muscles against the model's, from holds at known payloads (calibrate()); the plant's own
+    # parametrisation of its mismatch (docs/model.md §2.1), so the balance is the rig's, not the model's
+    force_scale: float = bounded(1.0, "-", 0.5, 1.5, "the rig's muscle force over the model's")
+    low_pressure_deficit_pa: float = bounded(0.0, "Pa", 0.0, 2e5, "the rig's low-pressure force deficit")
+    model_sigma_kg: float = bounded(0.0, "kg", 0.0, 20.0, "1 sigma of the calibrated balance at known payloads")
+    # uncalibrated, the rig's muscles are the model's only to within docs/model.md §2.1's 5 %: the estimate
+    # says so; calibrate() replaces this by what it measured (model_sigma_kg)
+    force_sigma: float = bounded(0.05, "-", 0.0, 0.5, "1 sigma of the rig's muscle force about the balance's")
+    deficit_sigma_pa: float = bounded(1e5, "Pa", 0.0, 3e5, "1 sigma of the rig's low-pressure force deficit")
 
     def __post_init__(self) -> None:
         check_bounds(self)
+
+    def balance_model(self, model: PlantParams) -> np.ndarray:
+        """The model vector the static balance uses: the model with the calibrated muscle force."""
+        v = model.pack()
+        v[ix.FORCE_SCALE] = self.force_scale
+        v[ix.P_LOW_DEFICIT] = self.low_pressure_deficit_pa
+        return v
 
     def pack(self) -> np.ndarray:
         v = np.zeros(E_SIZE)
@@ -78,6 +106,9 @@ class EstimatorParams:
         v[E_DECAY] = self.decay_s
         v[E_MIN_SIN] = self.min_sin
         v[E_PRESSURE_SIGMA] = self.pressure_sigma_pa
+        v[E_MODEL_SIGMA] = self.model_sigma_kg
+        v[E_FORCE_SIGMA] = self.force_sigma
+        v[E_DEFICIT_SIGMA] = self.deficit_sigma_pa
         return v
 
 
@@ -96,6 +127,22 @@ def static_payload(theta: float, pressure_gauge: float, model: np.ndarray) -> tu
     lever = model[ix.GRAVITY] * s * model[ix.L_ARM]
     payload = (torque / (model[ix.GRAVITY] * s) - model[ix.M_ARM] * model[ix.L_COM]) / model[ix.L_ARM]
     return payload, model[ix.COULOMB_TAU] / lever, (torque_up - torque) / step / lever
+
+
+@njit(cache=True)
+def balance_payload(theta: float, omega: float, pressure_gauge: float, model: np.ndarray) -> float:
+    """Payload [kg] from the torque balance of an arm creeping at omega: the muscles' torque at the eq 4/7
+    blend the plant has at that rate, less the friction at that rate, holds gravity (inertia is left out:
+    a still arm's acceleration is noise). At omega = 0 this is static_payload's balance; nan where
+    sin(theta) <= 0."""
+    s = math.sin(theta)
+    if s <= 0.0:
+        return math.nan
+    dl, moment_arm = joint_geometry(theta, model)
+    ideal, bracket, elastic, _, _ = muscle_state(dl, model)
+    torque = group_torque(pressure_gauge, extension_weight(omega, model), moment_arm, ideal, bracket, elastic, model)
+    held = (torque - friction_torque(omega, model)) / (model[ix.GRAVITY] * s)
+    return (held - model[ix.M_ARM] * model[ix.L_COM]) / model[ix.L_ARM]
 
 
 @njit(cache=True)
@@ -131,7 +178,10 @@ def estimate_step(
     if counted <= 0.0:
         state[X_CONFIDENCE] *= math.exp(-dt / params[E_DECAY])
         return
-    payload, band, per_pa = static_payload(theta, state[X_P_2], model)
+    _, band, per_pa = static_payload(theta, state[X_P_2], model)
+    # the balance at the filtered rate: a creeping arm's muscles are past the eq 4/7 midpoint (up to
+    # +-1.6 kg at 45 kg) and its friction is not zero; still means slow, not stopped
+    payload = balance_payload(theta, state[X_RATE], state[X_P_2], model)
     if not math.isfinite(payload):
         return
     # the running mean restarts with each still period (the payload may have changed while moving)
@@ -140,7 +190,12 @@ def estimate_step(
     state[X_ESTIMATE] += w * (payload - state[X_ESTIMATE])
     # a friction band is uniform: sigma = band / sqrt(3); pressure noise after two filter stages
     noise = abs(per_pa) * params[E_PRESSURE_SIGMA] * math.sqrt(a / 2.0)
-    sigma = math.sqrt(band * band / 3.0 + noise * noise)
+    # the muscle force's uncertainty acts on all the torque it holds: the arm's own share included
+    held = (state[X_ESTIMATE] + model[ix.M_ARM] * model[ix.L_COM] / model[ix.L_ARM]) * params[E_FORCE_SIGMA]
+    # and a deficit the balance does not know takes effective pressure below the threshold
+    shortfall = max(1.0 - state[X_P_2] * model[ix.INV_P_LOW_THRESHOLD], 0.0)
+    deficit = abs(per_pa) * params[E_DEFICIT_SIGMA] * shortfall * shortfall
+    sigma = math.sqrt(band * band / 3.0 + noise * noise + params[E_MODEL_SIGMA] ** 2 + held * held + deficit**2)
     state[X_SIGMA] = sigma
     settled = 1.0 - math.exp(-counted / params[E_AVERAGE])
     state[X_CONFIDENCE] = settled / (1.0 + (sigma / SIGMA_REFERENCE_KG) ** 2)
@@ -150,8 +205,9 @@ class PayloadEstimator:
     """Python face of the estimator: one per run or per control process, with its own memory."""
 
     def __init__(self, model: PlantParams | None = None, params: EstimatorParams | None = None) -> None:
-        self.model = (model or PlantParams()).pack()
-        self.params = (params or EstimatorParams()).pack()
+        params = params or EstimatorParams()
+        self.model = params.balance_model(model or PlantParams())
+        self.params = params.pack()
         self.state = np.zeros(X_SIZE)
 
     def reset(self) -> None:
@@ -168,6 +224,89 @@ class PayloadEstimator:
         for i in range(theta_m.size):
             out[i] = self.step(float(theta_m[i]), float(pressure_m[i]), dt)
         return out
+
+
+CALIBRATION_DEFICITS_PA = np.arange(0.0, 2e5 + 1.0, 2.5e3)  # the deficits calibrate() tries
+
+
+def calibrate(
+    model: PlantParams, holds: Sequence[tuple[float, float, float, float]], base: EstimatorParams | None = None
+) -> EstimatorParams:
+    """The estimator's parameters fitted to holds at known payloads: holds are (angle [rad], its rate
+    [rad/s], gauge pressure [Pa], payload [kg]) of a nearly still arm (means over a second or two).
+
+    The balance's payload is linear in the force scale at a given deficit (payload = s a - b - c, b the
+    friction's share), so each deficit of CALIBRATION_DEFICITS_PA gets its least-squares scale in closed
+    form and the best pair is kept; model_sigma_kg is the residual's RMS (over holds - 2), what the balance
+    misses at a known payload, and it replaces the uncalibrated force_sigma. Holds at several payloads and
+    angles (so pressures) are needed to tell the scale from the deficit."""
+    base = base or EstimatorParams()
+    if len(holds) < 3:
+        raise ParameterError("holds", "needs at least three holds at known payloads")
+    data = np.asarray(holds, dtype=float)
+    if data.ndim != 2 or data.shape[1] != 4 or not np.all(np.isfinite(data)):
+        raise ParameterError("holds", "needs finite (angle, rate, pressure, payload) holds")
+    if np.any(np.sin(data[:, 0]) < base.min_sin):
+        raise ParameterError("holds", f"needs holds at angles with sin(theta) >= {base.min_sin}")
+    best: tuple[float, float, float] | None = None
+    for deficit in map(float, CALIBRATION_DEFICITS_PA):
+        unit = dataclasses.replace(base, force_scale=1.0, low_pressure_deficit_pa=deficit)
+        vector = unit.balance_model(model)
+        c = vector[ix.M_ARM] * vector[ix.L_COM] / vector[ix.L_ARM]
+        lever = vector[ix.GRAVITY] * np.sin(data[:, 0]) * vector[ix.L_ARM]
+        b = np.array([friction_torque(omega, vector) for _, omega, _, _ in data]) / lever
+        a = np.array([balance_payload(theta, omega, p, vector) for theta, omega, p, _ in data]) + b + c
+        target = data[:, 3] + b + c
+        scale = float(np.dot(a, target) / np.dot(a, a))
+        if not 0.5 <= scale <= 1.5:
+            continue
+        sq = float(np.sum((scale * a - target) ** 2))
+        if best is None or sq < best[2]:
+            best = (scale, float(deficit), sq)
+    if best is None:
+        raise ParameterError("holds", "no force scale in 0.5-1.5 fits these holds")
+    scale, deficit, sq = best
+    rms = math.sqrt(sq / max(len(holds) - 2, 1))
+    return dataclasses.replace(
+        base,
+        force_scale=scale,
+        low_pressure_deficit_pa=float(deficit),
+        model_sigma_kg=rms,
+        force_sigma=0.0,
+        deficit_sigma_pa=0.0,
+    )
+
+
+def calibration_holds(
+    plant: PlantParams,
+    payloads_kg: Sequence[float],
+    angles_deg: Sequence[float],
+    *,
+    controller: str = "ff+pid",
+    hold_s: float = 8.0,
+    average_s: float = 2.0,
+    dt: float = 1e-3,
+    seed: int = 0,
+) -> list[tuple[float, float, float, float]]:
+    """Holds at known payloads on a simulated rig, as an operator would record them with weights on a
+    real one: lift to each angle, hold, and over the hold's end take the measured angle's mean and slope
+    and the measured pressure's mean (calibrate()'s holds)."""
+    from pamcore.controllers import make_controller
+    from pamcore.sim import simulate
+    from pamcore.trajectory import lift_hold_return
+
+    out = []
+    for angle in angles_deg:
+        trajectory = lift_hold_return(hold_deg=float(angle), hold_s=hold_s, return_s=1.0, final_rest_s=0.5)
+        phase = trajectory.phase("hold")
+        end = int(round(phase.end_s / dt))
+        window = slice(end - int(round(average_s / dt)), end)
+        for payload in payloads_kg:
+            r = simulate(make_controller(controller), trajectory, float(payload), plant=plant, dt=dt, seed=seed)
+            theta = r.theta_measured[window]
+            rate = float(np.polyfit(np.arange(theta.size) * dt, theta, 1)[0])
+            out.append((float(np.mean(theta)), rate, float(np.mean(r.pressure_measured[window])), float(payload)))
+    return out
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,7 +1,7 @@
 """Payload adaptation in the control process: the online payload estimate and the payload-scheduled gains,
 as one object the loop asks once per tick. The numerics are pamcore's (payload_estimate, gain_schedule);
-this only puts them together in the order a tick needs them. It is not yet called by app/control/loop.py:
-the plug-in points are listed below, for the loop's owner.
+this only puts them together in the order a tick needs them, and calibrates the estimator for the rig
+(rig_estimator_params). The loop (app/control/loop.py) calls it as below.
 
 Per tick, after the driver read and before the controller update::
 
@@ -18,6 +18,7 @@ when there is a schedule. Its cost per tick is measured in the report of issue 1
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,8 +26,36 @@ from typing import Any
 from pamcore.controllers.base import Controller, Measurement, Reference
 from pamcore.controllers.gains import Gains
 from pamcore.gain_schedule import GainSchedule, GainScheduler
-from pamcore.payload_estimate import EstimatorParams, FeedPolicy, PayloadEstimator, fed_payload, handover
-from pamcore.plant import PlantParams
+from pamcore.payload_estimate import (
+    EstimatorParams,
+    FeedPolicy,
+    PayloadEstimator,
+    calibrate,
+    calibration_holds,
+    fed_payload,
+    handover,
+)
+from pamcore.plant import PlantParams, nominal_model
+
+# holds a simulated rig is calibrated on: four payloads at two angles (two pressures per payload)
+CALIBRATION_PAYLOADS_KG = (0.0, 15.0, 30.0, 45.0)
+CALIBRATION_ANGLES_DEG = (40.0, 80.0)
+
+
+@functools.cache
+def calibrated_for(plant: PlantParams) -> EstimatorParams:
+    """The estimator calibrated on a simulated rig, as on a real one with weights: holds at known payloads
+    (pamcore.payload_estimate.calibration_holds) fitted for the rig's muscle force against the model's.
+    About 0.3 s of simulation, once per plant and process."""
+    return calibrate(nominal_model(), calibration_holds(plant, CALIBRATION_PAYLOADS_KG, CALIBRATION_ANGLES_DEG))
+
+
+def rig_estimator_params(driver: Any) -> EstimatorParams:
+    """The estimator's parameters for the rig a driver drives: a simulated rig (the driver has `rig.params`)
+    is calibrated on its plant; any other rig gets the uncalibrated balance, whose sigma carries the
+    model's force uncertainty (docs/model.md §2.1), so it is seldom confident enough to be fed."""
+    plant = getattr(getattr(driver, "rig", None), "params", None)
+    return calibrated_for(plant) if isinstance(plant, PlantParams) else EstimatorParams()
 
 
 @dataclass

@@ -110,7 +110,7 @@ def _intro(study: Study, counts: Counter[str], total: int, model: str) -> list[s
         "low-passed at 5 Hz. The true angle's RMS error is listed beside it in the run tables.",
         f"- The model's parameters, the corrections to the paper's equations and the reference figures: "
         f'[docs/model.md]({model}); the "§" references below are its sections.',
-        "- Each criterion was fixed in code before the runs (app/report/claims.py); the tests assert these verdicts "
+        "- Each criterion was fixed in code before the runs (app/report/claims/); the tests assert these verdicts "
         "by calling the same functions.",
         "",
         f"**{total} claims: {counts[YES]} yes, {counts[PARTLY]} partly, {counts[NO]} no.**",

@@ -1,0 +1,134 @@
+"""Fig 10: PID alone at 11/23/34 kg, and the integral bound."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.report.claims._base import (
+    Claim,
+    _claim,
+    _fmt_list,
+    _phase,
+    _pid,
+    grade,
+    register,
+)
+from app.report.study import (
+    Study,
+)
+
+
+@register
+def fig10_start_delay(s: Study) -> Claim:
+    delays = [r.metrics.start_delay_s for r in _pid(s)]
+    return _claim(
+        "fig10.start_delay",
+        "Fig 10",
+        s.rig_plant,
+        "the joint initiated positive rotation with about 1 s of delay",
+        "start delay (lift start until θ is 1° up), PID at 11/23/34 kg: yes if all in 0.6-1.4 s; partly in 0.4-1.8 s",
+        "start delay " + _fmt_list(delays, " s"),
+        grade(all(0.6 <= d <= 1.4 for d in delays), all(0.4 <= d <= 1.8 for d in delays)),
+        "the valve's dead band and the pressure needed to lift off the rest are assumptions (docs/model.md §5).",
+    )
+
+
+@register
+def fig10_delay_grows(s: Study) -> Claim:
+    delays = [r.metrics.start_delay_s for r in _pid(s)]
+    return _claim(
+        "fig10.delay_grows",
+        "Fig 10",
+        s.rig_plant,
+        "additional payload prevented contraction until the pressure increased, which slightly added to the delay",
+        "yes if the start delay rises strictly 11 < 23 < 34 kg; partly if 34 kg's exceeds 11 kg's",
+        "start delay " + _fmt_list(delays, " s"),
+        grade(bool(np.all(np.diff(delays) > 0)), delays[-1] > delays[0]),
+        "the rest pressure already holds each payload, so the extra pressure to start is small.",
+    )
+
+
+@register
+def fig10_error_grows(s: Study) -> Claim:
+    nu = [r.metrics.overall.nu for r in _pid(s)]
+    return _claim(
+        "fig10.error_grows",
+        "Fig 10",
+        s.rig_plant,
+        "the cumulative angle error over the trajectory also increases with payload",
+        "yes if ν (eq 15) rises strictly 11 < 23 < 34 kg; partly if 34 kg's exceeds 11 kg's",
+        "ν " + _fmt_list(nu, " rad² s", 4),
+        grade(bool(np.all(np.diff(nu) > 0)), nu[-1] > nu[0]),
+        "the PID gains hold the error nearly independent of payload in this model.",
+    )
+
+
+@register
+def fig10_return_windup(s: Study) -> Claim:
+    r = s.get(s.rig_plant, "pid", 34.0)
+    bounded = s.windup_bounded
+    assert bounded is not None
+    ratio = _phase(r, "return") / _phase(r, "lift")
+    helped = _phase(bounded, "return") < _phase(r, "return")
+    return _claim(
+        "fig10.return_windup",
+        "Fig 10",
+        s.rig_plant,
+        "large error in the return stage; with 34 kg attributable to integrator windup",
+        "yes if at 34 kg the return-phase RMS is at least 1.5× the lift-phase RMS and bounding the integral "
+        "(0.3 V) lowers it; partly if one holds",
+        f"return/lift RMS {ratio:.2f}; return RMS {_phase(r, 'return'):.2f}° unbounded, "
+        f"{_phase(bounded, 'return'):.2f}° bounded",
+        grade(ratio >= 1.5 and helped, ratio >= 1.5 or helped),
+        "in this model the integral is what opens the vent on the return: bounding it makes the return slower, so "
+        "the return error is the valve's small opening for small commands, not an integrator that must unwind.",
+    )
+
+
+@register
+def fig10_overshoot_past_rest(s: Study) -> Claim:
+    under = s.get(s.rig_plant, "pid", 34.0).metrics.overall.undershoot_deg
+    return _claim(
+        "fig10.overshoot_past_rest",
+        "Fig 10",
+        s.rig_plant,
+        "a considerable overshoot past the rest position when the arm is lowered (34 kg)",
+        "yes if PID at 34 kg goes more than 2° below the rest angle; partly more than 0.5°",
+        f"{under:.2f}° below rest",
+        grade(under > 2.0, under > 0.5),
+        "the integrator unwinds faster in the model than on the rig.",
+    )
+
+
+@register
+def fig10_bound_cuts(s: Study) -> Claim:
+    off = s.get(s.rig_plant, "pid", 34.0).metrics.overall.undershoot_deg
+    assert s.windup_bounded is not None
+    on = s.windup_bounded.metrics.overall.undershoot_deg
+    cut = 1.0 - on / off if off > 0 else 0.0
+    return _claim(
+        "fig10.bound_cuts",
+        "Fig 10",
+        s.rig_plant,
+        "this problem could be mitigated by preventing the integral term from increasing over certain bounds",
+        "yes if bounding |k_I ∫e| at 0.3 V cuts the undershoot at 34 kg by at least 60 %; partly by 30 %",
+        f"{off:.2f}° → {on:.2f}° ({cut:.0%} less)",
+        grade(cut >= 0.6, cut >= 0.3),
+        "part of the undershoot comes from the proportional term on the fast return, which no bound removes.",
+    )
+
+
+@register
+def fig10_bound_not_complete(s: Study) -> Claim:
+    assert s.windup_bounded is not None
+    on = s.windup_bounded.metrics.overall.undershoot_deg
+    return _claim(
+        "fig10.bound_not_complete",
+        "Fig 10",
+        s.rig_plant,
+        "an anti-windup will not remove this overshoot completely, unless the integral gain is set to zero",
+        "yes if the bounded PID still goes more than 0.2° below rest at 34 kg",
+        f"{on:.2f}° below rest with the bound",
+        grade(on > 0.2),
+        "with the bound the model's arm stops at the rest angle: the rig's hysteresis and friction are not in it.",
+    )

@@ -64,7 +64,8 @@ def test_a_run_cut_off_by_a_rig_restart_is_aborted_and_the_first_reset_after_it_
         assert reset.status_code == 200, reset.text
         status = client.get("/api/status").json()
         assert status["state"] == "IDLE", status
-        assert status["driver"]["link"] == "up"
+        # the reset's own report of the link (the once-a-second one may come later)
+        assert _until(lambda: client.get("/api/status").json()["driver"]["link"] == "up", 1.0)
     finally:
         stop_server(server)
         emulator.stop()

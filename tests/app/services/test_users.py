@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import threading
 import time
-from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -32,12 +31,18 @@ class FakeClock:
 
 
 @pytest.fixture
-def users(tmp_path: Path) -> UserService:
-    url = f"sqlite:///{tmp_path / 'users.db'}"
-    migrate(url)
-    service = UserService(session_factory(make_engine(url)))
+def users(database_url: str) -> UserService:  # SQLite, and PostgreSQL where there is one (tests/app/conftest.py)
+    migrate(database_url)
+    service = UserService(session_factory(make_engine(database_url)))
     service.add("admin", "admin-password", "admin")
     return service
+
+
+def frozen_clock(users: UserService) -> None:
+    """The throttle on a clock that stands still: no back-off runs out while a test's tries go on."""
+    clock = FakeClock()
+    users.throttle = SignInThrottle(clock)
+    users.address_throttle = SignInThrottle(clock, free=ADDRESS_FREE_FAILURES, at_once=1)
 
 
 def services(users: UserService) -> SimpleNamespace:
@@ -118,10 +123,9 @@ def test_the_last_admin_is_neither_removed_nor_demoted(users: UserService):
     assert len(refusals) == 3
 
 
-def test_two_admins_removing_each_other_at_once_leave_one(tmp_path: Path):
-    url = f"sqlite:///{tmp_path / 'race.db'}"
-    migrate(url)
-    users = UserService(session_factory(make_engine(url)))
+def test_two_admins_removing_each_other_at_once_leave_one(database_url: str):
+    migrate(database_url)
+    users = UserService(session_factory(make_engine(database_url)))
     for round_ in range(5):
         users.add(f"a{round_}", "a-long-password", "admin")
         users.add(f"b{round_}", "a-long-password", "admin")
@@ -162,6 +166,7 @@ def test_the_sixth_try_of_a_pair_waits(users: UserService):
 
 
 def test_an_address_spraying_user_names_is_slowed_by_its_address(users: UserService):
+    frozen_clock(users)
     for i in range(ADDRESS_FREE_FAILURES):
         assert users.authenticate(f"name-{i}", "wrong-password", "10.0.0.66") is None
     for i in range(50):
@@ -204,6 +209,7 @@ def test_an_address_is_checked_one_try_at_a_time(users: UserService):
 
 
 def test_throttled_tries_share_one_audit_row_with_their_count_and_sign_ins_are_audited(users: UserService):
+    frozen_clock(users)
     for _ in range(FREE_FAILURES):
         users.authenticate("admin", "wrong-password", "10.0.0.7")
     for _ in range(300):

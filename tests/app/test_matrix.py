@@ -63,6 +63,7 @@ NEEDS: dict[tuple[str, str], str] = {
     ("GET", "/api/tuning/{job_id}"): "viewer",
     ("GET", "/api/tuning/{job_id}/responses"): "viewer",
     ("POST", "/api/tuning/{job_id}/cancel"): "operator",
+    ("POST", "/api/tuning/{job_id}/resume"): "operator",
 }
 
 STEPS = {"initial_angle_deg": 10.0, "steps": [{"time_s": 0.5, "angle_deg": 10.0}], "duration_s": 1.0}

@@ -4,19 +4,24 @@ shutdown, error mapping and the request-size limit."""
 from __future__ import annotations
 
 import asyncio
+import base64
 import gc
+import hashlib
 import json
 import logging
+import re
 import sys
-from collections.abc import AsyncIterator, Awaitable, Callable, MutableMapping
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterable, MutableMapping
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
+from fastapi.dependencies.models import Dependant
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, Response
+from fastapi.openapi.docs import get_swagger_ui_html, get_swagger_ui_oauth2_redirect_html
+from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.routing import APIRoute, iter_route_contexts
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.orm import Session, sessionmaker
@@ -32,6 +37,7 @@ from app.control.process import LoopConfig
 from app.control.ring import TelemetryRing
 from app.control.supervisor import Limits
 from app.db.engine import make_engine, migrate, session_factory
+from app.schemas.api import errors
 from app.services import audit
 from app.services.audit import AuditLog
 from app.services.control import ControlService
@@ -113,6 +119,10 @@ class BodyLimit:
                 return
             if not message.get("more_body", False):
                 break
+        where = _lone_surrogate(bytes(body))
+        if where is not None:
+            await _unprocessable_text(send, where)
+            return
         first: dict[str, Any] | None = (
             {"type": "http.request", "body": bytes(body), "more_body": False}
             if message["type"] == "http.request"
@@ -135,6 +145,64 @@ async def _too_large(send: Callable[[dict[str, Any]], Awaitable[None]], limit: i
         {
             "type": "http.response.start",
             "status": 413,
+            "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
+
+
+# a UTF-16 surrogate as a JSON escape, or as the bytes Python's JSON decoder lets through ("surrogatepass")
+_SURROGATE = re.compile(rb"\\u[dD][89a-fA-F][0-9a-fA-F]{2}|\xed[\xa0-\xbf]")
+
+
+def _lone_surrogate(body: bytes) -> list[str | int] | None:
+    """Where a JSON body holds a lone surrogate (half of a UTF-16 pair, no character): no part of the app can
+    encode it back, into an answer, a log line or the database. The location, or None."""
+    if _SURROGATE.search(body) is None:
+        return None
+    try:
+        document = json.loads(body)
+    except ValueError:
+        return None  # not JSON: the route's own parser refuses it
+    return _surrogate_in(document, ["body"])
+
+
+def _surrogate_in(value: Any, loc: list[str | int]) -> list[str | int] | None:
+    if isinstance(value, str):
+        return loc if _has_surrogate(value) else None
+    items: Iterable[tuple[str | int, Any]]
+    if isinstance(value, dict):
+        for key in value:
+            if _has_surrogate(key):
+                return [*loc, _escaped(key)]
+        items = value.items()
+    elif isinstance(value, list):
+        items = enumerate(value)
+    else:
+        return None
+    for key, item in items:
+        found = _surrogate_in(item, [*loc, key])
+        if found is not None:
+            return found
+    return None
+
+
+def _has_surrogate(text: str) -> bool:
+    # paired escapes were joined into one character by the decoder: what is left in this range is alone
+    return any("\ud800" <= ch <= "\udfff" for ch in text)
+
+
+def _escaped(text: str) -> str:
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+async def _unprocessable_text(send: Callable[[dict[str, Any]], Awaitable[None]], loc: list[str | int]) -> None:
+    error = {"loc": loc, "msg": "a lone UTF-16 surrogate is not a character", "type": "string_unicode"}
+    body = json.dumps({"detail": [error]}).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": 422,
             "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
         }
     )
@@ -221,15 +289,55 @@ class AuditGuard:
         )
 
 
+class LastResort:
+    """An exception no handler took is logged and answered with a plain 500, and goes no further: passed on,
+    Starlette's outermost layer would answer it past the security headers, and uvicorn would then drop the
+    connection, failing the client's next request on it too. Once a response has started there is no clean
+    answer left to give, and the exception is passed on."""
+
+    def __init__(self, app: Any) -> None:
+        self.app = app
+
+    async def __call__(
+        self,
+        scope: dict[str, Any],
+        receive: Callable[[], Awaitable[dict[str, Any]]],
+        send: Callable[[dict[str, Any]], Awaitable[None]],
+    ) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def noting_send(message: dict[str, Any]) -> None:
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, receive, noting_send)
+        except Exception:
+            if started:
+                raise
+            log.exception("unhandled error in %s %s", scope.get("method"), scope.get("path"))
+            body = b'{"detail":"internal error; the service log has the cause"}'
+            headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+            await send({"type": "http.response.start", "status": 500, "headers": headers})
+            await send({"type": "http.response.body", "body": body})
+
+
 SECURITY_HEADERS = [
     (b"x-content-type-options", b"nosniff"),
     (b"referrer-policy", b"no-referrer"),
     (b"x-frame-options", b"SAMEORIGIN"),  # the panel frames the 3D view; nothing else frames either
 ]
+# RFC 6749 5.1 for the token, and every other API answer: none is for a shared cache or the disk
+API_HEADERS = [(b"cache-control", b"no-store")]
 
 
 class SecurityHeaders:
-    """Headers a browser needs to keep a page of this service from being sniffed, framed or leaked."""
+    """Headers a browser needs to keep a page of this service from being sniffed, framed, leaked or cached;
+    on every answer, 500s included (the outermost of the app's layers, outside LastResort)."""
 
     def __init__(self, app: Any) -> None:
         self.app = app
@@ -244,14 +352,106 @@ class SecurityHeaders:
             await self.app(scope, receive, send)
             return
 
+        path = scope.get("path", "")
+        if path.startswith("/api/"):
+            wanted = [*SECURITY_HEADERS, *API_HEADERS, (b"content-security-policy", API_CSP.encode())]
+        elif path.startswith("/view3d"):
+            wanted = SECURITY_HEADERS
+        else:  # the panel, /docs (which brings a CSP of its own), /openapi.json
+            wanted = [*SECURITY_HEADERS, (b"content-security-policy", PAGE_CSP.encode())]
+
         async def with_headers(message: dict[str, Any]) -> None:
             if message["type"] == "http.response.start":
                 present = {name.lower() for name, _ in message.get("headers", [])}
-                extra = [(name, value) for name, value in SECURITY_HEADERS if name not in present]
+                extra = [(name, value) for name, value in wanted if name not in present]
                 message = {**message, "headers": [*message.get("headers", []), *extra]}
             await send(message)
 
         await self.app(scope, receive, with_headers)
+
+
+_DECLARED_QUERY: dict[int, frozenset[str]] = {}
+
+
+def _declared_query(dependant: Dependant) -> frozenset[str]:
+    names = {param.alias for param in dependant.query_params}
+    for sub in dependant.dependencies:
+        names |= _declared_query(sub)
+    return frozenset(names)
+
+
+async def known_query_only(request: Request) -> None:
+    """A GET with a query parameter its route does not take is refused (422, naming it): a misspelt filter
+    (`stauts=failed`, `from=` for `since=`) would otherwise answer everything, as if it had been applied.
+    Async: a sync dependency would queue in the threadpool."""
+    if request.method != "GET" or not request.query_params:
+        return
+    route = request.scope.get("route")
+    if not isinstance(route, APIRoute):
+        return
+    declared = _DECLARED_QUERY.get(id(route))
+    if declared is None:
+        declared = _DECLARED_QUERY[id(route)] = _declared_query(route.dependant)
+    unknown = sorted(set(request.query_params) - declared)
+    if unknown:
+        known = ", ".join(sorted(declared)) or "none"
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ("query", name),
+                    "msg": f"not a parameter of this route (it takes: {known})",
+                    "type": "extra_forbidden",
+                    "input": request.query_params[name],
+                }
+                for name in unknown
+            ]
+        )
+
+
+SWAGGER_UI = "/node_modules/swagger-ui-dist"  # npm's swagger-ui-dist (static/package.json), served as the panel is
+# What a page of the panel may load: its own scripts only (no inline script, no eval), styles inline too
+# (Plotly sets style attributes), images from itself or drawn (data:, blob:), its API and WebSocket ('self'
+# is ws: and wss: too), the 3D view in a frame. /view3d is viser's page, with its own needs: not covered.
+PAGE_CSP = (
+    "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
+    "font-src 'self' data:; connect-src 'self'; frame-src 'self'; object-src 'none'; "
+    "base-uri 'none'; form-action 'self'; frame-ancestors 'self'"
+)
+API_CSP = "default-src 'none'; frame-ancestors 'none'"  # an answer of the API opened as a page runs nothing
+_INLINE_SCRIPT = re.compile(r"<script>(.*?)</script>", re.DOTALL)
+
+
+def _csp_with_inline_scripts(html: str) -> str:
+    """PAGE_CSP, letting the inline scripts of `html` run, and no other: each by its hash."""
+    hashes = " ".join(
+        f"'sha256-{base64.b64encode(hashlib.sha256(script.encode()).digest()).decode()}'"
+        for script in _INLINE_SCRIPT.findall(html)
+    )
+    return PAGE_CSP.replace("script-src 'self'", f"script-src 'self' {hashes}")
+
+
+def _serve_docs(app: FastAPI) -> None:
+    """Swagger UI at /docs, its assets from this service: a rig PC off the internet gets the page too."""
+    page = get_swagger_ui_html(
+        openapi_url=app.openapi_url or "/openapi.json",
+        title=f"{app.title} API",
+        swagger_js_url=f"{SWAGGER_UI}/swagger-ui-bundle.js",
+        swagger_css_url=f"{SWAGGER_UI}/swagger-ui.css",
+        swagger_favicon_url="/favicon.svg",
+        oauth2_redirect_url="/docs/oauth2-redirect",
+        swagger_ui_parameters={"validatorUrl": None},  # else it sends the OpenAPI to swagger.io for a badge
+    )
+    redirect = get_swagger_ui_oauth2_redirect_html()
+    page_csp = _csp_with_inline_scripts(bytes(page.body).decode())
+    redirect_csp = _csp_with_inline_scripts(bytes(redirect.body).decode())
+
+    @app.get("/docs", include_in_schema=False)
+    async def docs() -> HTMLResponse:
+        return HTMLResponse(page.body, headers={"Content-Security-Policy": page_csp})
+
+    @app.get("/docs/oauth2-redirect", include_in_schema=False)
+    async def docs_oauth2_redirect() -> HTMLResponse:
+        return HTMLResponse(redirect.body, headers={"Content-Security-Policy": redirect_csp})
 
 
 class PanelMount(Mount):
@@ -354,11 +554,14 @@ def create_app(settings: Settings) -> FastAPI:
         version="0.1.0",
         lifespan=lifespan,
         description="Operator control and tuning of a PAM heavy-lift arm.",
+        docs_url=None,  # served below, from this service's own copy of Swagger UI
+        redoc_url=None,  # ReDoc would come from a CDN, and /docs says the same
     )
-    app.include_router(routes.router)
+    _serve_docs(app)
+    app.include_router(routes.router, dependencies=[Depends(known_query_only)])
     app.include_router(ws.router)
     app.include_router(view3d.router)
-    app.include_router(tuning_routes.router)
+    app.include_router(tuning_routes.router, dependencies=[Depends(known_query_only)], responses=errors(422))
 
     @app.exception_handler(RequestValidationError)
     async def _unprocessable(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -410,11 +613,13 @@ def create_app(settings: Settings) -> FastAPI:
     if (STATIC / "index.html").exists():
         app.router.routes.append(PanelMount("/", app=StaticFiles(directory=STATIC, html=True), name="panel"))
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+    app.add_middleware(LastResort)  # inside AuditGuard, which so sees (and records) its 500s
 
     def audit_sessions() -> sessionmaker[Session] | None:
         services: Services | None = getattr(app.state, "services", None)
         return services.users.sessions if services is not None else None
 
     app.add_middleware(AuditGuard, sessions=audit_sessions)  # it sees the 413s too
+    app.add_middleware(LastResort)  # for an error in AuditGuard itself
     app.add_middleware(SecurityHeaders)
     return app

@@ -2,7 +2,8 @@
 // progress; see the nu, omega and J maps as contour plots (Plotly) like the paper's Fig 5 and the Pareto
 // front of a two-objective study; apply the best gains to the live controller, save them as a preset, or store a
 // job's best gains per payload as a gain schedule that runs can follow.
-// Self-contained: it adds its own tab and view, and uses panel.js's api() and window.pamlab.
+// Self-contained: it adds its own tab and view, and uses panel.js's api(), esc() and window.pamlab. Every
+// string from the server goes into markup through esc() (or as textContent).
 "use strict";
 
 (function () {
@@ -206,7 +207,7 @@
     const r = job.result;
     const table = q("#tune-best");
     ["map-nu", "map-omega", "map-j", "tune-pareto"].forEach((id) => { const el = q(`#${id}`); if (window.Plotly) Plotly.purge(el); el.innerHTML = ""; });
-    if (!r) { table.innerHTML = `<tr><td>${job.status}${job.status_reason ? ": " + job.status_reason : ""}</td></tr>`; return; }
+    if (!r) { table.innerHTML = `<tr><td>${esc(job.status)}${job.status_reason ? ": " + esc(job.status_reason) : ""}</td></tr>`; return; }
     const names = Object.keys(r.axes || (r.trials && r.trials[0] ? r.trials[0].gains : {}));
     if (r.kind === "grid") {
       const first = r.per_payload[0];
@@ -223,15 +224,15 @@
           { title: { text: m }, height: 300, margin: { l: 45, r: 10, t: 30, b: 40 }, xaxis: { title: { text: xName } } }, { displayModeBar: false }));
       }
       table.innerHTML = "<tr><th>payload</th><th>best ν</th><th>best ω</th><th>best J</th></tr>" + r.per_payload.map((p) =>
-        `<tr><td>${p.payload_kg} kg</td>${["nu", "omega", "j"].map((m) => `<td>${Object.entries(p.best[m].gains).map(([k, v]) => `${k} ${num(v)}`).join(", ")}</td>`).join("")}</tr>`).join("") +
-        `<tr><td>all</td><td colspan="3">best mean J: ${Object.entries(r.best_over_payloads.gains).map(([k, v]) => `${k} ${num(v)}`).join(", ")}</td></tr>`;
+        `<tr><td>${esc(p.payload_kg)} kg</td>${["nu", "omega", "j"].map((m) => `<td>${Object.entries(p.best[m].gains).map(([k, v]) => `${esc(k)} ${num(v)}`).join(", ")}</td>`).join("")}</tr>`).join("") +
+        `<tr><td>all</td><td colspan="3">best mean J: ${Object.entries(r.best_over_payloads.gains).map(([k, v]) => `${esc(k)} ${num(v)}`).join(", ")}</td></tr>`;
     } else if (r.kind === "robust") {
       q("#tune-title").textContent = `Robust study (job ${job.id}): mean J and worst-case J per candidate`;
       Plotly.newPlot(q("#tune-pareto"), [{ type: "scatter", mode: "markers", x: r.candidates.map((c) => c.mean_j), y: r.candidates.map((c) => c.worst_j),
         text: r.candidates.map((c) => JSON.stringify(c.gains)), marker: { size: 9 } }],
       { height: 320, xaxis: { title: { text: "mean J" } }, yaxis: { title: { text: "worst J" } }, margin: { t: 10 } }, { displayModeBar: false });
-      table.innerHTML = `<tr><td>best mean J</td><td>${JSON.stringify(r.best_mean.gains)} (${num(r.best_mean.value)})</td></tr>` +
-        `<tr><td>best worst case</td><td>${JSON.stringify(r.best_worst_case.gains)} (${num(r.best_worst_case.value)})</td></tr>`;
+      table.innerHTML = `<tr><td>best mean J</td><td>${esc(JSON.stringify(r.best_mean.gains))} (${num(r.best_mean.value)})</td></tr>` +
+        `<tr><td>best worst case</td><td>${esc(JSON.stringify(r.best_worst_case.gains))} (${num(r.best_worst_case.value)})</td></tr>`;
     } else {
       q("#tune-title").textContent = `Optuna study ${r.study_name}: ${r.trials.length} trials`;
       const front = new Set((r.pareto || []).map((t) => t.trial));
@@ -239,7 +240,7 @@
         { type: "scatter", mode: "markers", name: "trials", x: r.trials.map((t) => t.nu_norm), y: r.trials.map((t) => t.omega_norm), marker: { color: "#99a", size: 7 } },
         { type: "scatter", mode: "lines+markers", name: "Pareto front", x: (r.pareto || []).map((t) => t.nu_norm), y: (r.pareto || []).map((t) => t.omega_norm), marker: { color: "red", size: 9 } },
       ], { height: 340, xaxis: { title: { text: "ν / ν_ref" } }, yaxis: { title: { text: "ω / ω_ref" } }, margin: { t: 10 } }, { displayModeBar: false });
-      table.innerHTML = r.best ? `<tr><td>best J</td><td>${JSON.stringify(r.best.gains)} (${num(r.best.j)})</td></tr>` :
+      table.innerHTML = r.best ? `<tr><td>best J</td><td>${esc(JSON.stringify(r.best.gains))} (${num(r.best.j)})</td></tr>` :
         `<tr><td>Pareto front</td><td>${front.size} trials</td></tr>`;
     }
     showResponses(job);
@@ -307,7 +308,7 @@
     try {
       const list = await api("/api/tuning?limit=10");
       q("#tune-jobs").innerHTML = "<tr><th>#</th><th>kind</th><th>controller</th><th>status</th><th>points</th></tr>" + list.jobs.map((j) =>
-        `<tr data-job="${j.id}" style="cursor:pointer"><td>${j.id}</td><td>${j.kind}</td><td>${j.controller}</td><td>${j.status}</td><td>${j.progress.points_done}/${j.progress.points_total}</td></tr>`).join("");
+        `<tr data-job="${esc(j.id)}" style="cursor:pointer"><td>${esc(j.id)}</td><td>${esc(j.kind)}</td><td>${esc(j.controller)}</td><td>${esc(j.status)}</td><td>${esc(j.progress.points_done)}/${esc(j.progress.points_total)}</td></tr>`).join("");
       q("#tune-jobs").querySelectorAll("tr[data-job]").forEach((tr) => tr.addEventListener("click", async () => {
         const job = await api(`/api/tuning/${tr.dataset.job}`);
         if (["queued", "running"].includes(job.status)) follow(job); else { current = job; showProgress(job); showResult(job); }

@@ -14,7 +14,7 @@ from app.auth import HashingBusy
 from app.schemas import api as s
 from app.schemas.api import errors
 from app.schemas.motion import PAYLOAD_MAX_KG
-from app.services.audit import audit_log
+from app.services.audit import AuditQuery, audit_log
 from app.services.runs import RunQuery, preview
 from app.services.users import SignInThrottled
 
@@ -22,8 +22,8 @@ RunIdPath = Annotated[int, Path(ge=1, le=s.MAX_ID)]
 PresetIdPath = Annotated[int, Path(ge=1, le=s.MAX_ID)]
 UserNamePath = Annotated[str, Path(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
 PayloadQuery = Annotated[float | None, Query(ge=0, le=PAYLOAD_MAX_KG, allow_inf_nan=False)]
-# what each kind of route can answer besides success
-READ = errors(401)
+# what each kind of route can answer besides success (every GET: 422 for a query parameter it does not take)
+READ = errors(401, 422)
 READ_ONE = errors(401, 404, 422)
 QUERY = errors(401, 422)
 COMMAND = errors(401, 403, 409, 413, 422, 503)
@@ -36,7 +36,7 @@ def _ack(ack: object) -> s.AckOut:
     return s.AckOut(seq=ack.seq, tick=ack.tick, applied=ack.applied)  # type: ignore[attr-defined]
 
 
-@router.get("/health", responses={503: {"description": "a part the service needs is down"}})
+@router.get("/health", responses={503: {"description": "a part the service needs is down"}, **errors(422)})
 def health(svc: ServicesDep) -> JSONResponse:
     report = svc.health.report()
     return JSONResponse(report, status_code=200 if report["ok"] else 503)
@@ -71,7 +71,7 @@ def me(user: Viewer) -> s.MeOut:
     return s.MeOut.model_validate({"username": user.username, "role": user.role})
 
 
-@router.post("/ws-ticket", responses=READ)
+@router.post("/ws-ticket", responses=errors(401))
 def ws_ticket(svc: ServicesDep, user: Viewer) -> s.TicketOut:
     """A single-use ticket for /ws/telemetry?ticket=…: the bearer token itself never rides in a URL."""
     ticket, lifetime_s = svc.tickets.issue(user)
@@ -89,7 +89,7 @@ def controllers(svc: ServicesDep, _user: Viewer) -> list[s.ControllerInfo]:
 
 
 @router.put("/controller", responses=COMMAND)
-def put_controller(svc: ServicesDep, user: Operator, body: s.ControllerPut) -> s.AckOut:
+def put_controller(svc: ServicesDep, user: Operator, body: s.ControllerPutIn) -> s.AckOut:
     return _ack(svc.control.set_controller(user, body.controller, body.gains))
 
 
@@ -99,7 +99,7 @@ def patch_gains(svc: ServicesDep, user: Operator, body: s.GainsPatch) -> s.AckOu
 
 
 @router.post("/runs", status_code=status.HTTP_201_CREATED, responses=COMMAND)
-def create_run(svc: ServicesDep, user: Operator, body: s.RunCreate) -> s.RunOut:
+def create_run(svc: ServicesDep, user: Operator, body: s.RunCreateIn) -> s.RunOut:
     return s.RunOut(**svc.runs.create(user, body))
 
 
@@ -214,7 +214,7 @@ def list_presets(svc: ServicesDep, _user: Viewer) -> list[s.PresetOut]:
 
 
 @router.put("/presets", status_code=status.HTTP_201_CREATED, responses=EDIT)
-def save_preset(svc: ServicesDep, user: Operator, body: s.PresetIn) -> s.PresetOut:
+def save_preset(svc: ServicesDep, user: Operator, body: s.PresetInOne) -> s.PresetOut:
     return s.PresetOut(**svc.presets.save(user, body.name, body.controller, body.gains))
 
 
@@ -227,13 +227,19 @@ def delete_preset(svc: ServicesDep, user: Operator, preset_id: PresetIdPath) -> 
 def audit(
     svc: ServicesDep,
     _user: Admin,
+    since: Annotated[s.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
+    until: Annotated[s.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
+    actor: Annotated[str | None, Query(min_length=1, max_length=64, description="who: a user name, or -")] = None,
+    action: Annotated[str | None, Query(min_length=1, max_length=64, description="e.g. set_gains")] = None,
+    outcome: s.AuditOutcome | None = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=s.MAX_OFFSET)] = 0,
 ) -> list[s.AuditOut]:
-    return [s.AuditOut(**a) for a in audit_log(svc.users.sessions, limit, offset)]
+    query = AuditQuery(since, until, actor, action, outcome, limit, offset)
+    return [s.AuditOut(**a) for a in audit_log(svc.users.sessions, query)]
 
 
-@router.get("/users", responses=errors(401, 403))
+@router.get("/users", responses=errors(401, 403, 422))
 def list_users(svc: ServicesDep, _user: Admin) -> list[s.UserOut]:
     return [s.UserOut(**u) for u in svc.users.all()]
 

@@ -4,19 +4,114 @@ from __future__ import annotations
 
 import re
 from datetime import UTC, datetime
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Optional, Union, cast, get_args
 
-from pydantic import AfterValidator, AwareDatetime, BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import (
+    AfterValidator,
+    AwareDatetime,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    create_model,
+    field_validator,
+)
+from typing_extensions import TypedDict
 
 from app.schemas.motion import Angle, Finite, LiftHoldReturnSpec, Payload, PayloadChangeSpec, TrajectorySpec
+from pamcore.controllers.gains import SWITCHES
+from pamcore.controllers.registry import gains_schema
 
 ControllerName = Literal["pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy"]
 Role = Literal["viewer", "operator", "admin"]
 RunStatus = Literal["pending", "running", "completed", "stopped", "aborted", "failed"]
+AuditOutcome = Literal["applied", "refused", "invalid", "denied", "throttled", "error"]
 # a gain is a JSON number: strict, so that true is not taken for 1.0; null turns off a gain that can be off
 # (an integral bound); NaN and infinity are refused
 GainValue = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 GainValues = Annotated[dict[Annotated[str, Field(max_length=40)], GainValue | None], Field(max_length=20)]
+
+
+def _camel(controller: str) -> str:
+    return "".join(part.capitalize() for part in controller.split("+"))
+
+
+def _switch(value: float) -> float:
+    if value not in (0.0, 1.0):
+        raise ValueError("is a switch: 0 or 1")
+    return value
+
+
+_SWITCH = AfterValidator(_switch)
+
+
+def _controller_gains(controller: str) -> Any:
+    """The gains `controller` takes, each a JSON number within its bounds from pamcore's definitions (null
+    turns off one that can be off), none other: a partial map, as the gains not named keep their values."""
+    fields: dict[str, Any] = {}
+    for name, info in gains_schema()[controller].items():
+        about = f"{info['doc']} [{info['unit']}]"
+        number = Annotated[float, Field(strict=True, ge=info["min"], le=info["max"], allow_inf_nan=False)]
+        if name in SWITCHES:
+            fields[name] = Annotated[number, Field(description=about, json_schema_extra={"enum": [0, 1]}), _SWITCH]
+        elif info["off_at_inf"]:
+            fields[name] = Annotated[Optional[number], Field(description=f"{about}; null: off")]  # noqa: UP045
+        else:
+            fields[name] = Annotated[number, Field(description=about)]
+    typed: Any = cast(Any, TypedDict)(f"{_camel(controller)}Gains", fields, total=False)
+    typed.__pydantic_config__ = ConfigDict(extra="forbid", strict=True)
+    return typed
+
+
+CONTROLLER_NAMES: tuple[str, ...] = get_args(ControllerName)
+CONTROLLER_GAINS: dict[str, Any] = {name: _controller_gains(name) for name in CONTROLLER_NAMES}
+
+
+def _one_per_controller(base: type[BaseModel], required: bool) -> Any:
+    """`base` as a union discriminated on its `controller`: one member per controller, whose `gains` are
+    that controller's (so the OpenAPI says which gains each controller takes, and their bounds)."""
+    members = tuple(
+        create_model(
+            f"{base.__name__}{_camel(name)}",
+            __base__=base,
+            __doc__=base.__doc__,
+            controller=(cast(Any, Literal)[name], ...),
+            gains=(CONTROLLER_GAINS[name], ... if required else Field(default_factory=dict)),
+        )
+        for name in CONTROLLER_NAMES
+    )
+    return Annotated[Union[members], Field(discriminator="controller")]  # noqa: UP007 - a tuple of members
+
+
+def _holding_all(value: Any) -> str | None:
+    # the first controller that has every gain named: where a name is shared, its bounds are (test_bad_input)
+    if not isinstance(value, dict):
+        return None
+    return next((name for name in CONTROLLER_NAMES if set(value) <= set(CONTROLLER_GAINS[name].__annotations__)), None)
+
+
+def _any_of(schema: dict[str, Any]) -> None:
+    # a map may hold gains of several controllers (k_p: pid, ff+pid): any of the members, not exactly one
+    schema["anyOf"] = schema.pop("oneOf")
+    schema.pop("discriminator", None)
+    schema["minProperties"] = 1
+
+
+# PATCH names no controller: the gains of some controller, checked against the active one by the service
+if TYPE_CHECKING:
+    AnyControllerGains = GainValues
+else:
+    AnyControllerGains = Annotated[
+        Union[tuple(Annotated[CONTROLLER_GAINS[name], Tag(name)] for name in CONTROLLER_NAMES)],  # noqa: UP007
+        Discriminator(
+            _holding_all,
+            custom_error_type="gains_of_no_controller",
+            custom_error_message="no controller has all of these gains",
+        ),
+        Field(json_schema_extra=_any_of),
+    ]
 
 # ids are INTEGER columns: 32 bits in PostgreSQL, so nothing larger may reach a query
 MAX_ID = 2**31 - 1
@@ -26,12 +121,17 @@ Offset = Annotated[int, Field(ge=0, le=MAX_OFFSET)]
 UserName = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
 
 
-def _as_utc(value: datetime) -> datetime:
-    # SQLite hands back naive datetimes; every one the service stores is UTC
-    return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+class Out(BaseModel):
+    """An answer's body. Its times say they are UTC (they end in Z): SQLite hands back naive datetimes, and
+    every time the service stores is UTC. The one place that says so, for every answer's model."""
 
+    @field_validator("*", mode="after")
+    @classmethod
+    def _utc(cls, value: Any) -> Any:
+        if isinstance(value, datetime):
+            return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+        return value
 
-UtcDatetime = Annotated[datetime, AfterValidator(_as_utc)]
 
 _RFC3339 = re.compile(r"^(\d{4})-(\d{2})-(\d{2})[Tt ](\d{2}):(\d{2}):(\d{2})(\.\d+)?([Zz]|[+-]\d{2}:\d{2})$")
 # the range of what a query may mean; an instant outside it is taken as the nearest end, which selects the same
@@ -75,18 +175,18 @@ RunIds = Annotated[
 ]
 
 
-class ErrorOut(BaseModel):
+class ErrorOut(Out):
     detail: str
 
 
-class FieldError(BaseModel):
+class FieldError(Out):
     loc: list[str | int]
     msg: str
     type: str
     input: Any = None
 
 
-class ValidationErrorOut(BaseModel):
+class ValidationErrorOut(Out):
     detail: list[FieldError]
 
 
@@ -121,28 +221,28 @@ class _In(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
 
-class TokenOut(BaseModel):
+class TokenOut(Out):
     access_token: str
     token_type: str = "bearer"
     role: Role
     username: str
 
 
-class MeOut(BaseModel):
+class MeOut(Out):
     username: str
     role: Role
 
 
-class View3dOut(BaseModel):
+class View3dOut(Out):
     path: str  # where the 3D view is served, now that the cookie for it is set
 
 
-class TicketOut(BaseModel):
+class TicketOut(Out):
     ticket: str
     expires_in_s: float
 
 
-class GainInfo(BaseModel):
+class GainInfo(Out):
     unit: str
     min: float
     max: float
@@ -151,7 +251,7 @@ class GainInfo(BaseModel):
     off_at_inf: bool
 
 
-class ControllerInfo(BaseModel):
+class ControllerInfo(Out):
     name: str
     gains: dict[str, GainInfo]
 
@@ -161,11 +261,24 @@ class ControllerPut(_In):
     gains: GainValues = Field(default_factory=dict)
 
 
+if TYPE_CHECKING:  # each member is one
+    ControllerPutIn = ControllerPut
+else:
+    ControllerPutIn = _one_per_controller(ControllerPut, required=False)
+
+
 class GainsPatch(_In):
-    gains: GainValues = Field(min_length=1)
+    gains: AnyControllerGains
+
+    @field_validator("gains")
+    @classmethod
+    def _some(cls, gains: dict[str, Any]) -> dict[str, Any]:
+        if not gains:
+            raise ValueError("name at least one gain")
+        return gains
 
 
-class AckOut(BaseModel):
+class AckOut(Out):
     seq: int
     tick: int
     applied: dict[str, Any]
@@ -197,9 +310,15 @@ class RunCreate(_In):
     )
 
 
-class EventOut(BaseModel):
+if TYPE_CHECKING:  # each member is one
+    RunCreateIn = RunCreate
+else:
+    RunCreateIn = _one_per_controller(RunCreate, required=False)
+
+
+class EventOut(Out):
     id: int
-    at: UtcDatetime
+    at: datetime
     tick: int | None
     kind: str
     actor: str
@@ -207,7 +326,7 @@ class EventOut(BaseModel):
     t_s: float | None = None  # seconds from the start of the run
 
 
-class RunOut(BaseModel):
+class RunOut(Out):
     id: int
     status: str
     status_reason: str | None
@@ -216,9 +335,9 @@ class RunOut(BaseModel):
     gains: dict[str, Any]
     trajectory: dict[str, Any]
     payload_kg: float
-    created_at: UtcDatetime
-    started_at: UtcDatetime | None
-    ended_at: UtcDatetime | None
+    created_at: datetime
+    started_at: datetime | None
+    ended_at: datetime | None
     start_tick: int | None
     end_tick: int | None
     sample_count: int
@@ -228,7 +347,7 @@ class RunOut(BaseModel):
     events: list[EventOut] | None = None
 
 
-class RunList(BaseModel):
+class RunList(Out):
     items: list[RunOut]
     total: int
     limit: int
@@ -257,13 +376,19 @@ class PresetIn(_In):
     gains: GainValues
 
 
-class PresetOut(BaseModel):
+if TYPE_CHECKING:  # each member is one
+    PresetInOne = PresetIn
+else:
+    PresetInOne = _one_per_controller(PresetIn, required=True)
+
+
+class PresetOut(Out):
     id: int
     name: str
     controller: str
     gains: dict[str, Any]
     created_by: str
-    created_at: UtcDatetime
+    created_at: datetime
 
 
 Password = Annotated[str, Field(min_length=8, max_length=256)]
@@ -280,16 +405,16 @@ class UserPatch(_In):
     password: Password | None = None
 
 
-class UserOut(BaseModel):
+class UserOut(Out):
     id: int
     username: str
     role: Role
-    created_at: UtcDatetime
+    created_at: datetime
 
 
-class AuditOut(BaseModel):
+class AuditOut(Out):
     id: int
-    at: UtcDatetime
+    at: datetime
     actor: str
     action: str
     request: dict[str, Any]
@@ -297,13 +422,13 @@ class AuditOut(BaseModel):
     detail: str | None
 
 
-class TelemetryOut(BaseModel):
+class TelemetryOut(Out):
     run_id: int
     every: int
     columns: dict[str, list[float | None]]
 
 
-class StatusOut(BaseModel):
+class StatusOut(Out):
     state: str
     reason: str
     controller: str
@@ -326,7 +451,7 @@ class PreviewIn(_In):
     rate_hz: Annotated[float, Field(ge=1.0, le=100, allow_inf_nan=False)] = 20.0  # samples per second
 
 
-class PreviewOut(BaseModel):
+class PreviewOut(Out):
     t_s: list[float]
     angle_deg: list[float]
     rate_deg_s: list[float]
@@ -335,7 +460,7 @@ class PreviewOut(BaseModel):
     peak_rate_deg_s: float
 
 
-class CompareRun(BaseModel):
+class CompareRun(Out):
     id: int
     controller: str
     payload_kg: float
@@ -347,7 +472,7 @@ class CompareRun(BaseModel):
     j: float | None
 
 
-class CompareOut(BaseModel):
+class CompareOut(Out):
     runs: list[CompareRun]
     weights: dict[str, float]
 

@@ -9,7 +9,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from app.schemas.api import ControllerName
+from app.schemas.api import ControllerName, Out
 from app.schemas.motion import Finite, LiftHoldReturnSpec, Payload, TrajectorySpec
 
 GainName = Annotated[str, Field(min_length=1, max_length=40)]
@@ -83,7 +83,7 @@ class TuningSpec(_In):
         return self
 
 
-class ProgressOut(BaseModel):
+class ProgressOut(Out):
     points_done: int
     points_total: int
     rate_points_s: float | None
@@ -91,7 +91,7 @@ class ProgressOut(BaseModel):
     elapsed_s: float | None
 
 
-class JobOut(BaseModel):
+class JobOut(Out):
     id: int
     status: JobStatus
     status_reason: str | None
@@ -107,7 +107,7 @@ class JobOut(BaseModel):
     points: list[dict[str, Any]] | None = None
 
 
-class JobList(BaseModel):
+class JobList(Out):
     total: int
     jobs: list[JobOut]
 
@@ -141,7 +141,7 @@ class ScheduleIn(_In):
         return self
 
 
-class ScheduleOut(BaseModel):
+class ScheduleOut(Out):
     id: int
     name: str
     version: int

@@ -171,16 +171,20 @@ class ControlService:
     def _check_active_gains(self, gains: GainChanges) -> None:
         with self._lock:
             name, current = self.controller.name, dict(self.controller.gains)
-        check_gains(name, {**current, **gains})
         unknown = set(gains) - set(current)
         if unknown:
-            raise Invalid(f"gains.{sorted(unknown)[0]}", f"not a gain of {name}")
+            # the schema took them as the gains of another controller: valid, but not for the active one
+            raise Conflict(f"{', '.join(sorted(unknown))}: not a gain of {name}, the active controller")
+        check_gains(name, {**current, **gains})
 
     def _checked(self, user: Principal, action: str, request: dict[str, Any], check: Any) -> None:
         try:
             check()
         except Invalid as exc:
             self.audit_invalid(user, action, request, exc)
+            raise
+        except Conflict as exc:
+            self._audit(user, action, request, "refused", str(exc))
             raise
 
     async def estop(self, user: Principal) -> c.Ack:

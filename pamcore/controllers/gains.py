@@ -112,9 +112,13 @@ _SLOTS = {
 }
 
 
+# gains that are switches: 0 or 1, nothing between
+SWITCHES = ("derivative_on_measurement", "max_union")
+
+
 def _check(gains: Any) -> None:
     check_bounds(gains)
-    for name in ("derivative_on_measurement", "max_union"):
+    for name in SWITCHES:
         if hasattr(gains, name) and getattr(gains, name) not in (0.0, 1.0):
             raise ParameterError(name, "is a switch: 0 or 1")
 

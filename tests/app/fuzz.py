@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections import Counter
 from contextlib import suppress
 from dataclasses import dataclass, field
+from typing import Any
 
 import hypothesis
 import hypothesis.errors
@@ -15,12 +16,36 @@ from hypothesis import HealthCheck, Phase, given
 from schemathesis import GenerationMode
 from schemathesis.core.failures import FailureGroup
 
-# Operations whose validity depends on more than a JSON Schema can say: the gains a controller has (and,
-# for PATCH, the controller now active), a trajectory's rate limit and rising waypoint times. A
-# schema-valid request may fairly be refused there with a 422 that names the field; everywhere else it
-# may not.
-STATEFUL_RULES = r"^/api/(controller|controller/gains|presets|runs|trajectory/preview|tuning|tuning/schedules)$"
+# Operations whose validity depends on more than a JSON Schema can say: a trajectory's motion limits and
+# rising waypoint times, whether the supply holds the payload at the trajectory's top, the stored schedule
+# a run names; a tuning job's ranges and size (app.tuning.spec). A schema-valid request may fairly be
+# refused there with a 422, but for runs and previews only with one that names such a field
+# (refused_only_where_the_schema_cannot_say). The gains are the schema's (one map per controller), so
+# PUT /api/controller, PATCH /api/controller/gains and PUT /api/presets have the check as it is.
+STATEFUL_RULES = r"^/api/(runs|trajectory/preview|tuning|tuning/schedules)$"
 VALID_ALSO_REFUSED_WITH = ["2xx", "3xx", "401", "403", "404", "409", "422", "429", "5xx"]
+CHECKED_BY_THE_SCHEMA_ONLY = ("/api/runs", "/api/trajectory/preview")
+CONTROLLERS = {"pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy"}  # the tags of the bodies' unions, in an error's loc
+
+
+def _beyond_the_schema(error: dict[str, Any]) -> bool:
+    loc = [part for part in error.get("loc", []) if part not in CONTROLLERS][1:]  # past "body" and the tag
+    field = loc[0] if loc else None
+    return field in ("trajectory", "schedule") or (field == "payload_kg" and "supply can hold" in error.get("msg", ""))
+
+
+def refused_only_where_the_schema_cannot_say(
+    _ctx: object, response: schemathesis.Response, case: schemathesis.Case
+) -> None:
+    """A schema-valid run or preview refused with 422 names a field whose validity the schema cannot say."""
+    if case.meta is None or not case.meta.generation.mode.is_positive or response.status_code != 422:
+        return
+    if case.operation.path not in CHECKED_BY_THE_SCHEMA_ONLY:
+        return
+    errors = response.json().get("detail", [])
+    wrong = [e for e in errors if not _beyond_the_schema(e)] if isinstance(errors, list) else [errors]
+    if wrong:
+        raise AssertionError(f"valid data refused with 422 for what the schema says is valid: {wrong[:3]}")
 
 
 @dataclass
@@ -83,7 +108,9 @@ def fuzz(base_url: str, token: str, examples_per_operation: int, seed: int | Non
                 tally.cases += 1
                 tally.by_status[response.status_code] += 1
                 try:
-                    case.validate_response(response, headers=headers)
+                    case.validate_response(
+                        response, headers=headers, additional_checks=[refused_only_where_the_schema_cannot_say]
+                    )
                 except FailureGroup as exc:
                     tally.failures.append(f"{case.operation.label}: {exc}"[:3000])
 

@@ -183,7 +183,7 @@ def test_bad_input_is_refused_and_changes_nothing(server: Server):
     log = admin.get("/api/audit").json()
     assert all(a["at"].endswith("Z") for a in log)  # UTC, and saying so
     outcomes = {(a["actor"], a["action"], a["outcome"]) for a in log}
-    assert ("otto", "start_run", "invalid") in outcomes  # bounds checked in the web process
+    assert ("otto", "create_run", "invalid") in outcomes  # gains and bounds checked at the door, by the schema
     assert ("otto", "start_run", "refused") in outcomes  # refused by the control process in ESTOP
     assert ("vera", "estop", "applied") in outcomes
     assert ("otto", "reset", "applied") in outcomes

@@ -206,6 +206,8 @@ class ControlLoop:
             controller.align(self._last_u, Reference(theta), self._measurement())
             self.reference = ActiveReference(path, self.tick_count, None, "position")
             self._pending_start = cmd
+            self._run_stale_reads = 0  # a run that ends before its start reports its positioning's figures
+            self._run_driver = self._driver_info()
             rate_deg_s = math.degrees(cmd.position_rate_rad_s or 0.0)
             self._set_state(
                 State.POSITIONING,

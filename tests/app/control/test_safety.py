@@ -397,3 +397,18 @@ def test_every_run_end_event_carries_the_drivers_figures_and_its_stale_reads():
     ended = bench.events("run_ended")[-1]
     assert ended.run_id == 2 and ended.data["driver"]["name"] == "sim"
     assert ended.data["during_run"]["stale_reads"] == pytest.approx(5, abs=1)
+
+
+def test_the_telemetry_carries_the_payload_the_rig_says_not_the_typed_one():
+    # an emulated rig with nobody in it, a run typed at 23 kg: the record must show 0 kg beside the model's 23
+    bench = Bench()
+    bench.driver.override = lambda sample, _tick: Sample(
+        sample.theta, sample.pressure_gauge, sample.counter, sample.device_time_s, 0.0
+    )
+    bench.start(payload_kg=23.0, ticks=100)
+    row = bench.rows[-1]
+    assert row[INDEX["payload_kg"]] == 0.0
+    assert row[INDEX["payload_model_kg"]] == 23.0
+    bench.driver.override = lambda sample, _tick: Sample(sample.theta, sample.pressure_gauge, sample.counter)
+    bench.step(2)  # a rig that cannot weigh: the model's payload, as before
+    assert bench.rows[-1][INDEX["payload_kg"]] == 23.0

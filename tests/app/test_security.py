@@ -214,9 +214,19 @@ def test_the_3d_view_is_served_only_through_the_web_process_and_only_signed_in(s
 
     assert asyncio.run(first_message(cookie)).startswith("message of")
     assert asyncio.run(first_message(None)).startswith(("refused", "closed"))
-    # viser itself listens on loopback only
+    # viser itself listens on loopback only, and opens its WebSocket only to the web process's proxy
     viser_port = secure_server.client(secure_server.token()).get("/api/status").json()["viser_port"]
     assert listening_addresses(viser_port) == {"127.0.0.1"}
+
+    async def straight_to_viser() -> str:
+        url = f"ws://127.0.0.1:{viser_port}/"
+        try:
+            async with websockets.connect(url, subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+                return f"message of {len(await asyncio.wait_for(ws.recv(), 10))} bytes"
+        except websockets.exceptions.ConnectionClosed as exc:
+            return f"closed {exc.rcvd.code if exc.rcvd else ''}"
+
+    assert asyncio.run(straight_to_viser()) == "closed 1008"
 
 
 def listening_addresses(port: int) -> set[str]:

@@ -144,12 +144,23 @@ def best_per_payload(job: TuningJob, metric: str) -> tuple[str, list[tuple[float
     return job.controller, [(float(m), {**base, **g}) for m, g in rows]
 
 
-class ScheduleService:
-    """executor: where a save's check runs (the tuning cluster in the service), called once per save."""
+PENDING = {"status": "pending", "summary": "being checked on the tuning cluster (0-45 kg by 1 kg)"}
 
-    def __init__(self, sessions: sessionmaker[Session], executor: Callable[[], Executor] | None = None) -> None:
+
+class ScheduleService:
+    """executor: where a save's check runs (the tuning cluster in the service), called once per check;
+    later: runs a report-only check after the save has answered (a thread in the service; None: before
+    answering). A save that adds knots is checked before it is stored, since the check makes its knots."""
+
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        executor: Callable[[], Executor] | None = None,
+        later: Callable[[Callable[[], None]], None] | None = None,
+    ) -> None:
         self.sessions = sessions
         self.executor = executor
+        self.later = later
 
     def save(self, user: Principal, spec: ScheduleIn) -> dict[str, Any]:
         rows: list[tuple[float, dict[str, float | None]]]
@@ -182,20 +193,27 @@ class ScheduleService:
             if g not in fixed:
                 fixed.append(g)
                 names.append(f"the {m:g}-kg knot's set")
-        check: dict[str, Any] | None = None
-        if self.executor is not None:
+
+        def run_check(schedule: GainSchedule, add: bool) -> tuple[GainSchedule, dict[str, Any]]:
+            assert self.executor is not None
             score = kernel_score(controller, setting, self.executor())
-            checked, result, added, replaced = refine_schedule(
-                checked,
+            refined, result, added, replaced = refine_schedule(
+                schedule,
                 fixed,
                 CHECK_PAYLOADS_KG,
                 score,
                 w_nu=float(setting["w_nu"]),
                 w_omega=float(setting["w_omega"]),
-                max_knots=MAX_KNOTS if spec.add_knots else len(checked.payloads_kg),
-                replace_knots=spec.add_knots,
+                max_knots=MAX_KNOTS if add else len(schedule.payloads_kg),
+                replace_knots=add,
             )
-            check = _check_dict(result, added, replaced, names)
+            return refined, {"status": "checked", **_check_dict(result, added, replaced, names)}
+
+        check: dict[str, Any] | None = None
+        if self.executor is not None and spec.add_knots:
+            checked, check = run_check(checked, True)
+        elif self.executor is not None:
+            check = dict(PENDING)
         with self.sessions.begin() as s:
             last = s.scalar(select(func.max(GainScheduleRecord.version)).where(GainScheduleRecord.name == spec.name))
             record = GainScheduleRecord(
@@ -213,6 +231,34 @@ class ScheduleService:
             )
             s.add(record)
             s.flush()
+            out = _record_dict(record)
+        if check is not None and check["status"] == "pending":
+            as_saved = checked
+
+            def report() -> None:
+                try:
+                    found = run_check(as_saved, False)[1]
+                except Exception as exc:  # the record says why it has no check; the save stands
+                    found = {"status": "not checked", "summary": f"{type(exc).__name__}: {exc}"}
+                self._set_check(out["id"], found)
+
+            if self.later is None:
+                report()
+                return self.record(out["id"])
+            self.later(report)
+        return out
+
+    def _set_check(self, record_id: int, check: dict[str, Any]) -> None:
+        with self.sessions.begin() as s:
+            record = s.get(GainScheduleRecord, record_id)
+            if record is not None:
+                record.points = {**record.points, "check": check}
+
+    def record(self, record_id: int) -> dict[str, Any]:
+        with self.sessions() as s:
+            record = s.get(GainScheduleRecord, record_id)
+            if record is None:
+                raise NotFound(f"gain schedule record {record_id}")
             return _record_dict(record)
 
     def latest(self) -> list[dict[str, Any]]:

@@ -52,7 +52,7 @@ class TuningService:
         audit: AuditLog | None = None,
     ) -> None:
         self.store = TuningStore(sessions)
-        self.schedules = ScheduleService(sessions, self._schedule_executor)
+        self.schedules = ScheduleService(sessions, self._schedule_executor, self._schedule_check_later)
         self.database_url = database_url
         self.broadcast = broadcast  # TelemetryHub.broadcast: thread-safe
         self.config = config or ClusterConfig.from_env()
@@ -189,6 +189,11 @@ class TuningService:
         if not self._ready.wait(CLUSTER_WAIT_S) or self._client is None:
             raise Conflict(self._cluster_error or "the tuning cluster is not ready: a schedule is checked on it")
         return DaskExecutor(self._client)
+
+    @staticmethod
+    def _schedule_check_later(check: Any) -> None:
+        # a report-only check waits on the cluster and some hundred runs: not on the save's answer
+        threading.Thread(target=check, name="schedule-check", daemon=True).start()
 
     def get(self, job_id: int, points: bool = False) -> dict[str, Any]:
         out = self.store.get(job_id, with_points=points)

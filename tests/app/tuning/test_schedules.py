@@ -124,6 +124,7 @@ def test_a_saved_schedule_is_at_least_as_good_as_the_best_fixed_gains_from_0_to_
     )
     assert told["payloads_kg"] == [11.0, 23.0, 45.0] and told["check"]["losses_kg"] == as_tuned
     assert not told["check"]["at_least_as_good"] and told["check"]["added_knots_kg"] == []
+    assert told["check"]["status"] == "checked"
     assert f"worse than the best fixed set at {len(as_tuned)} payloads" in told["check"]["summary"]
     spec = ScheduleIn.model_validate({"name": "fuzzy lift", "controller": "fuzzy", "points": points, "add_knots": True})
     saved = service.save(USER, spec)
@@ -133,3 +134,16 @@ def test_a_saved_schedule_is_at_least_as_good_as_the_best_fixed_gains_from_0_to_
     assert check["added_knots_kg"] and set(check["added_knots_kg"]) <= set(saved["payloads_kg"])
     assert {11.0, 23.0, 45.0} <= set(saved["payloads_kg"])
     assert losses(ScheduleService(sessions).schedule("fuzzy lift")) == []
+
+
+def test_a_report_only_check_runs_after_the_save_has_answered(sessions):
+    waiting = []
+    service = ScheduleService(sessions, LocalExecutor, later=waiting.append)
+    points = [{"payload_kg": 11, "gains": {"k_p": 1.0}}, {"payload_kg": 34, "gains": {"k_p": 2.0}}]
+    saved = service.save(USER, ScheduleIn.model_validate({"name": "pid", "controller": "pid", "points": points}))
+    assert saved["check"]["status"] == "pending" and len(waiting) == 1
+    assert service.versions("pid")[0]["check"]["status"] == "pending"
+    waiting.pop()()  # the service's thread
+    check = service.versions("pid")[0]["check"]
+    assert check["status"] == "checked" and check["payloads_kg"] == [float(m) for m in range(46)]
+    assert len(check["j_scheduled"]) == 46 and check["fixed_sets"] == ["the 11-kg knot's set", "the 34-kg knot's set"]

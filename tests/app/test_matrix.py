@@ -40,6 +40,7 @@ NEEDS: dict[tuple[str, str], str] = {
     ("POST", "/api/estop"): "viewer",
     ("POST", "/api/reset"): "operator",
     ("POST", "/api/lower"): "operator",
+    ("POST", "/api/move"): "operator",
     ("POST", "/api/sim/payload"): "operator",
     ("GET", "/api/presets"): "viewer",
     ("PUT", "/api/presets"): "operator",
@@ -82,6 +83,7 @@ BODIES = {
     ("POST", "/api/runs"): {"json": {"payload_kg": 10, "controller": "pid", "trajectory": {"kind": "steps", **STEPS}}},
     ("POST", "/api/trajectory/preview"): {"json": {"trajectory": {"kind": "lift-hold-return"}}},
     ("POST", "/api/lower"): {"json": {}},
+    ("POST", "/api/move"): {"json": {"angle_deg": 10.0}},  # where the arm rests: refused (409), audited
     ("POST", "/api/sim/payload"): {"json": {"payload_kg": 0}},
     ("PUT", "/api/presets"): {"json": {"name": "matrix", "controller": "pid", "gains": {"k_p": 1.0}}},
     ("POST", "/api/users"): {"json": {"username": "matrix-{role}", "password": "a-long-password", "role": "viewer"}},

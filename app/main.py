@@ -24,6 +24,7 @@ from fastapi.openapi.docs import get_swagger_ui_html, get_swagger_ui_oauth2_redi
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.routing import APIRoute, iter_route_contexts
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Mount, compile_path
@@ -33,20 +34,22 @@ from app.api import tuning as tuning_routes
 from app.api.deps import Services
 from app.auth import Tickets, Tokens
 from app.control.client import ControlClient, ControlUnavailable
+from app.control.commands import Ack, Event
+from app.control.drivers.sim_memory import forget_arm, rig_for_database
 from app.control.process import LoopConfig
 from app.control.ring import TelemetryRing
-from app.control.supervisor import Limits
+from app.control.supervisor import Limits, State, Trip
 from app.db.engine import make_engine, migrate, session_factory
 from app.schemas.api import errors
-from app.services import audit
+from app.services import audit, takeover
 from app.services.audit import AuditLog
 from app.services.control import ControlService
 from app.services.errors import Conflict, Invalid, NotFound
-from app.services.health import Health
+from app.services.health import DatabaseProbe, Health
 from app.services.hub import TelemetryHub
 from app.services.presence import PresenceWatch
 from app.services.recorder import Recorder
-from app.services.runs import RunService, note_ring, previous_ring
+from app.services.runs import RunService, discard_ring, note_ring, previous_ring
 from app.services.telemetry import TelemetryPump
 from app.services.tuning import TuningService
 from app.services.users import PresetService, UserService
@@ -66,6 +69,10 @@ async def _beat(client: ControlClient) -> None:
         await asyncio.sleep(HEARTBEAT_PERIOD_S)
 
 
+def simulated_rig(settings: Settings) -> str:
+    return settings.sim_rig or rig_for_database(settings.database_url)
+
+
 def loop_config(settings: Settings) -> LoopConfig:
     dt = 1.0 / settings.control_rate_hz
     return LoopConfig(
@@ -76,6 +83,7 @@ def loop_config(settings: Settings) -> LoopConfig:
         plant=settings.sim_plant,
         realtime=settings.realtime,
         driver_modules=tuple(settings.driver_modules),
+        driver_options={"sim_rig": simulated_rig(settings)} if settings.driver == "sim" else {},
         limits=Limits(
             tick_s=dt,
             heartbeat_timeout_s=settings.heartbeat_timeout_s,
@@ -241,9 +249,15 @@ class AuditGuard:
     sent: the services write the rows that carry detail; a request that ended before reaching one (no token,
     wrong role, invalid input, unknown id, body too large) gets its row here."""
 
-    def __init__(self, app: Any, sessions: Callable[[], sessionmaker[Session] | None]) -> None:
+    def __init__(
+        self,
+        app: Any,
+        sessions: Callable[[], sessionmaker[Session] | None],
+        audit_log: Callable[[], AuditLog | None] = lambda: None,
+    ) -> None:
         self.app = app
         self.sessions = sessions
+        self.audit_log = audit_log
 
     async def __call__(
         self,
@@ -279,14 +293,13 @@ class AuditGuard:
         route = scope.get("route")
         action = getattr(route, "name", None) or f"{scope['method']} {scope['path'][:40]}"
         outcome = "applied" if code < 300 else OUTCOMES.get(code, "refused" if code < 500 else "error")
-        audit.record(
-            sessions,
-            principal.username if principal is not None else audit.ANONYMOUS,
-            action,
-            {"method": scope["method"], "path": scope["path"][:200]},
-            outcome,
-            f"HTTP {code}",
-        )
+        actor = principal.username if principal is not None else audit.ANONYMOUS
+        request = {"method": scope["method"], "path": scope["path"][:200]}
+        log_ = self.audit_log()
+        if log_ is not None:  # stored now, or queued while the database refuses it
+            log_.now(actor, action, request, outcome, f"HTTP {code}")
+        else:
+            audit.record(sessions, actor, action, request, outcome, f"HTTP {code}")
 
 
 class LastResort:
@@ -473,7 +486,13 @@ def create_app(settings: Settings) -> FastAPI:
         users = UserService(sessions)
         generated = users.ensure_admin(settings.admin_password)
         dt = 1.0 / settings.control_rate_hz
-        client = ControlClient(loop_config(settings))
+        try:
+            previous = takeover.begin(sessions)
+        except takeover.ServiceBusy as exc:
+            print(f"pamlab: {exc}", file=sys.stderr, flush=True)
+            raise
+        latched = Trip(State.HOLD, previous.latched_reason) if previous.latched_reason else None
+        client = ControlClient(loop_config(settings), initial=latched)
         pump = TelemetryPump(client.reader(), settings.control_rate_hz)
         audit_log = AuditLog(sessions)
         control = ControlService(client, pump, sessions, settings.rest_angle_deg, settings.viser_port, audit_log)
@@ -482,10 +501,21 @@ def create_app(settings: Settings) -> FastAPI:
         aborted = runs.mark_interrupted(previous_ring(sessions, client.ring.name))
         if aborted:
             log.warning("marked interrupted runs as aborted: %s", aborted)
+        # its ring is read: now the previous control process leaves, before this start's opens the rig
+        if previous.orphan_pid is not None and not takeover.stop_orphan(previous.orphan_pid):
+            raise RuntimeError(f"the previous control process (pid {previous.orphan_pid}) does not exit")
+        if previous.previous_ring is not None:
+            discard_ring(previous.previous_ring)
         recorder = Recorder(sessions, dt, settings.telemetry_flush_s)
         hub = TelemetryHub(asyncio.get_running_loop(), pump.health)
         for listener in (control.on_message, recorder.on_message, hub.on_message, runs.on_message):
             client.add_listener(listener)
+
+        def note_control(message: Event | Ack) -> None:
+            if isinstance(message, Event) and message.kind == "ready":
+                takeover.note_control(sessions, int(message.data["pid"]), client.ring.name)
+
+        client.add_listener(note_control)
 
         def follow_ring(reader: TelemetryRing, _old: TelemetryRing | None) -> None:
             pump.switch_ring(reader)
@@ -530,7 +560,7 @@ def create_app(settings: Settings) -> FastAPI:
                 control,
                 runs,
                 hub,
-                Health(client, pump, recorder, audit_log, hub),
+                Health(client, pump, recorder, audit_log, hub, DatabaseProbe(sessions)),
                 Tickets(),
             )
             print(f"pamlab: serving on http://{settings.host}:{settings.port}", file=sys.stderr, flush=True)
@@ -541,6 +571,13 @@ def create_app(settings: Settings) -> FastAPI:
             if view is not None:
                 view.stop()
             await asyncio.to_thread(client.stop)
+            if not client.process.is_alive():  # stopped through its safe exit: the next start need not hold
+                try:
+                    takeover.end(sessions)
+                except DBAPIError:
+                    log.exception("could not note the clean stop: the next start will hold")
+                if settings.driver == "sim":
+                    forget_arm(simulated_rig(settings))  # the next start finds the simulated arm at rest
             await asyncio.to_thread(tuning.stop)
             for task in background:
                 task.cancel()
@@ -606,6 +643,13 @@ def create_app(settings: Settings) -> FastAPI:
         loc = ["body", *exc.field.split(".")]
         return JSONResponse({"detail": [{"loc": loc, "msg": exc.reason, "type": "value_error"}]}, status_code=422)
 
+    @app.exception_handler(DBAPIError)
+    async def _database_unavailable(_request: Request, exc: DBAPIError) -> JSONResponse:
+        # a database that is down or full: the answer says so, and the connection stays usable
+        log.error("database error: %s", exc.orig if exc.orig is not None else exc)
+        reason = f"the database is unavailable: {type(exc.orig).__name__}: {exc.orig}"[:300]
+        return JSONResponse({"detail": reason}, status_code=503, headers={"Retry-After": "5"})
+
     @app.exception_handler(ControlUnavailable)
     async def _unavailable(_request: Request, exc: ControlUnavailable) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=503)
@@ -619,7 +663,11 @@ def create_app(settings: Settings) -> FastAPI:
         services: Services | None = getattr(app.state, "services", None)
         return services.users.sessions if services is not None else None
 
-    app.add_middleware(AuditGuard, sessions=audit_sessions)  # it sees the 413s too
+    def audit_writer() -> AuditLog | None:
+        services: Services | None = getattr(app.state, "services", None)
+        return services.control.audit if services is not None else None
+
+    app.add_middleware(AuditGuard, sessions=audit_sessions, audit_log=audit_writer)  # it sees the 413s too
     app.add_middleware(LastResort)  # for an error in AuditGuard itself
     app.add_middleware(SecurityHeaders)
     return app

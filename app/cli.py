@@ -154,6 +154,20 @@ def _trajectory_spec(args: argparse.Namespace) -> LiftHoldReturnSpec | StepsSpec
     return WaypointsSpec(points=[StepPoint(time_s=t, angle_deg=a) for t, a in args.waypoints], shape=args.shape)
 
 
+def _plant_overrides(preset: str, plant_file: str | None) -> dict[str, Any]:
+    """The checked overrides of --plant-file on the preset (app/plant_file.py); {} without one."""
+    from app.plant_file import PlantFileError, load_plant_file
+
+    if not plant_file:
+        return {}
+    try:
+        return load_plant_file(preset, plant_file)[1]
+    except PlantFileError as exc:
+        raise UsageError(f"--plant-file: {exc.field}: {exc.reason}") from None
+    except KeyError as exc:
+        raise UsageError(f"--plant: {exc.args[0]}") from None
+
+
 def cmd_simulate(args: argparse.Namespace) -> None:
     if not 0 <= args.payload_kg <= PAYLOAD_MAX_KG:
         raise UsageError(f"--payload-kg: {args.payload_kg} is outside 0-{PAYLOAD_MAX_KG} kg")
@@ -161,10 +175,11 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         spec = _trajectory_spec(args)
     except ValidationError as exc:
         raise UsageError(f"trajectory: {_validation_text(exc)}") from None
+    overrides = _plant_overrides(args.plant, args.plant_file)
     try:
         schedule = payload_schedule(args.payload_kg, args.payload_change or [])
         outcome = run_simulation(
-            args.controller, dict(args.gain or []), spec.to_pamcore(), schedule, args.seed, args.plant
+            args.controller, dict(args.gain or []), spec.to_pamcore(), schedule, args.seed, args.plant, overrides
         )
     except ParameterError as exc:
         raise UsageError(f"{exc.field}: {exc.reason}") from None
@@ -174,6 +189,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     report: dict[str, Any] = {
         "controller": args.controller,
         "plant": outcome.plant,
+        **({"plant_file": str(args.plant_file)} if args.plant_file else {}),
         "payload_kg": args.payload_kg,
         "gains": outcome.gains,
         "scored_on": "measured angle",
@@ -284,6 +300,7 @@ def cmd_rig_emulator(args: argparse.Namespace) -> None:
     for flag, ok, why in checks:
         if not ok:
             raise UsageError(f"{flag}: {why}")
+    overrides = _plant_overrides(args.plant, args.plant_file)
     try:
         http_port = derive_http_port(args.port, args.http_port)
     except ValueError as exc:
@@ -294,6 +311,7 @@ def cmd_rig_emulator(args: argparse.Namespace) -> None:
         http_port=None if args.no_http else http_port,
         unit=args.unit,
         plant=args.plant,
+        plant_overrides=overrides,
         payload_kg=args.payload_kg,
         payload_changes=[PayloadStep(c.time_s, c.payload_kg, c.ramp_s) for c in args.payload_change or []],
         rest_angle_deg=args.rest_angle_deg,
@@ -375,6 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_PRESET,
         help="the simulated plant: the paper's simulation (paper-sim) or one with the rig's low-pressure deficit",
     )
+    si.add_argument("--plant-file", help="JSON object of PlantParams overrides on --plant (docs/identification.md)")
     si.add_argument("--out", help="write every signal at 1 kHz to this CSV file")
     si.add_argument("--json", action="store_true")
     si.set_defaults(handler=cmd_simulate)
@@ -447,6 +466,7 @@ def build_parser() -> argparse.ArgumentParser:
     em.add_argument("--no-http", action="store_true")
     em.add_argument("--unit", type=int, default=1, help="Modbus unit id the device answers to")
     em.add_argument("--plant", default="paper-sim", help="pamcore plant preset")
+    em.add_argument("--plant-file", help="JSON object of PlantParams overrides on --plant (docs/identification.md)")
     em.add_argument("--payload-kg", type=_finite, default=0.0)
     em.add_argument("--payload-change", type=_payload_change, action="append", metavar="T:M:RAMP_S")
     em.add_argument("--rest-angle-deg", type=_finite, default=10.0, help="where the arm rests at power-up")

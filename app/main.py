@@ -83,7 +83,11 @@ def loop_config(settings: Settings) -> LoopConfig:
         plant=settings.sim_plant,
         realtime=settings.realtime,
         driver_modules=tuple(settings.driver_modules),
-        driver_options={"sim_rig": simulated_rig(settings)} if settings.driver == "sim" else {},
+        driver_options=(
+            {"sim_rig": simulated_rig(settings), "sim_plant_overrides": settings.sim_plant_overrides}
+            if settings.driver == "sim"
+            else {}
+        ),
         limits=Limits(
             tick_s=dt,
             heartbeat_timeout_s=settings.heartbeat_timeout_s,

@@ -6,7 +6,7 @@ import ipaddress
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, PrivateAttr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -41,6 +41,10 @@ class Settings(BaseSettings):
     allowed_origins: list[str] = Field(default_factory=list, description="extra Origins allowed on the WebSocket")
     telemetry_flush_s: float = Field(0.1, gt=0.0, le=5.0)
     sim_plant: Literal["paper-sim", "rig-like"] = Field("paper-sim", description="plant preset of the simulated rig")
+    sim_plant_file: Path | None = Field(
+        None, description="JSON overrides on sim_plant (docs/identification.md); checked when read"
+    )
+    _sim_plant_overrides: dict[str, Any] = PrivateAttr(default_factory=dict)
     sim_rig: str | None = Field(
         None,
         min_length=1,
@@ -72,6 +76,23 @@ class Settings(BaseSettings):
         if isinstance(data, dict) and data.get("control_rate_hz") is None and data.get("driver") == "modbus":
             data = {**data, "control_rate_hz": DRIVER_DEFAULT_RATE_HZ["modbus"]}
         return data
+
+    @model_validator(mode="after")
+    def _plant_file(self) -> Settings:
+        # read and checked here, so that a bad file stops `pamlab serve` before anything starts
+        if self.sim_plant_file is not None:
+            from app.plant_file import PlantFileError, load_plant_file
+
+            try:
+                self._sim_plant_overrides = load_plant_file(self.sim_plant, self.sim_plant_file)[1]
+            except PlantFileError as exc:
+                raise ValueError(f"sim_plant_file: {exc.field}: {exc.reason}") from None
+        return self
+
+    @property
+    def sim_plant_overrides(self) -> dict[str, Any]:
+        """The overrides of sim_plant_file ({} without one), as checked when the settings were read."""
+        return dict(self._sim_plant_overrides)
 
 
 DRIVER_DEFAULT_RATE_HZ = {"sim": 1000.0, "modbus": 500.0}

@@ -14,6 +14,7 @@ from pamcore.controllers import make_controller
 from pamcore.metrics import CURVATURE_CUTOFF_HZ, RunMetrics, score
 from pamcore.motion import MotionLimits, check_motion
 from pamcore.plant import DEFAULT_PRESET, plant_preset
+from pamcore.plant_file import plant_with_overrides
 from pamcore.sim import SimulationResult, simulate
 from pamcore.trajectory import PayloadSchedule, Trajectory
 
@@ -49,11 +50,14 @@ def run_simulation(
     payload: PayloadSchedule,
     seed: int = 0,
     plant: str = DEFAULT_PRESET,
+    plant_overrides: dict[str, Any] | None = None,
 ) -> SimulationOutcome:
     # the offline run refuses what the rig refuses: the same limits as the schemas and the supervisor
     check_motion(trajectory, MotionLimits())
     controller = make_controller(controller_name, gains)
-    result = simulate(controller, trajectory, payload, plant=plant_preset(plant), seed=seed)
+    # overrides from a plant file (app/plant_file.py) on top of the preset; bad ones raise ParameterError
+    params = plant_with_overrides(plant_preset(plant), plant_overrides or {})
+    result = simulate(controller, trajectory, payload, plant=params, seed=seed)
     phases = trajectory.phases
     metrics = score(result.t, result.theta_desired, result.theta_measured, phases, CURVATURE_CUTOFF_HZ)
     true_metrics = score(result.t, result.theta_desired, result.theta, phases)

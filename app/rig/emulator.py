@@ -24,6 +24,7 @@ from app.rig.http_control import BadRequest, ControlEndpoint, Request
 from app.rig.modbus_server import ModbusTcpServer
 from app.schemas.motion import PAYLOAD_MAX_KG
 from pamcore.plant import PLANT_PRESETS, PlantParams
+from pamcore.plant_file import plant_with_overrides
 
 # pamcore's plant presets by name. rig-like arrives with pamcore's preset function (issue 8): then this
 # becomes `"rig-like": rig_like_plant` (or pamcore.plant.PLANT_PRESETS itself).
@@ -58,6 +59,7 @@ class EmulatorConfig:
     http_port: int | None = 5021  # None: no HTTP endpoint (the command line derives it: derive_http_port)
     unit: int = 1
     plant: str = "paper-sim"
+    plant_overrides: dict[str, Any] = field(default_factory=dict)  # a plant file's, on the preset
     payload_kg: float = 0.0
     payload_changes: list[PayloadStep] = field(default_factory=list)
     rest_angle_deg: float = 10.0
@@ -73,7 +75,7 @@ class Emulator:
     def __init__(self, config: EmulatorConfig) -> None:
         self.config = config
         self.device = RigDevice(
-            PLANTS[config.plant](),
+            plant_with_overrides(PLANTS[config.plant](), config.plant_overrides),
             rest_angle_rad=math.radians(config.rest_angle_deg),
             payload_kg=config.payload_kg,
             rate_hz=config.rate_hz,

@@ -8,6 +8,7 @@ from typing import Any
 from app.control.drivers import DriverConfig, Sample, register
 from app.control.drivers.sim_memory import ArmMemory
 from pamcore.plant import PlantParams, default_plant, plant_preset
+from pamcore.plant_file import plant_with_overrides
 from pamcore.rig import SimulatedRig
 
 
@@ -95,6 +96,8 @@ class SimulatorDriver:
 
 def _make(config: DriverConfig) -> SimulatorDriver:
     params = plant_preset(config.plant)  # paper-sim or rig-like, from PAMLAB_SIM_PLANT (docs/model.md)
+    # PAMLAB_SIM_PLANT_FILE's overrides, checked when the settings were read (app/settings.py)
+    params = plant_with_overrides(params, config.options.get("sim_plant_overrides") or {})
     rig = config.options.get("sim_rig")
     memory = ArmMemory(str(rig)) if rig else None
     return SimulatorDriver(

@@ -34,6 +34,9 @@ from pamcore.trajectory import Segment, Trajectory
 log = logging.getLogger("pamlab.control")
 
 LOWERING_DONE_BAND_RAD = math.radians(2.0)
+# a move ends closer: IDLE then closes the valve where the arm is, and the operator asked for that angle
+MOVE_DONE_BAND_RAD = math.radians(0.5)
+MOVE_SETTLE_S = 0.5  # ... and stays there this long: a valve closed on a rising arm lets it rise on (3 deg seen)
 START_BAND_RAD = math.radians(3.0)  # a run starts only with the arm this close to its first angle
 LOWERING_GRACE_S = 5.0
 READ_DEADLINE_FRACTION = 0.5  # of the period: a read later than this is stale
@@ -98,6 +101,8 @@ class ControlLoop:
         self._run_driver: dict[str, Any] = {}  # the driver's figures at the run's start
         self._pending_start: c.StartRun | None = None  # a run waiting for its positioning ramp
         self._start_due = False  # the positioning ramp has brought the arm to the run's start
+        self._mover: Controller | None = None  # what tracks an operator's move (not the active controller)
+        self._settled_ticks = 0  # ticks the moved arm has been at its target, after the ramp
         self._liveness = (False, False)  # (web process silent, loop late), as last recorded
         self._read_deadline_s = READ_DEADLINE_FRACTION * dt
         if initial is not None:
@@ -315,12 +320,16 @@ class ControlLoop:
         reason = self.supervisor.check_reading(theta, pressure)
         if reason:
             raise _Refused("state", f"cannot move: {reason}")
-        if abs(theta - cmd.target_rad) <= LOWERING_DONE_BAND_RAD:
+        if abs(theta - cmd.target_rad) <= MOVE_DONE_BAND_RAD:
             raise _Refused("state", f"the arm is at {math.degrees(theta):.1f} deg already")
         path = self._ramp(theta, cmd.target_rad, cmd.rate_rad_s)
         # the model carries what the rig says is on the arm, where it says (else the last run's payload)
         self.model_payload_kg = self._payload_kg()
-        self.controller.align(self._last_u, Reference(theta), self._measurement())
+        # a move is tracked by feedforward + PID at its defaults, whatever the active controller: its integral
+        # takes the arm to the angle asked for (feedforward alone, or fuzzy, stop a degree or two short)
+        self._mover = make_controller("ff+pid")
+        self._mover.align(self._last_u, Reference(theta), self._measurement())
+        self._settled_ticks = 0
         self.reference = ActiveReference(path, self.tick_count, None, "move")
         rate_deg_s = math.degrees(cmd.rate_rad_s)
         self._set_state(
@@ -448,7 +457,8 @@ class ControlLoop:
         self._adapt(theta, pressure, reference, wall)
         u = self.driver.safe_output_v
         if self.supervisor.state in MOVING and self.reference is not None and reference is not None:
-            command = self.controller.update(t, self.dt, reference, Measurement(theta, pressure, self.model_payload_kg))
+            tracker = self._mover if self.reference.purpose == "move" and self._mover is not None else self.controller
+            command = tracker.update(t, self.dt, reference, Measurement(theta, pressure, self.model_payload_kg))
             row[INDEX["theta_d"]], row[INDEX["omega_d"]] = reference.theta, reference.omega
             row[INDEX["pressure_d"]] = command.pressure_desired_gauge
             row[INDEX["u_ff"]], row[INDEX["u_fb"]] = command.feedforward, command.feedback
@@ -655,6 +665,9 @@ class ControlLoop:
                 )
                 self._set_state(State.IDLE, f"positioning for run {run_id} did not reach the start", "control", wall)
             return
+        if ref.purpose == "move":
+            self._settled_ticks = self._settled_ticks + 1 if abs(theta - target) < MOVE_DONE_BAND_RAD else 0
+            there = self._settled_ticks * self.dt >= MOVE_SETTLE_S
         if there or late > LOWERING_GRACE_S:
             self.reference = None
             done = "lowered" if ref.purpose == "lower" else f"moved to {math.degrees(theta):.1f} deg"

@@ -277,9 +277,9 @@ def test_a_move_brings_the_arm_up_or_down_at_a_limited_rate(start_deg, target_de
     assert rig.state == State.IDLE and "moved to" in rig.loop.supervisor.reason
     rows = np.array(rig.rows[first:])
     theta = np.degrees(rows[:, INDEX["theta"]])
-    assert theta[-1] == pytest.approx(target_deg, abs=2.5)  # as a lowering ends: within 2 deg, then at rest
-    speed = np.abs(np.diff(theta[::250])) / 0.25
-    assert speed.max() < 10.0  # about the commanded 5 deg/s (the sensor's quantum is 0.15 deg), never a jump
+    assert theta[-1] == pytest.approx(target_deg, abs=1.0)  # within 0.5 deg, then at rest with the valve closed
+    speed = np.abs(np.diff(theta[::500])) / 0.5
+    assert speed.max() < 12.0  # about the commanded 5 deg/s (catching up the valve's lag at first), never a jump
     assert np.all(np.abs(rows[:, INDEX["u"]]) <= 1.5 + 1e-12)  # as gentle as a lowering
     assert np.all(rows[:, INDEX["run_id"]] == 0)  # a move is no run
     rig.step(200)

@@ -1,0 +1,97 @@
+"""Identification on hidden plants: paper-sim with seven parameters off by 10-40 %, fitted from 3 recorded
+lift-hold-return runs and scored on a fourth (docs/identification.md)."""
+
+import numpy as np
+import pytest
+
+from pamcore.controllers import make_controller
+from pamcore.identify import DEFAULT_PARAMETERS, RecordedRun, identify, parameter_values, plant_for
+from pamcore.params import ParameterError
+from pamcore.plant import default_plant
+from pamcore.replay import replay
+from pamcore.sim import initial_state, simulate
+from pamcore.trajectory import lift_hold_return
+
+# short, and within the rig's 30 deg/s: 10 -> 60 deg in 2 s
+LIFT = lift_hold_return(
+    rest_deg=10.0, hold_deg=60.0, rest_s=0.5, lift_s=2.0, hold_s=1.0, return_s=2.0, final_rest_s=0.5
+)
+CHANGED = (
+    "viscous_damping_nms",
+    "coulomb_friction_nm",
+    "muscle_force_scale",
+    "low_pressure_deficit_pa",
+    "valve_discharge_scale",
+    "valve_dead_band_v",
+    "inertia_scale",
+)
+RUNS = ((0.0, "ff+pid"), (23.0, "pid"), (45.0, "ff+fuzzy"))
+HOLDOUT = (34.0, "ff+pid")
+
+
+def hidden_plant(seed: int):
+    """paper-sim with CHANGED each moved 10-40 % (up or down; the valve's flow down, its ceiling is near) and
+    the dead time a whole number of ticks away (the simulator's delay is whole ticks)."""
+    base = default_plant()
+    rng = np.random.default_rng(seed)
+    truth = parameter_values(base, base, DEFAULT_PARAMETERS)
+    for name in CHANGED:
+        change = rng.uniform(0.1, 0.4) * (-1.0 if name == "valve_discharge_scale" else rng.choice((-1.0, 1.0)))
+        truth[name] *= 1.0 + change
+    truth["dead_time_s"] = (8e-3, 4e-3, 7e-3)[seed % 3]
+    return plant_for(base, truth), truth
+
+
+def record(plant, payload_kg: float, controller: str, seed: int) -> RecordedRun:
+    r = simulate(make_controller(controller), LIFT, payload_kg, plant=plant, seed=seed)
+    return RecordedRun(r.t, r.u, r.theta_measured, r.pressure_measured, r.payload_kg, name=f"{controller}@{payload_kg}")
+
+
+def test_replay_is_the_simulators_plant_path(plant):
+    r = simulate(make_controller("ff+pid"), LIFT, 23.0, plant=plant, seed=3)
+    theta, pressure = np.empty(r.t.size), np.empty(r.t.size)
+    x0 = initial_state(plant, LIFT.start_rad, 23.0)
+    replay(plant.pack(), r.u, r.payload_kg, x0, plant.valve_delay_s / 1e-3, 1e-3, theta, pressure)
+    assert np.array_equal(theta, r.theta) and np.array_equal(pressure, r.pressure_gauge)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_identifies_a_hidden_plant(seed):
+    hidden, truth = hidden_plant(seed)
+    runs = [record(hidden, m, c, 10 * seed + k) for k, (m, c) in enumerate(RUNS)]
+    held = record(hidden, *HOLDOUT, 10 * seed + 9)
+    result = identify(runs, [held], default_plant(), starts=2, seed=seed)
+    fit = result.fit
+    assert fit["holdout_angle_rms_deg"] <= 0.5
+    assert fit["holdout_pressure_rms_kpa"] <= 10.0
+    assert fit["holdout_angle_rms_deg"] <= 0.5 * fit["base_holdout_angle_rms_deg"]
+    assert fit["holdout_pressure_rms_kpa"] <= 0.5 * fit["base_holdout_pressure_rms_kpa"]
+    identified = [n for n, ok in result.identifiable.items() if ok]
+    assert len(identified) >= 6
+    for name in identified:
+        low, high = result.intervals[name]
+        assert low <= truth[name] <= high, (name, truth[name], (low, high))
+    for name, ok in result.identifiable.items():
+        if not ok:  # not returned as noise: the base's value, and no interval
+            assert result.intervals[name] is None
+            assert result.parameters[name] == parameter_values(default_plant(), default_plant(), [name])[name]
+    # the model is data: the overrides make the same plant again
+    from pamcore.plant_file import plant_with_overrides
+
+    assert plant_with_overrides(default_plant(), result.overrides) == result.plant
+
+
+def test_bad_input_names_the_field(plant):
+    r = record(plant, 10.0, "pid", 0)
+    with pytest.raises(ParameterError, match="parameters"):
+        identify([r], [], plant, ["viscous_damping_nms", "friction"])
+    with pytest.raises(ParameterError, match="runs"):
+        identify([], [r], plant)
+    with pytest.raises(ParameterError) as caught:
+        RecordedRun(r.t[:50], r.u[:50], r.theta[:50], r.pressure[:50], r.payload_kg[:50], name="short")
+    assert caught.value.field == "short.t"
+    bad = r.theta.copy()
+    bad[7] = np.nan
+    with pytest.raises(ParameterError) as caught:
+        RecordedRun(r.t, r.u, bad, r.pressure, r.payload_kg)
+    assert caught.value.field == "run.theta" and "finite" in caught.value.reason

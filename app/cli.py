@@ -328,6 +328,12 @@ def cmd_rig_emulator(args: argparse.Namespace) -> None:
         raise UsageError(str(exc)) from None
 
 
+def cmd_identify(args: argparse.Namespace) -> None:
+    from app.identify_cli import run_identify
+
+    _print(run_identify(args, UsageError), args.json)
+
+
 def cmd_user_set_password(args: argparse.Namespace) -> None:
     """Also the way back in when the admin password is lost: run where the database is."""
     from app.services.errors import NotFound
@@ -458,6 +464,10 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--batch-runs", type=int, default=400)
     bn.add_argument("--json", action="store_true")
     bn.set_defaults(handler=cmd_bench)
+
+    from app.identify_cli import add_parser as add_identify_parser
+
+    add_identify_parser(sub, cmd_identify)
 
     em = sub.add_parser("rig-emulator", help="the emulated rig as a Modbus TCP device (docs/modbus.md)")
     em.add_argument("--host", default="127.0.0.1", help="Modbus listen address")

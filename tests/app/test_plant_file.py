@@ -98,7 +98,7 @@ def test_the_service_simulator_takes_the_file_and_a_bad_one_stops_the_settings(t
     finally:
         driver.close()
     path.write_text('{"muscle": {"rubber_modulus": 2e6}}')
-    with pytest.raises(ValidationError, match="sim_plant_file: muscle.rubber_modulus: is not a parameter"):
+    with pytest.raises(ValidationError, match=r"sim_plant_file: muscle\.rubber_modulus: is not a parameter"):
         Settings()
 
 

@@ -22,7 +22,9 @@ def test_overrides_of_is_the_inverse():
     base = default_plant()
     target = dataclasses.replace(
         rig_like_plant(),
-        valve=dataclasses.replace(base.valve, table_u_v=(0.0, 0.2, 0.3, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0)),
+        valve=dataclasses.replace(
+            base.valve, table_u_v=(0.0, 0.2, 0.3, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0)
+        ),
         arm=dataclasses.replace(base.arm, coulomb_nm=3.5),
         muscle=dataclasses.replace(base.muscle, count=3),
     )

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.report.claims import NO, PARTLY, YES, Claim, claims
+from app.report.claims import NO, PARTLY, SEEDS, YES, Claim, claims, evaluate
 from app.report.figures import all_figures, gain_text
 from app.report.study import RIG, SIM, Study
 from app.simulation import json_safe
@@ -33,6 +33,10 @@ _FIGURE_OF_CLAIM = {
     "fig15": "fig15",
     "fig16": "fig16",
     "sec6": "fig16",
+    "sec4_1": "fig05",
+    "sec3_1_1": "fig10",
+    "text": "fig06",
+    "conclusions": "fig15",
 }
 
 
@@ -42,13 +46,68 @@ def _cell(text: str) -> str:
 
 def claims_table(rows: list[Claim]) -> list[str]:
     lines = [
-        "| # | figure | plant | the paper says | criterion (fixed before the run) | this simulation | verdict "
-        "| why not |",
-        "|---|---|---|---|---|---|---|---|",
+        "| # | figure | plant | the paper says | criterion (fixed before the run) | this simulation (first seed) "
+        "| verdict | per seed | why not |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for k, c in enumerate(rows, 1):
-        cells = (str(k), c.figure, c.plant, c.paper, c.criterion, c.measured, f"**{c.verdict}**", c.why or "")
+        verdict = f"**{c.verdict}**" + (" (calibrated to this figure)" if c.calibrated else "")
+        cells = (str(k), c.figure, c.plant, c.paper, c.criterion, c.measured, verdict, _spread(c), c.why or "")
         lines.append("| " + " | ".join(_cell(x) for x in cells) + " |")
+    return lines
+
+
+def _spread(c: Claim) -> str:
+    """The verdict at each seed, e.g. 'yes ×4, no ×1 (seed 3)'."""
+    if not c.seed_verdicts:
+        return "one seed"
+    n = Counter(c.seed_verdicts)
+    if len(n) == 1:
+        return f"{c.verdict} at all {len(c.seed_verdicts)}"
+    return ", ".join(
+        f"{v} at {', '.join(str(s) for s, w in zip(c.seeds, c.seed_verdicts, strict=True) if w == v)}" for v in n
+    )
+
+
+def _counts_line(rows: list[Claim]) -> str:
+    def count(sub: list[Claim]) -> str:
+        n = Counter(c.verdict for c in sub)
+        return f"{n[YES]} yes, {n[PARTLY]} partly, {n[NO]} no"
+
+    predicted = [c for c in rows if not c.calibrated]
+    calibrated = [c for c in rows if c.calibrated]
+    return (
+        f"**{len(rows)} claims. {len(predicted)} predictions: {count(predicted)}. "
+        f"{len(calibrated)} calibrated to their figure (a model constant the paper does not give was chosen so "
+        f"that the figure appears; they show agreement, not prediction): {count(calibrated)}.**"
+    )
+
+
+def fig5_convergence(study: Study) -> list[str]:
+    """The Fig 5 J optimum on the coarser, the report's and the next finer grid (empty without check_grid)."""
+    ladder = study.fig5_ladder
+    if not ladder:
+        return []
+    lines = ["| grid g1 × h | step (g1, h) | J optimum (g1, h) |", "|---|---|---|"]
+    for g in ladder:
+        mark = " (this report's)" if g is study.fig5 else ""
+        sx, sy = g.steps
+        bx, by = g.best("j")
+        lines.append(f"| {len(g.x)} × {len(g.y)}{mark} | {sx:g}, {sy:g} | {bx:.4g}, {by:.4g} |")
+    assert study.fig5 is not None
+    here, finer = study.fig5.best("j"), ladder[-1].best("j")
+    sx, sy = study.fig5.steps
+    moved = abs(finer[0] - here[0]), abs(finer[1] - here[1])
+    converged = moved[0] < sx - 1e-9 and moved[1] < sy - 1e-9
+    lines += [
+        "",
+        f"The next finer grid moves the J optimum by {moved[0]:.4g} in g1 and {moved[1]:.4g} in h: "
+        + (
+            "less than one step of this report's grid, so it is converged."
+            if converged
+            else f"NOT less than one step ({sx:g}, {sy:g}): the optimum has not converged on this grid."
+        ),
+    ]
     return lines
 
 
@@ -92,7 +151,8 @@ def model_link(out: Path) -> str:
     return os.path.relpath(MODEL_DOC, out.resolve())
 
 
-def _intro(study: Study, counts: Counter[str], total: int, model: str) -> list[str]:
+def _intro(study: Study, rows: list[Claim], model: str) -> list[str]:
+    seeds = rows[0].seeds if rows and rows[0].seeds else (study.seed,)
     return [
         "# pamlab: the paper's study, claim by claim",
         "",
@@ -105,7 +165,10 @@ def _intro(study: Study, counts: Counter[str], total: int, model: str) -> list[s
         f"**{study.rig_plant}** (docs/model.md §2.3; `{SIM}` is the plant of §2.1, `{RIG}` adds the larger "
         "low-pressure force deficit the paper blames for its experimental differences). Each figure names its plant.",
         "- Trajectory: lift-hold-return 10° → 80° → 10°, 5-s segments (25 s). Gains act on the error in rad; the "
-        "fuzzy output universe spans ±2.5 before h (docs/model.md §7). Sensor-noise seed 0.",
+        "fuzzy output universe spans ±2.5 before h (docs/model.md §7). "
+        f"Every claim is judged at sensor-noise seeds {', '.join(map(str, seeds))}: its verdict is the one they agree "
+        'on, "partly" (depends on the seed) when they do not; the figures, run tables and the measured column show '
+        f"seed {study.seed}.",
         "- Every run is scored on the **measured** angle (quantised, noisy), as the rig is; ω on the measured angle "
         "low-passed at 5 Hz. The true angle's RMS error is listed beside it in the run tables.",
         f"- The model's parameters, the corrections to the paper's equations and the reference figures: "
@@ -113,24 +176,36 @@ def _intro(study: Study, counts: Counter[str], total: int, model: str) -> list[s
         "- Each criterion was fixed in code before the runs (app/report/claims/); the tests assert these verdicts "
         "by calling the same functions.",
         "",
-        f"**{total} claims: {counts[YES]} yes, {counts[PARTLY]} partly, {counts[NO]} no.**",
+        _counts_line(rows),
         "",
     ]
 
 
 def write_report(
-    out: Path, quick: bool = False, sim_plant: str = SIM, rig_plant: str = RIG, study: Study | None = None
+    out: Path,
+    quick: bool = False,
+    sim_plant: str = SIM,
+    rig_plant: str = RIG,
+    study: Study | None = None,
+    rows: list[Claim] | None = None,
+    seeds: tuple[int, ...] = SEEDS,
 ) -> Path:
+    """Run the study at every seed (or take a study and its rows) and write report.md, the PNGs and
+    report.json into out."""
     out.mkdir(parents=True, exist_ok=True)
-    study = study or Study(quick=quick, sim_plant=sim_plant, rig_plant=rig_plant).run_all()
-    rows = claims(study)
+    if study is None:
+        study, rows = evaluate(seeds, quick, sim_plant, rig_plant)
+    elif rows is None:
+        rows = claims(study)
     counts = Counter(c.verdict for c in rows)
     figures = all_figures(study, out)
-    lines = _intro(study, counts, len(rows), model_link(out))
+    lines = _intro(study, rows, model_link(out))
     lines += ["## Claims", "", *claims_table(rows), ""]
     lines += ["## Figures", ""]
     for key, (name, plant, caption) in figures.items():
         lines += [f"### {caption}", "", f"Plant: **{plant}**.", "", f"![{caption}]({name})", ""]
+        if key == "fig05":
+            lines += [*fig5_convergence(study), ""]
         under = [c for c in rows if _FIGURE_OF_CLAIM[c.key.split(".")[0]] == key]
         lines += [f"- {c.key}: **{c.verdict}**: {c.measured}" + (f" ({c.why})" if c.why else "") for c in under]
         lines += [""]
@@ -144,6 +219,9 @@ def write_report(
     data = {
         "plants": {"simulation_figures": study.sim_plant, "experimental_figures": study.rig_plant},
         "counts": dict(counts),
+        "counts_predicted": dict(Counter(c.verdict for c in rows if not c.calibrated)),
+        "counts_calibrated": dict(Counter(c.verdict for c in rows if c.calibrated)),
+        "seeds": list(rows[0].seeds) if rows and rows[0].seeds else [study.seed],
         "claims": [c.as_dict() for c in rows],
         "runs": {
             f"{c}@{m:g}kg on {p} ({gain_text(c, r.gains)})": {
@@ -157,6 +235,10 @@ def write_report(
             "h": g5.y.tolist(),
             "J": g5.j.tolist(),
             "optimum": {m: g5.best(m) for m in ("nu", "omega", "j")},
+            "grid_convergence": [
+                {"g1_step": g.steps[0], "h_step": g.steps[1], "shape": [len(g.x), len(g.y)], "j_optimum": g.best("j")}
+                for g in study.fig5_ladder
+            ],
         },
         "fig14": {
             "k_m": study.km_values.tolist(),

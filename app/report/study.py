@@ -7,16 +7,17 @@ The claims (app.report.claims) read these runs; the tests assert the claims from
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from pamcore.batch import MAX_DEG, NU, OMEGA, RMS_DEG, score_runs
 from pamcore.controllers import make_controller
-from pamcore.controllers.gains import FeedforwardFuzzyGains, FuzzyGains, PIDGains
-from pamcore.metrics import CURVATURE_CUTOFF_HZ, RunMetrics, combined_score, score, score_batch
-from pamcore.plant import plant_preset
+from pamcore.controllers.gains import FuzzyGains, Gains, PIDGains, pack
+from pamcore.metrics import CURVATURE_CUTOFF_HZ, RunMetrics, combined_score, score
+from pamcore.plant import nominal_model, plant_preset
 from pamcore.sim import SimulationResult, simulate, simulate_batch
-from pamcore.trajectory import PayloadChange, PayloadSchedule, Trajectory, lift_hold_return
+from pamcore.trajectory import PayloadChange, PayloadSchedule, Trajectory, lift_hold_return, steps
 
 SIM = "paper-sim"
 RIG = "rig-like"
@@ -30,6 +31,7 @@ FIG5_G2 = 0.6
 DISTURBANCE_KG = 27.0
 DISTURBANCE_RAMP_S = 2.0
 WINDUP_LIMIT_V = 0.3
+NO_LOW_PASS_HZ = 500.0  # the gains' upper bound: at 1 kHz the filter then passes 76 % of a step per tick
 EXPERIMENT_PAYLOADS = (11.0, 23.0, 34.0)  # Figs 8-12
 SIMULATION_PAYLOADS = (11.0, 23.0, 45.0)  # Figs 6-7
 
@@ -54,10 +56,11 @@ def run(
     payload: float | PayloadSchedule,
     trajectory: Trajectory | None = None,
     gains: dict[str, float] | None = None,
+    seed: int = 0,
 ) -> Run:
     trajectory = trajectory or lift_hold_return()
     c = make_controller(controller, gains)
-    result = simulate(c, trajectory, payload, plant=plant_preset(plant))
+    result = simulate(c, trajectory, payload, plant=plant_preset(plant), seed=seed)
     phases = trajectory.phases
     measured = score(result.t, result.theta_desired, result.theta_measured, phases, CURVATURE_CUTOFF_HZ)
     return Run(plant, result, c.describe_gains(), measured, score(result.t, result.theta_desired, result.theta, phases))
@@ -75,6 +78,11 @@ class Grid:
     omega: np.ndarray
     j: np.ndarray
     rms_error_deg: np.ndarray
+    max_error_deg: np.ndarray
+
+    @property
+    def steps(self) -> tuple[float, float]:
+        return float(self.x[1] - self.x[0]), float(self.y[1] - self.y[0])
 
     def best(self, metric: str) -> tuple[float, float]:
         values = getattr(self, metric)
@@ -82,35 +90,48 @@ class Grid:
         return float(self.x[i]), float(self.y[k])
 
 
+def scored(plant: str, controller: str, gain_sets: list[Gains], payloads_kg: list[float], seed: int = 0) -> np.ndarray:
+    """The (runs, 4) score matrix of pamcore's scored batch kernel (no traces kept): run r is gain set
+    r // P at payload r % P, on the measured angle, over the default lift-hold-return."""
+    c = make_controller(controller)
+    rows = np.repeat(np.stack([pack(g) for g in gain_sets]), len(payloads_kg), axis=0)
+    payloads = np.tile(np.asarray(payloads_kg, dtype=float), len(gain_sets))
+    index = np.zeros(len(payloads), dtype=np.int64)
+    return score_runs(
+        c.kind, c.model_vector, rows, [plant_preset(plant)], index, payloads, lift_hold_return(), seed=seed
+    )
+
+
 def grid_sweep(
-    plant: str, controller: str, gain_sets: list, x: np.ndarray, y: np.ndarray, x_name: str, y_name: str, payload: float
+    plant: str,
+    controller: str,
+    gain_sets: list[Gains],
+    x: np.ndarray,
+    y: np.ndarray,
+    x_name: str,
+    y_name: str,
+    payload: float,
+    seed: int = 0,
 ) -> Grid:
-    trajectory = lift_hold_return()
-    batch = simulate_batch(make_controller(controller), gain_sets, [payload], trajectory, plant=plant_preset(plant))
-    s = score_batch(batch.t, batch.theta_desired, batch.theta_measured, curvature_cutoff_hz=CURVATURE_CUTOFF_HZ)
+    m = scored(plant, controller, gain_sets, [payload], seed)
     shape = (len(x), len(y))
-    nu, omega = s.nu.reshape(shape), s.omega.reshape(shape)
-    return Grid(x_name, y_name, x, y, nu, omega, combined_score(nu, omega), s.rms_error_deg.reshape(shape))
+    nu, omega = m[:, NU].reshape(shape), m[:, OMEGA].reshape(shape)
+    rms, peak = m[:, RMS_DEG].reshape(shape), m[:, MAX_DEG].reshape(shape)
+    return Grid(x_name, y_name, x, y, nu, omega, combined_score(nu, omega), rms, peak)
 
 
-def fuzzy_grid(plant: str, g1: np.ndarray, h: np.ndarray, payload_kg: float = 23.0) -> Grid:
+def fuzzy_grid(
+    plant: str, g1: np.ndarray, h: np.ndarray, payload_kg: float = 23.0, seed: int = 0, g2: float = FIG5_G2
+) -> Grid:
     """Fig 5: fuzzy alone at 23 kg, g2 = 0.6, over g1 x h."""
-    sets = [FuzzyGains(g1=float(a), g2=FIG5_G2, h=float(b)) for a in g1 for b in h]
-    return grid_sweep(plant, "fuzzy", sets, g1, h, "g1", "h", payload_kg)
+    sets: list[Gains] = [FuzzyGains(g1=float(a), g2=g2, h=float(b)) for a in g1 for b in h]
+    return grid_sweep(plant, "fuzzy", sets, g1, h, "g1", "h", payload_kg, seed)
 
 
-def pid_grid(plant: str, k_p: np.ndarray, k_i: np.ndarray, payload_kg: float = 23.0) -> Grid:
+def pid_grid(plant: str, k_p: np.ndarray, k_i: np.ndarray, payload_kg: float = 23.0, seed: int = 0) -> Grid:
     """Figs 8-9: PID alone (k_D = 0) at 23 kg over k_P x k_I."""
-    sets = [PIDGains(k_p=float(a), k_i=float(b), k_d=0.0) for a in k_p for b in k_i]
-    return grid_sweep(plant, "pid", sets, k_p, k_i, "k_p", "k_i", payload_kg)
-
-
-def km_batch_rms(plant: str, k_m: np.ndarray, payload_kg: float = 23.0) -> np.ndarray:
-    """RMS error [deg] over 25 s of ff+fuzzy (Fig 14 gains) at each k_M, batched."""
-    sets = [FeedforwardFuzzyGains(**FIG14_FUZZY, k_m=float(k)) for k in k_m]
-    trajectory = lift_hold_return()
-    batch = simulate_batch(make_controller("ff+fuzzy"), sets, [payload_kg], trajectory, plant=plant_preset(plant))
-    return score_batch(batch.t, batch.theta_desired, batch.theta_measured).rms_error_deg
+    sets: list[Gains] = [PIDGains(k_p=float(a), k_i=float(b), k_d=0.0) for a in k_p for b in k_i]
+    return grid_sweep(plant, "pid", sets, k_p, k_i, "k_p", "k_i", payload_kg, seed)
 
 
 @dataclass(frozen=True)
@@ -127,10 +148,10 @@ class Stability:
         return self.late_ptp_deg <= max(1.25 * self.early_ptp_deg, 1.0)
 
 
-def stability(plant: str, controller: str, payloads_kg: tuple[float, ...]) -> list[Stability]:
+def stability(plant: str, controller: str, payloads_kg: tuple[float, ...], seed: int = 0) -> list[Stability]:
     trajectory = lift_hold_return(hold_s=30.0)
     c = make_controller(controller, gains_for(controller))
-    batch = simulate_batch(c, [c.gains], list(payloads_kg), trajectory, plant=plant_preset(plant))
+    batch = simulate_batch(c, [c.gains], list(payloads_kg), trajectory, plant=plant_preset(plant), seed=seed)
     hold = trajectory.phase("hold")
     out = []
     for row, payload in enumerate(payloads_kg):
@@ -155,7 +176,7 @@ class Disturbance:
     recovered_after_s: float  # from the start of loading until |e| stays within 2 deg
 
 
-def disturbance(plant: str = RIG, controller: str = "ff+pid", base_kg: float = 0.0) -> Disturbance:
+def disturbance(plant: str = RIG, controller: str = "ff+pid", base_kg: float = 0.0, seed: int = 0) -> Disturbance:
     trajectory = lift_hold_return(hold_s=20.0)
     hold = trajectory.phase("hold")
     load, unload = hold.start_s + 2.0, hold.start_s + 12.0
@@ -166,7 +187,7 @@ def disturbance(plant: str = RIG, controller: str = "ff+pid", base_kg: float = 0
             PayloadChange(unload, base_kg, DISTURBANCE_RAMP_S),
         ),
     )
-    r = run(plant, controller, schedule, trajectory, gains_for(controller))
+    r = run(plant, controller, schedule, trajectory, gains_for(controller), seed)
     t = r.result.t
     error = np.degrees(r.result.theta_desired - r.result.theta_measured)
     window = (t >= load) & (t < unload)
@@ -179,16 +200,88 @@ def _axis(start: float, stop: float, step: float) -> np.ndarray:
     return np.round(np.arange(start, stop + step / 2, step), 6)
 
 
+# Fig 5's grid over g1 0.15-1.05 x h 0.2-2.0: the step on which the J optimum has converged (the next finer
+# grid moves it less than one step; Study.fig5_ladder shows it), and the coarser one the report used before
+FIG5_STEP = (0.0375, 0.075)
+FIG5_RANGE = ((0.15, 1.05), (0.2, 2.0))
+
+
+def fig5_grid(plant: str, step: tuple[float, float], seed: int = 0) -> Grid:
+    (a, b), (c, d) = FIG5_RANGE
+    return fuzzy_grid(plant, _axis(a, b, step[0]), _axis(c, d, step[1]), seed=seed)
+
+
+HIGH_SUPPLY_GAUGE_PA = 1.2e6
+
+
+def supply_run(
+    plant: str, supply_gauge_pa: float, controller: str, payload_kg: float, gains: dict[str, float], seed: int = 0
+) -> Run:
+    """A run with plant and controller model both on another supply pressure (the paper's higher-supply remark)."""
+    base, model = plant_preset(plant), nominal_model()
+    p = replace(base, valve=replace(base.valve, supply_gauge_pa=supply_gauge_pa))
+    m = replace(model, valve=replace(model.valve, supply_gauge_pa=supply_gauge_pa))
+    trajectory = lift_hold_return()
+    c = make_controller(controller, gains, m)
+    result = simulate(c, trajectory, payload_kg, plant=p, seed=seed)
+    phases = trajectory.phases
+    measured = score(result.t, result.theta_desired, result.theta_measured, phases, CURVATURE_CUTOFF_HZ)
+    return Run(plant, result, c.describe_gains(), measured, score(result.t, result.theta_desired, result.theta, phases))
+
+
+@dataclass(frozen=True)
+class OpenLoop:
+    """The arm at a static equilibrium with both valves shut (u = 0), pushed by a payload step: the
+    passive air spring and damping alone bring it to rest, or do not."""
+
+    angle_deg: float
+    payload_kg: float
+    first_swing_deg: float  # peak-to-peak of the true angle over the first second after the push
+    last_ptp_deg: float  # peak-to-peak over the last 2 s
+    settled_deg: float  # mean angle over the last 2 s
+
+    @property
+    def decay(self) -> float:
+        return self.last_ptp_deg / self.first_swing_deg if self.first_swing_deg > 0 else 0.0
+
+
+OPEN_LOOP_PUSH_KG = 5.0
+
+
+def open_loop(plant: str, angle_deg: float, payload_kg: float, seed: int = 0) -> OpenLoop:
+    push_s, duration_s = 1.0, 10.0
+    trajectory = steps(initial_deg=angle_deg, steps_deg=[], duration_s=duration_s)
+    schedule = PayloadSchedule(payload_kg, (PayloadChange(push_s, payload_kg + OPEN_LOOP_PUSH_KG, 0.05),))
+    # zero gains: the feedback output is exactly 0 V, inside the valve's dead band, so both valves stay shut
+    c = make_controller("pid", {"k_p": 0.0, "k_i": 0.0, "k_d": 0.0})
+    r = simulate(c, trajectory, schedule, plant=plant_preset(plant), seed=seed)
+    theta = np.degrees(r.theta)
+
+    def window(a: float, b: float) -> np.ndarray:
+        return theta[(r.t >= a) & (r.t < b)]
+
+    first = window(push_s, push_s + 1.0)
+    last = window(duration_s - 2.0, duration_s)
+    return OpenLoop(angle_deg, payload_kg, float(np.ptp(first)), float(np.ptp(last)), float(np.mean(last)))
+
+
 @dataclass
 class Study:
     """Every run of the report. quick: coarser k_I and k_M sweeps (same ranges), fewer stability payloads."""
 
     quick: bool = False
+    seed: int = 0  # the sensor-noise realisation of every run
+    check_grid: bool = False  # also run Fig 5 on the coarser and the next finer grid (fig5_ladder)
     sim_plant: str = SIM  # the simulation figures' plant
     rig_plant: str = RIG  # the experimental figures' plant
     runs: dict[tuple[str, str, float, tuple], Run] = field(default_factory=dict)
     fig5: Grid | None = None
-    pid: dict[str, Grid] = field(default_factory=dict)
+    fig5_ladder: list[Grid] = field(default_factory=list)  # coarser, converged, finer (check_grid only)
+    pid: dict[str, Grid] = field(default_factory=dict)  # 23 kg, per plant
+    fig9_pid: dict[tuple[str, float], Grid] = field(default_factory=dict)  # (plant, payload)
+    fig9_fuzzy: dict[tuple[str, float], Grid] = field(default_factory=dict)
+    open_loop: list[OpenLoop] = field(default_factory=list)
+    high_supply: Run | None = None  # Fig 6's ff + fuzzy at 45 kg with HIGH_SUPPLY_GAUGE_PA
     km_values: np.ndarray = field(default_factory=lambda: np.zeros(0))
     km_runs: list[Run] = field(default_factory=list)
     windup_bounded: Run | None = None
@@ -199,7 +292,7 @@ class Study:
         gains = gains_for(controller) if gains is None else gains
         key = (plant, controller, payload, tuple(sorted(gains.items())))
         if key not in self.runs:
-            self.runs[key] = run(plant, controller, payload, gains=gains)
+            self.runs[key] = run(plant, controller, payload, gains=gains, seed=self.seed)
         return self.runs[key]
 
     def run_all(self) -> Study:
@@ -211,15 +304,30 @@ class Study:
             for payload in (11.0, 23.0, 34.0, 45.0):
                 self.get(rig, controller, payload)
         self.get(sim, "ff+fuzzy", 45.0, FIG13_FF_FUZZY)
-        # Fig 5 keeps its grid in quick mode too: its verdict depends on the grid's step
-        self.fig5 = fuzzy_grid(sim, _axis(0.15, 1.05, 0.075), _axis(0.2, 2.0, 0.15))
-        k_p, k_i = _axis(1.0, 2.6, 0.4), _axis(0.5, 4.0, 1.0 if self.quick else 0.5)
-        self.pid = {plant: pid_grid(plant, k_p, k_i) for plant in (sim, rig)}
+        # Fig 5 keeps its converged grid in quick mode too: its verdict depends on the grid's step
+        self.fig5 = fig5_grid(sim, FIG5_STEP, self.seed)
+        if self.check_grid:
+            coarse = fig5_grid(sim, (2 * FIG5_STEP[0], 2 * FIG5_STEP[1]), self.seed)
+            finer = fig5_grid(sim, (FIG5_STEP[0] / 2, FIG5_STEP[1] / 2), self.seed)
+            self.fig5_ladder = [coarse, self.fig5, finer]
+        # k_P reaches down to 0.2 so that an optimum below the paper's 1.4 is inside the grid, not on its edge
+        k_p, k_i = _axis(0.2, 2.6, 0.4), _axis(0.5, 4.0, 1.0 if self.quick else 0.5)
+        g1, h = _axis(0.15, 1.05, 0.15), _axis(0.2, 2.0, 0.3)
+        for plant in (sim, rig):
+            for payload in EXPERIMENT_PAYLOADS:
+                self.fig9_pid[plant, payload] = pid_grid(plant, k_p, k_i, payload, self.seed)
+                self.fig9_fuzzy[plant, payload] = fuzzy_grid(plant, g1, h, payload, self.seed, g2=FIG14_FUZZY["g2"])
+        self.pid = {plant: self.fig9_pid[plant, 23.0] for plant in (sim, rig)}
         self.km_values = _axis(0.0, 2.0, 0.25 if self.quick else 0.1)
         self.km_runs = [self.get(rig, "ff+fuzzy", 23.0, {**FIG14_FUZZY, "k_m": float(k)}) for k in self.km_values]
         self.get(rig, "fuzzy", 23.0, FIG14_FUZZY)  # the paper's reading of k_M = 0
         self.windup_bounded = self.get(rig, "pid", 34.0, {"integral_limit_v": WINDUP_LIMIT_V})
-        self.disturbance = disturbance(rig)
+        self.disturbance = disturbance(rig, seed=self.seed)
         payloads = (0.0, 23.0, 45.0) if self.quick else (0.0, 11.0, 23.0, 34.0, 45.0)
-        self.stability = [s for c in ("pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy") for s in stability(rig, c, payloads)]
+        self.stability = [
+            s for c in ("pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy") for s in stability(rig, c, payloads, self.seed)
+        ]
+        self.open_loop = [open_loop(rig, a, m, self.seed) for a in (30.0, 60.0, 80.0) for m in (0.0, 23.0, 45.0)]
+        self.high_supply = supply_run(sim, HIGH_SUPPLY_GAUGE_PA, "ff+fuzzy", 45.0, FIG6_FF_FUZZY, self.seed)
+        self.get(rig, "pid", 23.0, {"output_cutoff_hz": NO_LOW_PASS_HZ})  # §3.1.1: PID without its output low-pass
         return self

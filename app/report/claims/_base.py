@@ -7,13 +7,16 @@ modules define them (app/report/claims/__init__.py imports the modules figure by
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
+from typing import Any, overload
 
 import numpy as np
 
 from app.report.study import EXPERIMENT_PAYLOADS, Run, Study
 
 YES, PARTLY, NO = "yes", "partly", "no"
+# a row whose claim the simulation cannot decide: shown with its number, counted apart, never "yes"
+UNTESTABLE = "not testable in simulation"
 
 
 @dataclass(frozen=True)
@@ -26,21 +29,81 @@ class Claim:
     measured: str
     verdict: str
     why: str  # one sentence for a "partly" or "no": which part of the model, which unknown of the rig
+    # true when a model constant the paper does not give was chosen so that this very figure appears
+    # (docs/model.md names which): such a row shows the model can be made to agree, it predicts nothing
+    calibrated: bool = False
+    seeds: tuple[int, ...] = ()  # the sensor-noise seeds the verdict was taken over
+    seed_verdicts: tuple[str, ...] = ()  # one per seed
+    seed_measured: tuple[str, ...] = ()  # the measured text of each seed: the spread
 
-    def as_dict(self) -> dict[str, str]:
+    def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
 ClaimFunction = Callable[..., Claim]
-REGISTRY: list[ClaimFunction] = []
 
 
-def register(fn: ClaimFunction) -> ClaimFunction:
-    """Add a claim function to the report, after those registered before it."""
-    if any(f.__name__ == fn.__name__ and f.__module__ == fn.__module__ for f in REGISTRY):
-        raise ValueError(f"claim {fn.__module__}.{fn.__name__} registered twice")
-    REGISTRY.append(fn)
-    return fn
+@dataclass(frozen=True)
+class Entry:
+    fn: ClaimFunction
+    calibrated: bool
+
+    def __call__(self, study: Any) -> Claim:
+        return replace(self.fn(study), calibrated=self.calibrated)
+
+
+REGISTRY: list[Entry] = []
+
+
+@overload
+def register(fn: ClaimFunction) -> ClaimFunction: ...
+@overload
+def register(*, calibrated: bool) -> Callable[[ClaimFunction], ClaimFunction]: ...
+def register(
+    fn: ClaimFunction | None = None, *, calibrated: bool = False
+) -> ClaimFunction | Callable[[ClaimFunction], ClaimFunction]:
+    """Add a claim function to the report, after those registered before it; `calibrated=True` marks a
+    row whose figure a model constant was tuned to produce."""
+
+    def add(f: ClaimFunction) -> ClaimFunction:
+        if any(e.fn.__name__ == f.__name__ and e.fn.__module__ == f.__module__ for e in REGISTRY):
+            raise ValueError(f"claim {f.__module__}.{f.__name__} registered twice")
+        REGISTRY.append(Entry(f, calibrated))
+        return f
+
+    return add(fn) if fn is not None else add
+
+
+def over_seeds(seeds: tuple[int, ...], per_seed: list[list[Claim]]) -> list[Claim]:
+    """One row per claim from its rows at each seed: the verdict the seeds agree on, or "partly" with
+    "depends on the seed" when they do not. The measured text shown is the first seed's."""
+    rows = []
+    for same in zip(*per_seed, strict=True):
+        first = same[0]
+        if any(c.key != first.key for c in same):
+            raise ValueError("the seeds' claim lists differ")
+        verdicts = tuple(c.verdict for c in same)
+        if len(set(verdicts)) == 1:
+            verdict, why = first.verdict, first.why
+        else:
+            spread = ", ".join(
+                f"{v} at seed{'s' if verdicts.count(v) > 1 else ''} "
+                + ", ".join(str(s) for s, w in zip(seeds, verdicts, strict=True) if w == v)
+                for v in dict.fromkeys(verdicts)
+            )
+            reason = next(c.why for c in same if c.why)
+            verdict, why = PARTLY, f"depends on the seed ({spread}); where it fails: {reason}"
+        rows.append(
+            replace(
+                first,
+                verdict=verdict,
+                why=why,
+                seeds=tuple(seeds),
+                seed_verdicts=verdicts,
+                seed_measured=tuple(c.measured for c in same),
+            )
+        )
+    return rows
 
 
 def grade(yes: bool, partly: bool = False) -> str:

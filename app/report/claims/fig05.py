@@ -10,12 +10,10 @@ from app.report.claims._base import (
     grade,
     register,
 )
-from app.report.study import (
-    Study,
-)
+from app.report.study import Grid, Study
 
 
-@register
+@register(calibrated=True)  # the fuzzy output universe ±2.5 was chosen so that this optimum appears (model.md §7)
 def fig5_j_optimum(s: Study) -> Claim:
     g = s.fig5
     assert g is not None
@@ -40,10 +38,10 @@ def fig5_separate_optima(s: Study) -> Claim:
     g = s.fig5
     assert g is not None
     nu, om, j = g.best("nu"), g.best("omega"), g.best("j")
-    step_x, step_y = float(g.x[1] - g.x[0]), float(g.y[1] - g.y[0])
 
+    # in gain units, not grid steps, so that a finer grid does not make two optima "apart"
     def apart(a: tuple[float, float], b: tuple[float, float]) -> bool:
-        return abs(a[0] - b[0]) >= 2 * step_x - 1e-9 or abs(a[1] - b[1]) >= 2 * step_y - 1e-9
+        return abs(a[0] - b[0]) >= 0.15 - 1e-9 or abs(a[1] - b[1]) >= 0.3 - 1e-9
 
     yes = apart(nu, om) and j != nu and j != om
     return _claim(
@@ -51,7 +49,7 @@ def fig5_separate_optima(s: Study) -> Claim:
         "Fig 5",
         s.sim_plant,
         "the optima of the error metric ν and the smoothness metric ω differ; J returns a new optimum",
-        "yes if the ν and ω optima are two or more grid steps apart and the J optimum is neither; "
+        "yes if the ν and ω optima are at least 0.15 apart in g1 or 0.3 in h and the J optimum is neither; "
         "partly if only the first holds",
         f"ν optimum (g1, h) = ({nu[0]:.3g}, {nu[1]:.3g}); ω optimum ({om[0]:.3g}, {om[1]:.3g}); "
         f"J optimum ({j[0]:.3g}, {j[1]:.3g})",
@@ -64,19 +62,46 @@ def fig5_separate_optima(s: Study) -> Claim:
 def fig5_flat_basin(s: Study) -> Claim:
     g = s.fig5
     assert g is not None
-    i, k = np.unravel_index(int(np.argmin(g.j)), g.j.shape)
-    around = g.j[max(i - 1, 0) : i + 2, max(k - 1, 0) : k + 2]
-    worst = float(np.max(around) / g.j.min() - 1.0)
+    g1, h = g.best("j")
+    # a window fixed in gain units (±0.075 in g1, ±0.15 in h): a grid step would shrink as the grid gets finer
+    near = (np.abs(g.x - g1) <= 0.075 + 1e-9)[:, None] & (np.abs(g.y - h) <= 0.15 + 1e-9)[None, :]
+    worst = float(np.max(g.j[near]) / g.j.min() - 1.0)
     return _claim(
         "fig05.flat_basin",
         "Fig 5",
         s.sim_plant,
         "the area directly surrounding this minimum is smooth and relatively flat",
-        "yes if every grid neighbour of the J optimum has J within 15 % of the minimum; partly within 30 %",
+        "yes if every grid point within ±0.075 in g1 and ±0.15 in h of the J optimum has J within 15 % of the "
+        "minimum; partly within 30 %",
         f"worst neighbour {worst:.0%} above the minimum",
         grade(worst <= 0.15, worst <= 0.30),
-        "J changes by half within one grid step (0.075 in g1, 0.15 in h): the loop's sensitivity near the optimum "
+        "J rises steeply within ±0.075 in g1 and ±0.15 in h: the loop's sensitivity near the optimum "
         "is set by the valve's small-opening table, an assumption (docs/model.md §5), and by the measured "
         "angle's noise "
         "left in ω after smoothing.",
+    )
+
+
+def _structure(g: Grid) -> tuple[bool, str]:
+    """Fig 5's structure on another map: ν and ω optima two or more of its grid steps apart, J at neither."""
+    nu, om, j = g.best("nu"), g.best("omega"), g.best("j")
+    sx, sy = g.steps
+    apart = abs(nu[0] - om[0]) >= 2 * sx - 1e-9 or abs(nu[1] - om[1]) >= 2 * sy - 1e-9
+    return apart and j not in (nu, om), f"ν {nu}, ω {om}, J {j}"
+
+
+@register
+def sec41_similar_maps(s: Study) -> Claim:
+    pid_ok, pid_text = _structure(s.fig9_pid[s.sim_plant, 23.0])
+    fz_ok, fz_text = _structure(s.fig9_fuzzy[s.sim_plant, 23.0])
+    return _claim(
+        "sec4_1.similar_maps",
+        "§4.1",
+        s.sim_plant,
+        "similar maps were obtained for the PID controller and for the fuzzy controller with other g2",
+        "23 kg: yes if on the PID map (k_P × k_I) and on the fuzzy map at g2 = 0.3 (g1 × h) the ν and ω optima lie "
+        "two or more grid steps apart and the J optimum is at neither, as on Fig 5; partly if on one",
+        f"PID: {pid_text}; fuzzy g2 0.3: {fz_text}",
+        grade(pid_ok and fz_ok, pid_ok or fz_ok),
+        "on that map J lands on one metric's optimum or the two optima coincide.",
     )

@@ -21,6 +21,7 @@ from app.report.study import (
     Run,
     Study,
 )
+from pamcore.metrics import CURVATURE_CUTOFF_HZ, smooth
 
 
 def _fig6(s: Study) -> list[Run]:
@@ -130,4 +131,34 @@ def fig67_no_overshoot(s: Study) -> Claim:
         "at k_M = 1.0 the feedforward drives the pressure to the model's rest pressure, which inside paper-sim's "
         "low-pressure deficit (docs/model.md §2.1, not in the paper's simulation) no longer holds the arm: it sinks "
         "below the rest angle.",
+    )
+
+
+def _counter_motion_deg(r: Run) -> float:
+    """The largest move against the ramp's direction in the lift or the return, on the 5-Hz smoothed
+    measured angle [deg]: 0 for a response that never turns back on a ramp."""
+    res = r.result
+    theta = np.degrees(smooth(res.theta_measured, res.dt, CURVATURE_CUTOFF_HZ))
+    worst = 0.0
+    for name, sign in (("lift", 1.0), ("return", -1.0)):
+        ph = res.trajectory.phase(name)
+        x = sign * theta[(res.t >= ph.start_s) & (res.t < ph.end_s)]
+        worst = max(worst, float(np.max(np.maximum.accumulate(x) - x)))
+    return worst
+
+
+@register
+def fig67_smooth(s: Study) -> Claim:
+    back = [_counter_motion_deg(r) for r in _fig6(s) + _fig7(s)]
+    return _claim(
+        "fig06_07.smooth",
+        "Figs 6-7",
+        s.sim_plant,
+        "the responses are smooth (ff + fuzzy and ff + PID, 11/23/45 kg)",
+        "yes if no run of Figs 6-7 moves back against its ramp (lift or return) by more than 0.3° on the smoothed "
+        "measured angle; partly 1°",
+        "largest counter-motion ff+fuzzy " + _fmt_list(back[:3], "°") + "; ff+pid " + _fmt_list(back[3:], "°"),
+        grade(max(back) <= 0.3, max(back) <= 1.0),
+        "the arm stalls and slips back on a ramp: the valve's small-opening table and the low-pressure deficit "
+        "make the pressure lag, then catch up.",
     )

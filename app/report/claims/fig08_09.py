@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.stats import spearmanr
 
 from app.report.claims._base import (
     Claim,
     _claim,
+    _fmt_list,
     grade,
     register,
 )
 from app.report.study import (
+    EXPERIMENT_PAYLOADS,
     Grid,
     Study,
 )
@@ -89,16 +92,97 @@ def fig8_best_error_oscillates(s: Study) -> Claim:
 
 
 @register
+def fig8_smooth_and_combined_close(s: Study) -> Claim:
+    g = s.pid[s.rig_plant]
+    kp, _, om, j = _fig8_subset(g)
+    best_om, best_j = _arg(om, kp, g.y), _arg(j, kp, g.y)
+    a, b = (s.get(s.rig_plant, "pid", 23.0, {"k_p": x, "k_i": y}) for x, y in (best_om, best_j))
+    diff = float(np.degrees(np.sqrt(np.mean((a.result.theta_measured - b.result.theta_measured) ** 2))))
+    return _claim(
+        "fig08.smooth_and_combined_close",
+        "Fig 8",
+        s.rig_plant,
+        "the best-smoothness and the best-combined responses are close to each other",
+        "the ω-best and J-best runs of k_P ∈ {1.4, 2.6} × k_I (23 kg): yes if their measured angle traces differ "
+        "by less than 1° RMS; partly 2°",
+        f"ω best {best_om}, J best {best_j}: RMS difference {diff:.2f}°",
+        grade(diff < 1.0, diff < 2.0),
+        "the two picks lie on different k_P rows, whose responses differ on the lift.",
+    )
+
+
+@register
+def fig8_second_minimum(s: Study) -> Claim:
+    g = s.pid[s.rig_plant]
+    kp, _, _, j = _fig8_subset(g)
+    row = j[int(np.argmin(np.abs(kp - 1.4)))]
+    ki = g.y
+    local = [k for k in range(1, len(row) - 1) if row[k] < row[k - 1] and row[k] < row[k + 1]]
+    if len(row) > 1 and row[-1] < row[-2]:
+        local.append(len(row) - 1)
+    glob = int(np.argmin(row))
+    second = [k for k in local if k != glob]
+    near = [k for k in second if abs(ki[k] - 3.0) <= 0.5 + 1e-9]
+    return _claim(
+        "fig08.second_minimum",
+        "Fig 8",
+        s.rig_plant,
+        "a second minimum of the combined metric near k_P = 1.4, k_I = 3.0",
+        "J over k_I on the k_P = 1.4 row (normalised over k_P ∈ {1.4, 2.6}): yes if it has a local minimum besides "
+        "its lowest one with k_I within ±0.5 of 3.0; partly if it has a second local minimum elsewhere",
+        "J at k_P 1.4: " + ", ".join(f"{k:g}: {v:.2f}" for k, v in zip(ki, row, strict=True)),
+        grade(bool(near), bool(second)),
+        "J falls or rises monotonically on either side of its one minimum on that row.",
+    )
+
+
+def _interior(g: Grid, at: tuple[float, float]) -> bool:
+    return bool(g.x[0] < at[0] < g.x[-1] and g.y[0] < at[1] < g.y[-1])
+
+
+@register
 def fig9_sim_predicts_gains(s: Study) -> Claim:
-    sim, rig = s.pid[s.sim_plant].best("j"), s.pid[s.rig_plant].best("j")
-    d_kp, d_ki = abs(sim[0] - rig[0]), abs(sim[1] - rig[1])
+    cases, agree, on_edge = [], [], []
+    for name, grids, tol in (("PID", s.fig9_pid, (0.4, 1.0)), ("fuzzy", s.fig9_fuzzy, (0.15, 0.3))):
+        for payload in EXPERIMENT_PAYLOADS:
+            gs, gr = grids[s.sim_plant, payload], grids[s.rig_plant, payload]
+            a, b = gs.best("j"), gr.best("j")
+            edge = not (_interior(gs, a) and _interior(gr, b))
+            on_edge.append(edge)
+            agree.append(not edge and abs(a[0] - b[0]) <= tol[0] + 1e-9 and abs(a[1] - b[1]) <= tol[1] + 1e-9)
+            cases.append(f"{name} {payload:g} kg {a} vs {b}" + (" (edge)" if edge else ""))
+    n = sum(agree)
     return _claim(
         "fig09.sim_predicts_gains",
         "Fig 9",
         f"{s.sim_plant} vs {s.rig_plant}",
         "the experimental PID gains are within a reasonable range of those simulated",
-        "J-optimal (k_P, k_I) at 23 kg on the two plants: yes if within 0.4 in k_P and 1.0 in k_I; partly if one holds",
-        f"{s.sim_plant} {sim}, {s.rig_plant} {rig}",
-        grade(d_kp <= 0.4 + 1e-9 and d_ki <= 1.0 + 1e-9, d_kp <= 0.4 + 1e-9 or d_ki <= 1.0 + 1e-9),
-        "the two plants differ only in the low-pressure deficit, so the optimum moves with it.",
+        "J-optimal gains on the two plants, PID (k_P 0.2-2.6 × k_I) and fuzzy (g1 × h, g2 0.3) at 11, 23 and 34 kg: "
+        "yes if in all 6 cases both optima are inside the grid (not on its edge) and within 0.4 in k_P and 1.0 "
+        "in k_I (fuzzy: 0.15 in g1, 0.3 in h); partly in 4",
+        "; ".join(cases),
+        grade(n == 6, n >= 4),
+        "an optimum on the grid's edge, or one that moves with the low-pressure deficit (the only difference of "
+        "the two plants), does not count as a prediction.",
+    )
+
+
+@register
+def fig9_trends(s: Study) -> Claim:
+    rhos = []
+    for grids in (s.fig9_pid, s.fig9_fuzzy):
+        for payload in EXPERIMENT_PAYLOADS:
+            a, b = grids[s.sim_plant, payload].j.ravel(), grids[s.rig_plant, payload].j.ravel()
+            ok = np.isfinite(a) & np.isfinite(b)
+            rhos.append(float(spearmanr(a[ok], b[ok]).statistic))
+    return _claim(
+        "fig09.trends",
+        "Fig 9",
+        f"{s.sim_plant} vs {s.rig_plant}",
+        "the trends of the simulated and experimental gain maps agree, for each payload",
+        "Spearman ρ between the two plants' J maps, PID and fuzzy at 11, 23, 34 kg: yes if every ρ ≥ 0.8; "
+        "partly if every ρ ≥ 0.5",
+        "ρ PID " + _fmt_list(rhos[:3], "") + "; fuzzy " + _fmt_list(rhos[3:], ""),
+        grade(min(rhos) >= 0.8, min(rhos) >= 0.5),
+        "the low-pressure deficit reorders the gains that start the lift from rest.",
     )

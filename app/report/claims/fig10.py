@@ -16,6 +16,7 @@ from app.report.claims._base import (
 from app.report.study import (
     Study,
 )
+from pamcore.plant import plant_preset
 
 
 @register
@@ -87,16 +88,43 @@ def fig10_return_windup(s: Study) -> Claim:
 
 @register
 def fig10_overshoot_past_rest(s: Study) -> Claim:
-    under = s.get(s.rig_plant, "pid", 34.0).metrics.overall.undershoot_deg
+    r = s.get(s.rig_plant, "pid", 34.0)
+    under = r.metrics.overall.undershoot_deg
+    stop_deg = plant_preset(s.rig_plant).arm.stop_low_deg
+    lowest = float(np.degrees(np.min(r.result.theta)))
+    at_stop = lowest <= stop_deg + 0.5
     return _claim(
         "fig10.overshoot_past_rest",
         "Fig 10",
         s.rig_plant,
         "a considerable overshoot past the rest position when the arm is lowered (34 kg)",
-        "yes if PID at 34 kg goes more than 2° below the rest angle; partly more than 0.5°",
-        f"{under:.2f}° below rest",
-        grade(under > 2.0, under > 0.5),
-        "the integrator unwinds faster in the model than on the rig.",
+        f"yes if PID at 34 kg goes more than 2° below the rest angle and stays off the {stop_deg:g}° stop (the "
+        "controller, not the stop, sets the size); partly if it goes more than 0.5° below or runs into the stop",
+        f"{under:.2f}° below rest; lowest true angle {lowest:.2f}°" + (" (on the stop)" if at_stop else ""),
+        grade(under > 2.0 and not at_stop, under > 0.5),
+        "the arm falls onto the hard stop, so the overshoot's size is the stop's, not one the paper's rig showed.",
+    )
+
+
+@register
+def fig10_hold_converges(s: Study) -> Claim:
+    ptp = []
+    for r in _pid(s):
+        hold = r.result.trajectory.phase("hold")
+        window = (r.result.t >= hold.end_s - 3.0) & (r.result.t < hold.end_s)
+        ptp.append(float(np.degrees(np.ptp(r.result.theta_measured[window]))))
+    return _claim(
+        "fig10.hold_converges",
+        "Fig 10",
+        s.rig_plant,
+        "PID quickly converged to a steady state during the hold",
+        "peak-to-peak of the measured angle over the last 3 s of the hold, PID at 11/23/34 kg: yes if below 1° at "
+        "all three; partly below 3°",
+        "peak-to-peak " + _fmt_list(ptp, "°"),
+        grade(max(ptp) < 1.0, max(ptp) < 3.0),
+        "PID hunts at hold in a stick-slip limit cycle: with gains per radian the 0.1 V valve dead band needs about "
+        "4° of error before the valve opens, then the hysteresis blend and the assumed damping b let it overshoot "
+        "(docs/model.md §7).",
     )
 
 

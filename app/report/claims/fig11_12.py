@@ -125,6 +125,36 @@ def fig11_gradual_return(s: Study) -> Claim:
     )
 
 
+def _lift_oscillation(r: Run) -> tuple[float, float]:
+    """(amplitude [deg], frequency [Hz]) of the detrended error of the smoothed measured angle over the
+    lift's middle 4 s (the first second, before the arm moves, left out)."""
+    res = r.result
+    ph = res.trajectory.phase("lift")
+    window = (res.t >= ph.start_s + 1.0) & (res.t < ph.end_s)
+    t = res.t[window]
+    e = np.degrees(res.theta_desired - smooth(res.theta_measured, res.dt, CURVATURE_CUTOFF_HZ))[window]
+    e = e - np.polyval(np.polyfit(t, e, 1), t)
+    crossings = int(np.count_nonzero(np.diff(np.signbit(e))))
+    return float(np.ptp(e) / 2.0), crossings / (2.0 * float(t[-1] - t[0]))
+
+
+@register
+def fig11_lift_oscillation(s: Study) -> Claim:
+    found = [_lift_oscillation(r) for r in _fuzzy(s)]
+    ok = [a >= 0.25 and 0.2 <= f <= 2.0 for a, f in found]
+    return _claim(
+        "fig11.lift_oscillation",
+        "Fig 11",
+        s.rig_plant,
+        "a low-frequency oscillation in the lift (fuzzy)",
+        "detrended error of the smoothed angle over the lift's last 4 s: yes if its amplitude is at least 0.25° at "
+        "0.2-2 Hz (zero crossings) at 11, 23 and 34 kg; partly at one or two",
+        "amplitude, frequency " + "; ".join(f"{a:.2f}° at {f:.2f} Hz" for a, f in found),
+        grade(all(ok), any(ok)),
+        "the model's fuzzy lift is a smooth ramp with no swing: the payload hangs as a point mass at the tip.",
+    )
+
+
 @register
 def fig12_fuzzy_lag(s: Study) -> Claim:
     lags = [r.metrics.overall.lag_s for r in _fuzzy(s)]

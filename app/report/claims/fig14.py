@@ -14,6 +14,7 @@ from app.report.claims._base import (
 )
 from app.report.study import (
     FIG14_FUZZY,
+    Run,
     Study,
 )
 
@@ -23,7 +24,7 @@ def _km(s: Study) -> tuple[np.ndarray, list[float], int]:
     return s.km_values, rms, int(np.argmin(rms))
 
 
-@register
+@register(calibrated=True)  # rig-like's p_lo (150 kPa) was chosen so that k_M has an interior optimum
 def fig14_optimum(s: Study) -> Claim:
     km, rms, best = _km(s)
     return _claim(
@@ -116,4 +117,32 @@ def fig14_pressure_follows(s: Study) -> Claim:
         f"ρ = {rho:.2f}; RMS(P − P_d) / max P_d {frac[0]:.1%} at 0 to {frac[-1]:.1%} at {km[-1]:g}",
         grade(rho <= -0.8, rho <= -0.5),
         "at low angles the feedback fights the model's pressure, so a higher k_M does not close the gap there.",
+    )
+
+
+def _turn_delay_s(r: Run, phase: str, sign: float) -> float:
+    """Time from a phase's start until the measured angle has moved 1° in the new direction [s]."""
+    res = r.result
+    ph = res.trajectory.phase(phase)
+    i0 = int(np.searchsorted(res.t, ph.start_s))
+    moved = sign * np.degrees(res.theta_measured[i0:] - res.theta_measured[i0]) >= 1.0
+    hit = np.flatnonzero(moved)
+    return float(res.t[i0 + hit[0]] - ph.start_s) if hit.size else float(res.t[-1] - ph.start_s)
+
+
+@register
+def fig14_faster_turns(s: Study) -> Claim:
+    km = s.km_values
+    delays = np.array([_turn_delay_s(r, "lift", 1.0) + _turn_delay_s(r, "return", -1.0) for r in s.km_runs])
+    rho = float(spearmanr(km, delays).statistic)
+    return _claim(
+        "fig14.faster_turns",
+        "Fig 14",
+        s.rig_plant,
+        "a higher k_M answers the changes of direction faster",
+        "time until the measured angle has moved 1° after the lift and after the return start, summed, against "
+        "k_M: yes if Spearman ρ ≤ −0.8; partly ρ ≤ −0.5",
+        f"ρ = {rho:.2f}; {delays[0]:.2f} s at k_M = 0 to {delays[-1]:.2f} s at {km[-1]:g}",
+        grade(rho <= -0.8, rho <= -0.5),
+        "past the optimum a larger k_M does not start the arm sooner: the valve is already fully open at the turns.",
     )

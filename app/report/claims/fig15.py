@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from app.report.claims._base import (
     Claim,
     _claim,
@@ -78,4 +80,66 @@ def fig15_ff_beats_feedback(s: Study) -> Claim:
         "; ".join(rows),
         grade(all(ok), sum(ok) >= 2),
         "at that payload one feedforward controller loses at the rest angles, where the model is poor.",
+    )
+
+
+def _half_rise_delay_s(
+    t: np.ndarray, desired: np.ndarray, actual: np.ndarray, lift_start_s: float, hold_end_s: float
+) -> float:
+    """How much later than the desired signal the actual one first crosses half-way between its own rest
+    value and its own value at the end of the hold, after the lift starts [s]: an offset cannot fake it."""
+    after = t >= lift_start_s
+    rest, end = t < lift_start_s, (t >= hold_end_s - 1.0) & (t < hold_end_s)
+
+    def crossing(x: np.ndarray) -> float:
+        half = 0.5 * (float(np.mean(x[rest])) + float(np.mean(x[end])))
+        hit = np.flatnonzero(after & (x >= half))
+        return float(t[hit[0]]) if hit.size else float(t[-1])
+
+    return crossing(actual) - crossing(desired)
+
+
+@register
+def fig15_pressure_delay_small(s: Study) -> Claim:
+    r = s.get(s.rig_plant, "ff+pid", 11.0)
+    res = r.result
+    start, end = res.trajectory.phase("lift").start_s, res.trajectory.phase("hold").end_s
+    p_delay = _half_rise_delay_s(res.t, res.pressure_desired, res.pressure_measured, start, end)
+    a_delay = _half_rise_delay_s(res.t, res.theta_desired, res.theta_measured, start, end)
+    return _claim(
+        "fig15.pressure_delay_small",
+        "Fig 15",
+        s.rig_plant,
+        "the delay of the pressure is much smaller than the delay of the angle (ff + PID, 11 kg)",
+        "delay of the half-way crossing on the lift, P behind P_d and θ behind θ_d: yes if the pressure's "
+        "is 0 to half the angle's and the angle's at least 0.05 s (a delay to compare); partly if the pressure's "
+        "is smaller in size",
+        f"pressure {p_delay:.3f} s, angle {a_delay:.3f} s",
+        grade(0.0 <= p_delay <= 0.5 * a_delay and a_delay >= 0.05, abs(p_delay) < abs(a_delay)),
+        "a negative delay is a lead: the PID's output adds to the feedforward's, so the measured pressure runs "
+        "ahead of the desired one, and the angle with it; there is no angle delay for the pressure's to be small "
+        "against.",
+    )
+
+
+@register
+def fig15_pressure_no_overshoot(s: Study) -> Claim:
+    r = s.get(s.rig_plant, "ff+pid", 11.0)
+    res = r.result
+    hold = res.trajectory.phase("hold")
+    rest = res.t < res.trajectory.phase("lift").start_s
+    in_hold = (res.t >= hold.start_s) & (res.t < hold.end_s)
+    last = (res.t >= hold.end_s - 1.0) & (res.t < hold.end_s)
+    final, start = float(np.mean(res.pressure_measured[last])), float(np.mean(res.pressure_measured[rest]))
+    over = (float(np.max(res.pressure_measured[in_hold])) - final) / (final - start)
+    return _claim(
+        "fig15.pressure_no_overshoot",
+        "Fig 15",
+        s.rig_plant,
+        "the pressure converges to the desired pressure without overshoot (ff + PID, 11 kg)",
+        "largest measured pressure in the hold above its mean over the hold's last second, as a fraction of the "
+        "rise from rest: yes if at most 5 %; partly at most 15 %",
+        f"{over:.1%} of the {(final - start) / 1e3:.0f} kPa rise",
+        grade(over <= 0.05, over <= 0.15),
+        "the feedback's hunting at hold (fig10.hold_converges) swings the pressure past its final value.",
     )

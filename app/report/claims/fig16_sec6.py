@@ -9,6 +9,7 @@ from app.report.claims._base import (
     register,
 )
 from app.report.study import (
+    OPEN_LOOP_PUSH_KG,
     Study,
 )
 
@@ -47,17 +48,18 @@ def fig16_recovery(s: Study) -> Claim:
 
 @register
 def sec6_stable(s: Study) -> Claim:
-    growing = [f"{x.controller} {x.payload_kg:g} kg" for x in s.stability if not x.bounded]
-    worst = max(s.stability, key=lambda x: x.late_ptp_deg)
+    worst = max(s.open_loop, key=lambda x: x.decay)
     return _claim(
         "sec6.stable",
         "§5-6",
         s.rig_plant,
-        "stable because of the large passive damping component inherent to pneumatic muscles",
-        "30-s hold, every controller at its listed gains, 0-45 kg: yes if no peak-to-peak over 20-30 s "
-        "exceeds 1.25× that over 5-15 s (or 1°)",
-        ("all bounded" if not growing else "growing: " + ", ".join(growing))
-        + f"; largest late peak-to-peak {worst.late_ptp_deg:.2f}° ({worst.controller} {worst.payload_kg:g} kg)",
-        grade(not growing),
-        "a gain set grows an oscillation on the rig-like plant: the damping b is an assumption.",
+        "stable because of the large passive damping component inherent to pneumatic muscles (the open-loop "
+        "static equilibrium)",
+        f"valves shut (u = 0) at an equilibrium at 30/60/80° with 0/23/45 kg, pushed by {OPEN_LOOP_PUSH_KG:g} kg "
+        "more: yes if in all 9 cases the true angle's peak-to-peak over the last 2 s of 10 s is below 5 % of its "
+        "first swing; partly below 20 %",
+        f"worst: {worst.last_ptp_deg:.3f}° left of a {worst.first_swing_deg:.2f}° first swing ({worst.decay:.1%}, "
+        f"{worst.angle_deg:g}° {worst.payload_kg:g} kg)",
+        grade(worst.decay < 0.05, worst.decay < 0.20),
+        "the air spring's damping at that load is too light to bring the arm to rest: the damping b is an assumption.",
     )

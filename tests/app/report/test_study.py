@@ -6,32 +6,49 @@ import json
 import numpy as np
 import pytest
 
-from app.report.claims import NO, PARTLY, YES, claims, fig5_j_optimum, fig14_optimum
+from app.report.claims import (
+    NO,
+    PARTLY,
+    SEEDS,
+    UNTESTABLE,
+    YES,
+    claims,
+    fig5_j_optimum,
+    fig14_optimum,
+    over_seeds,
+)
+from app.report.claims.fig16_sec6 import sec6_stable
 from app.report.figures import run_caption
 from app.report.reproduce import write_report
-from app.report.study import FIG6_FF_FUZZY, RIG, SIM, Study, disturbance
+from app.report.study import FIG5_STEP, FIG6_FF_FUZZY, RIG, SIM, OpenLoop, Study, disturbance, fig5_grid
 
-# The verdicts the report prints. A change of model or criterion that flips one must change this table
-# too, on purpose, with the row's reason in the report.
+# The verdicts at seed 0 (the report takes them over SEEDS). A change of model or criterion that flips one
+# must change this table too, on purpose, with the row's reason in the report.
 EXPECTED = {
     "fig05.j_optimum": YES,
     "fig05.separate_optima": YES,
     "fig05.flat_basin": NO,
+    "sec4_1.similar_maps": YES,
     "fig06.tracks": YES,
     "fig06.pressure_followed": YES,
     "fig06.pressure_grows": YES,
     "fig06.lift_error_grows": NO,
     "fig07.return_error": NO,
     "fig06_07.no_overshoot": NO,
+    "fig06_07.smooth": NO,
     "fig08.metrics_disagree": YES,
     "fig08.combined_best": PARTLY,
     "fig08.best_error_oscillates": YES,
-    "fig09.sim_predicts_gains": YES,
+    "fig08.smooth_and_combined_close": NO,
+    "fig08.second_minimum": NO,
+    "fig09.sim_predicts_gains": PARTLY,
+    "fig09.trends": YES,
     "fig10.start_delay": YES,
     "fig10.delay_grows": YES,
     "fig10.error_grows": YES,
     "fig10.return_windup": PARTLY,
-    "fig10.overshoot_past_rest": YES,
+    "fig10.overshoot_past_rest": PARTLY,
+    "fig10.hold_converges": NO,
     "fig10.bound_cuts": YES,
     "fig10.bound_not_complete": YES,
     "fig11.similar_shape": YES,
@@ -39,25 +56,34 @@ EXPECTED = {
     "fig11.short_of_hold": NO,
     "fig11.better_than_pid": PARTLY,
     "fig11.gradual_return": YES,
+    "fig11.lift_oscillation": YES,
     "fig12.fuzzy_lag": NO,
     "fig12.fuzzy_lags_more": YES,
     "fig12.pid_slow_return": NO,
     "fig12.fuzzy_oscillates_more": NO,
     "fig12.pid_overshoot_persists": PARTLY,
-    "fig13.agree_but_rest": YES,
+    "fig13.agree_but_rest": UNTESTABLE,
     "fig13.final_rest_error": PARTLY,
     "fig14.optimum": YES,
     "fig14.km0_lags": PARTLY,
     "fig14.km0_lowest_rest_error": YES,
     "fig14.rest_error_grows": YES,
     "fig14.pressure_follows": YES,
+    "fig14.faster_turns": YES,
     "fig15.all_stages": PARTLY,
     "fig15.less_oscillation": NO,
     "fig15.ff_beats_feedback": YES,
+    "fig15.pressure_delay_small": NO,
+    "fig15.pressure_no_overshoot": NO,
     "fig16.deflection": YES,
     "fig16.recovery": YES,
     "sec6.stable": YES,
+    "sec3_1_1.low_pass": NO,
+    "text.higher_supply": YES,
+    "conclusions.pid_lift": YES,
+    "conclusions.robust_to_payload": YES,
 }
+CALIBRATED = {"fig05.j_optimum", "fig14.optimum"}
 
 
 @pytest.fixture(scope="module")
@@ -71,14 +97,43 @@ def rows(study):
 
 
 def test_the_table_has_every_claim_and_can_say_no(rows):
-    assert len(rows) >= 20
+    assert len(rows) >= 55
     assert set(rows) == set(EXPECTED)
     verdicts = [c.verdict for c in rows.values()]
     assert NO in verdicts and PARTLY in verdicts
     for c in rows.values():
-        assert c.verdict in (YES, PARTLY, NO)
+        assert c.verdict in (YES, PARTLY, NO, UNTESTABLE)
         assert bool(c.why) == (c.verdict != YES), c.key  # every "partly" and "no" says why, a "yes" does not
-        assert "yes if" in c.criterion, c.key
+        assert ("yes if" in c.criterion) != (c.verdict == UNTESTABLE), c.key
+        assert c.paper, c.key
+
+
+def test_rows_calibrated_to_their_figure_are_marked_and_the_rest_are_not(rows):
+    assert {k for k, c in rows.items() if c.calibrated} == CALIBRATED
+
+
+@pytest.fixture(scope="module")
+def seed1_rows():
+    return claims(Study(quick=True, seed=1).run_all())
+
+
+def test_seeds_that_disagree_make_the_row_partly_and_say_so(rows, seed1_rows):
+    first = list(rows.values())
+    merged = {c.key: c for c in over_seeds((0, 1), [first, seed1_rows])}
+    for c0, c1 in zip(first, seed1_rows, strict=True):
+        m = merged[c0.key]
+        assert m.seeds == (0, 1) and m.seed_verdicts == (c0.verdict, c1.verdict)
+        assert m.seed_measured == (c0.measured, c1.measured)
+        if c0.verdict == c1.verdict:
+            assert m.verdict == c0.verdict
+        else:
+            assert m.verdict == PARTLY and m.why.startswith("depends on the seed"), m
+    # a row that says yes at one seed and no at another is "partly", whatever the first seed said
+    flipped = [dataclasses.replace(c, verdict=NO, why="fails at this seed") for c in first]
+    tied = {c.key: c for c in over_seeds((0, 7), [first, flipped])}
+    assert tied["fig05.j_optimum"].verdict == PARTLY
+    assert "yes at seed 0" in tied["fig05.j_optimum"].why and "no at seed 7" in tied["fig05.j_optimum"].why
+    assert len(SEEDS) >= 5
 
 
 @pytest.mark.parametrize("key", sorted(EXPECTED))
@@ -104,6 +159,16 @@ def test_a_criterion_can_fail(study):
     assert fig5_j_optimum(moved).verdict == NO
     shifted = dataclasses.replace(study, km_values=study.km_values + 1.0)
     assert fig14_optimum(shifted).verdict == NO
+    # an equilibrium whose swing is still a third of its first one after 9 s is not "stable"
+    ringing = [*study.open_loop, OpenLoop(60.0, 23.0, 6.0, 2.0, 55.0)]
+    assert sec6_stable(dataclasses.replace(study, open_loop=ringing)).verdict == NO
+
+
+def test_fig5_optimum_is_converged_the_next_finer_grid_moves_it_less_than_one_step(study):
+    here = study.fig5.best("j")
+    finer = fig5_grid(SIM, (FIG5_STEP[0] / 2, FIG5_STEP[1] / 2)).best("j")
+    assert abs(finer[0] - here[0]) < FIG5_STEP[0] - 1e-9
+    assert abs(finer[1] - here[1]) < FIG5_STEP[1] - 1e-9
 
 
 @pytest.mark.parametrize("payload", [11.0, 23.0, 45.0])
@@ -168,8 +233,10 @@ def test_report_writes_markdown_plots_and_the_same_table_as_json(study, rows, tm
     data = json.loads((tmp_path / "report.json").read_text())
     assert [c["key"] for c in data["claims"]] == list(rows)
     assert [c["verdict"] for c in data["claims"]] == [c.verdict for c in rows.values()]
+    for c in data["claims"]:
+        assert {"verdict", "seed_verdicts", "criterion", "calibrated", "paper"} <= set(c)
     assert data["plants"] == {"simulation_figures": SIM, "experimental_figures": RIG}
-    assert text.count("| **no** |") == sum(c.verdict == NO for c in rows.values())
+    assert text.count("| **no** |") == sum(c.verdict == NO and not c.calibrated for c in rows.values())
     assert "Plant: **paper-sim**." in text and "Plant: **rig-like**." in text
     assert "0.663 MPa" in text
     for repr_mark in ("{'", "np.float", "array(", "Run(", "nan"):  # no Python reprs or missing numbers in the text

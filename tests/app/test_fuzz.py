@@ -1,4 +1,5 @@
-"""schemathesis, all checks, as admin and as viewer: no 5xx and no answer outside its documented schema."""
+"""schemathesis, all checks (positive data acceptance included), as viewer, operator and admin: no 5xx, no
+answer outside its documented schema, no schema-valid request refused for what the schema says is valid."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 from tests.app.conftest import Server, start_server, stop_server
 from tests.app.fuzz import fuzz
 
-# 28 operations × valid and invalid data: about 1100 cases per role, half a minute on 2 cores. (The linked
+# every operation × valid and invalid data: about 1600 cases per role, a minute on 2 cores. (The linked
 # sequences of bench/fuzz_api.py are left out here: what they can draw depends on the server's state, so
 # they are not the same from run to run.)
 EXAMPLES_PER_OPERATION = 30
@@ -25,8 +26,8 @@ def fuzzed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     stop_server(srv)
 
 
-# the viewer first: the admin's run may delete users, the viewer among them
-@pytest.mark.parametrize("role", ["viewer", "admin"])
+# the viewer and the operator first: the admin's run may delete users, they among them
+@pytest.mark.parametrize("role", ["viewer", "operator", "admin"])
 def test_no_5xx_and_every_answer_as_documented(fuzzed_server: Server, role: str):
     admin = fuzzed_server.client(fuzzed_server.token())
     if role == "admin":

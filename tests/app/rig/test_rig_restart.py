@@ -1,5 +1,6 @@
 """`pamlab serve` on the Modbus driver while the emulated rig is restarted under it, from the REST API: the run
-it cuts off is `aborted` with the driver's figures, and the first reset after it takes (issue 19, 22-23)."""
+it cuts off is `aborted` with the driver's figures, and the first reset after it takes (issue 19, 22-23); the
+device's own SENSOR_FAULT fails a run, and a reset takes once its cause has gone (26)."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ def _until(predicate, timeout_s: float = 20.0):
     raise AssertionError(f"not within {timeout_s} s")
 
 
-def test_a_run_cut_off_by_a_rig_restart_is_aborted_and_the_first_reset_after_it_takes(
+def test_a_rig_restart_aborts_the_run_a_device_fault_fails_one_and_the_first_reset_takes(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ):
     emulator = start_emulator("--payload-kg", "23", "--watchdog-ms", "250", log=tmp_path / "emulator.log")
@@ -66,6 +67,20 @@ def test_a_run_cut_off_by_a_rig_restart_is_aborted_and_the_first_reset_after_it_
         assert status["state"] == "IDLE", status
         # the reset's own report of the link (the once-a-second one may come later)
         assert _until(lambda: client.get("/api/status").json()["driver"]["link"] == "up", 1.0)
+
+        # the device's own fault bit: the run fails naming it, and a reset takes only once its cause has gone
+        started = client.post("/api/runs", json=RUN)
+        assert started.status_code == 201, started.text
+        run_id = started.json()["id"]
+        _until(lambda: client.get(f"/api/runs/{run_id}").json()["status"] == "running")
+        emulator.faults(sensor_fault=True)
+        run = _until(lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] != "running" and r)
+        assert run["status"] == "failed" and "SENSOR_FAULT" in run["status_reason"], run
+        refused = client.post("/api/reset")
+        assert refused.status_code == 409 and "fault remains" in refused.text, refused.text
+        emulator.faults(sensor_fault=False)
+        assert client.post("/api/reset").status_code == 200
+        assert client.get("/api/status").json()["state"] == "IDLE"
     finally:
         stop_server(server)
         emulator.stop()

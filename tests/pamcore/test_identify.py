@@ -95,3 +95,22 @@ def test_bad_input_names_the_field(plant):
     with pytest.raises(ParameterError) as caught:
         RecordedRun(r.t, r.u, bad, r.pressure, r.payload_kg)
     assert caught.value.field == "run.theta" and "finite" in caught.value.reason
+
+
+def test_what_the_runs_cannot_tell_is_reported_not_returned_as_noise(plant):
+    from pamcore.trajectory import steps
+
+    # held still at 30 deg: the arm hardly accelerates, so nothing in the runs depends on its inertia
+    still = steps(initial_deg=30.0, steps_deg=[(0.5, 30.0)], duration_s=2.0)
+    hidden = plant_for(plant, {"muscle_force_scale": 0.85, "inertia_scale": 1.5})
+    runs = []
+    for k, m in enumerate((10.0, 30.0)):
+        r = simulate(make_controller("ff+pid"), still, m, plant=hidden, seed=k)
+        runs.append(RecordedRun(r.t, r.u, r.theta_measured, r.pressure_measured, r.payload_kg))
+    result = identify(runs, [], plant, ["muscle_force_scale", "inertia_scale"], starts=1)
+    assert result.identifiable == {"muscle_force_scale": True, "inertia_scale": False}
+    assert result.intervals["inertia_scale"] is None
+    assert result.parameters["inertia_scale"] == plant.inertia_scale  # the base's, not a fitted guess
+    low, high = result.intervals["muscle_force_scale"]
+    assert low <= 0.85 <= high
+    assert result.fit["holdout_angle_rms_deg"] is None  # nothing held out, nothing scored

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.report.claims import NO, PARTLY, SEEDS, YES, Claim, claims, evaluate
+from app.report.claims import NO, PARTLY, SEEDS, UNTESTABLE, YES, Claim, claims, evaluate
 from app.report.figures import all_figures, gain_text
 from app.report.study import RIG, SIM, Study
 from app.simulation import json_safe
@@ -72,7 +72,8 @@ def _spread(c: Claim) -> str:
 def _counts_line(rows: list[Claim]) -> str:
     def count(sub: list[Claim]) -> str:
         n = Counter(c.verdict for c in sub)
-        return f"{n[YES]} yes, {n[PARTLY]} partly, {n[NO]} no"
+        text = f"{n[YES]} yes, {n[PARTLY]} partly, {n[NO]} no"
+        return text + (f", {n[UNTESTABLE]} not testable in simulation" if n[UNTESTABLE] else "")
 
     predicted = [c for c in rows if not c.calibrated]
     calibrated = [c for c in rows if c.calibrated]

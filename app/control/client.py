@@ -64,7 +64,8 @@ class _Process:
     reader: threading.Thread | None = None
     ready: threading.Event = field(default_factory=threading.Event)
     exit_reason: str | None = None  # what the process said as it left, if it could
-    open_run: int | None = None  # the run it had started and not yet ended
+    open_run: int | None = None  # the run it had started (or was positioning the arm for) and not yet ended
+    driver_info: dict[str, Any] = field(default_factory=dict)  # the driver's figures it last sent
 
 
 @dataclass
@@ -170,6 +171,9 @@ class ControlClient:
                 log.exception("unreadable message from the control process")
                 continue
             if isinstance(message, c.Ack):
+                if message.ok and "positioning" in message.applied and message.applied.get("run_id") is not None:
+                    # the run is the loop's from here on: a death during its positioning ramp ends it too
+                    proc.open_run = int(message.applied["run_id"])
                 with self._lock:
                     future = self._pending.pop(message.id, None)
                 if future is not None and not future.done():
@@ -181,6 +185,8 @@ class ControlClient:
                 proc.exit_reason = str(message.data.get("reason"))
             elif message.kind == "run_started":
                 proc.open_run = message.run_id
+            elif message.kind == "driver_info":
+                proc.driver_info = dict(message.data)
             elif message.kind in ("run_ended", "run_completed") and message.run_id == proc.open_run:
                 proc.open_run = None
             self._deliver(message)
@@ -235,9 +241,15 @@ class ControlClient:
             )
         )
         if run_id is not None:
+            driver = proc.driver_info or self.ready_info.get("driver", {})  # as the dead process last sent them
             self._deliver(
                 c.Event(
-                    "run_ended", last_tick + 1, time.time(), "system", run_id, {"status": "aborted", "reason": reason}
+                    "run_ended",
+                    last_tick + 1,
+                    time.time(),
+                    "system",
+                    run_id,
+                    {"status": "aborted", "reason": reason, "driver": driver},  # every run end carries them
                 )
             )
         now = time.monotonic()

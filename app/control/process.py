@@ -110,6 +110,9 @@ def warm_up(period: float, config: LoopConfig) -> None:
         c.Lower(rest, math.radians(5.0), "warm-up"),
         c.EStop("warm-up"),
         c.Reset("warm-up"),
+        c.Move(rest + math.radians(5.0), math.radians(5.0), "warm-up"),
+        c.EStop("warm-up"),
+        c.Reset("warm-up"),
     ]
     beat = 0
 

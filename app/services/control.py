@@ -122,6 +122,8 @@ class ControlService:
                 log.error("%s: %s", message.kind, self.state_reason)
                 return
             elif message.kind in ("ready", "run_started"):
+                if message.kind == "ready":  # a (re)started control process: its driver, not the last one's
+                    self.driver_info = dict(message.data.get("driver") or {})
                 if message.run_id is not None and message.run_id == self.positioning_run:
                     self.positioning_run = None
                 applied = {"controller": message.data.get("controller"), "gains": message.data.get("gains")}

@@ -96,11 +96,15 @@ def test_kill_9_of_the_control_process_aborts_the_run_and_restarts_it_in_hold(se
     time.sleep(1.0)
     assert operator.get("/api/status").json()["state"] == "HOLD"
     assert operator.post("/api/reset").status_code == 200
-    assert operator.post("/api/runs", json=RUN).status_code == 201
+    # the arm is still up where it was held: a run starts from there through a positioning ramp
+    assert operator.post("/api/runs", json=RUN).status_code == 409
+    assert operator.post("/api/runs", json={**RUN, "position_rate_deg_s": 10.0}).status_code == 201
     events = [
         e["kind"] for e in httpx.get(f"{server.url}/api/runs/{run_id}", headers=operator.headers).json()["events"]
     ]
     assert "control_lost" in events
+    ended = [e for e in operator.get(f"/api/runs/{run_id}").json()["events"] if e["kind"] == "run_ended"]
+    assert ended and ended[-1]["data"]["driver"]["name"] == "sim", ended  # every run end names its driver
 
 
 def test_a_viewer_downloading_long_exports_changes_nothing_in_a_run(server: Server):

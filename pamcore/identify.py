@@ -4,9 +4,10 @@ Each run's recorded valve command is replayed open loop through the simulator's 
 (pamcore.replay), and the replayed angle and pressure are compared with the measured ones over the whole
 run: simulation error, not one-step-ahead prediction, so a model that fits drifts no more than the arm.
 The fit starts from the base preset and from a few points around it (multi-start); each run's initial
-angle and pressure are fitted alongside (nuisance parameters, from the run's first samples).
+angle, speed and pressure are fitted alongside (nuisance parameters, from the run's first samples).
 
-The result carries 95 % intervals from the Jacobian at the optimum (covariance s^2 (J^T J)^-1), and
+The result carries simultaneous 95 % intervals from the Jacobian at the optimum (a Newey-West
+covariance around (J^T J)^-1), and
 which parameters the runs cannot identify: those in the Jacobian's numerical null space, or whose
 interval spans more than a tenth of their range. Those are put back to the base value (not returned as
 noise) and the rest are refitted. docs/identification.md describes the method and the parameters.
@@ -34,6 +35,8 @@ UNIDENTIFIABLE_SPAN = 0.1  # a simultaneous 95 % half-width over this fraction o
 RANK_TOLERANCE = 1e-7  # singular values below this fraction of the largest: the null space
 NUISANCE_ANGLE_RAD = math.radians(5.0)  # initial angle fitted within this of the first samples' mean
 NUISANCE_PRESSURE_PA = 100e3  # initial pressure fitted within this of the first samples' mean
+NUISANCE_RATE_RAD_S = math.radians(10.0)  # initial joint speed fitted within this of rest
+NUISANCE = 3  # per run: initial angle, speed and pressure
 FIRST_SAMPLES = 20
 MIN_SAMPLES = 100
 DIFF_STEP = 1e-6  # forward-difference step, in units of each parameter's range
@@ -320,7 +323,7 @@ class _Problem:
     # from its first samples' means in units of NUISANCE_*
     @property
     def size(self) -> int:
-        return len(self.names) + 2 * len(self.runs)
+        return len(self.names) + NUISANCE * len(self.runs)
 
     def values(self, z: np.ndarray) -> dict[str, float]:
         return {n: float(self.low[k] + z[k] * self.span[k]) for k, n in enumerate(self.names)}
@@ -335,14 +338,12 @@ class _Problem:
         packed = plant.pack()
         parts = []
         for r, run in enumerate(self.runs):
-            parts.append(self._run_residuals(plant, packed, run, z_nuisance[2 * r], z_nuisance[2 * r + 1]))
+            parts.append(self._run_residuals(plant, packed, run, z_nuisance[NUISANCE * r : NUISANCE * (r + 1)]))
         self.evaluations += 1
         return np.concatenate(parts)
 
-    def _run_residuals(
-        self, plant: PlantParams, packed: np.ndarray, run: RecordedRun, z_angle: float, z_pressure: float
-    ) -> np.ndarray:
-        theta, pressure = replay_run(plant, packed, run, z_angle, z_pressure)
+    def _run_residuals(self, plant: PlantParams, packed: np.ndarray, run: RecordedRun, z0: np.ndarray) -> np.ndarray:
+        theta, pressure = replay_run(plant, packed, run, z0)
         out = np.concatenate(((theta - run.theta) / self.sigma_angle, (pressure - run.pressure) / self.sigma_pressure))
         # a candidate that sends the replay off (stops, overflow) is far, not undefined
         return np.where(np.isfinite(out), out, 1e6)
@@ -354,7 +355,7 @@ class _Problem:
 
     def jac(self, z: np.ndarray) -> np.ndarray:
         """Forward differences; the runs' nuisance columns are disjoint, so all runs' angle offsets move
-        in one replay and all pressure offsets in another."""
+        in one replay, all speeds in another, all pressure offsets in a third."""
         f0 = self._cache[1] if self._cache is not None and np.array_equal(self._cache[0], z) else self.fun(z)
         n = len(self.names)
         jac = np.zeros((f0.size, self.size))
@@ -367,44 +368,44 @@ class _Problem:
             jac[:, k] = (self.residuals_of(self.plant(zk), zk[n:]) - f0) / h
         plant = self.plant(z)
         rows = np.cumsum([0] + [2 * run.t.size for run in self.runs])
-        for which in (0, 1):
+        for which in range(NUISANCE):
             h = DIFF_STEP
             zk = z.copy()
-            zk[n + which :: 2] += h
+            zk[n + which :: NUISANCE] += h
             df = (self.residuals_of(plant, zk[n:]) - f0) / h
             for r in range(len(self.runs)):
-                col = n + 2 * r + which
+                col = n + NUISANCE * r + which
                 jac[rows[r] : rows[r + 1], col] = df[rows[r] : rows[r + 1]]
         return jac
 
 
-def first_state(
-    run: RecordedRun, z_angle: float = 0.0, z_pressure: float = 0.0, p_atm: float = 101_325.0
-) -> np.ndarray:
-    """(theta, omega, absolute pressure) at the run's first tick: at rest, at its first samples' mean
-    angle and pressure, moved by the nuisance offsets (in units of NUISANCE_*)."""
-    theta0 = float(np.mean(run.theta[:FIRST_SAMPLES])) + z_angle * NUISANCE_ANGLE_RAD
-    p0 = float(np.mean(run.pressure[:FIRST_SAMPLES])) + z_pressure * NUISANCE_PRESSURE_PA
-    return np.array([theta0, 0.0, p0 + p_atm])
+def first_state(run: RecordedRun, z0: np.ndarray | None = None, p_atm: float = 101_325.0) -> np.ndarray:
+    """(theta, omega, absolute pressure) at the run's first tick: its first samples' mean angle and
+    pressure, at rest, moved by the nuisance offsets z0 (angle, speed, pressure in units of NUISANCE_*):
+    a run starts where the arm was, not always at rest (after a positioning ramp, or an arm settling)."""
+    za, zw, zp = (0.0, 0.0, 0.0) if z0 is None else (float(z0[0]), float(z0[1]), float(z0[2]))
+    theta0 = float(np.mean(run.theta[:FIRST_SAMPLES])) + za * NUISANCE_ANGLE_RAD
+    p0 = float(np.mean(run.pressure[:FIRST_SAMPLES])) + zp * NUISANCE_PRESSURE_PA
+    return np.array([theta0, zw * NUISANCE_RATE_RAD_S, p0 + p_atm])
 
 
 def replay_run(
-    plant: PlantParams, packed: np.ndarray, run: RecordedRun, z_angle: float = 0.0, z_pressure: float = 0.0
+    plant: PlantParams, packed: np.ndarray, run: RecordedRun, z0: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The run's recorded command through plant: (true angle [rad], gauge pressure [Pa]) at each tick."""
     theta = np.empty(run.t.size)
     pressure = np.empty(run.t.size)
-    x0 = first_state(run, z_angle, z_pressure, plant.valve.atmosphere_pa)
+    x0 = first_state(run, z0, plant.valve.atmosphere_pa)
     replay(packed, run.u, run.payload_kg, x0, plant.valve_delay_s / run.dt, run.dt, theta, pressure)
     return theta, pressure
 
 
 def _nuisance_bounds(count: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.full(2 * count, -1.0), np.full(2 * count, 1.0)
+    return np.full(NUISANCE * count, -1.0), np.full(NUISANCE * count, 1.0)
 
 
-def fit_initial_states(plant: PlantParams, runs: Sequence[RecordedRun]) -> list[tuple[float, float]]:
-    """Each run's initial (angle, pressure) offsets that fit plant best, the plant held fixed: how a
+def fit_initial_states(plant: PlantParams, runs: Sequence[RecordedRun]) -> list[np.ndarray]:
+    """Each run's initial (angle, speed, pressure) offsets that fit plant best, the plant held fixed: how a
     held-out run is started, so that the model (not its first samples' noise) is what is scored."""
     out = []
     packed = plant.pack()
@@ -412,13 +413,13 @@ def fit_initial_states(plant: PlantParams, runs: Sequence[RecordedRun]) -> list[
     for run in runs:
 
         def residual(z: np.ndarray, run: RecordedRun = run) -> np.ndarray:
-            theta, pressure = replay_run(plant, packed, run, z[0], z[1])
+            theta, pressure = replay_run(plant, packed, run, z)
             r = np.concatenate(((theta - run.theta) / sigma_a, (pressure - run.pressure) / sigma_p))
             return np.where(np.isfinite(r), r, 1e6)
 
         lo, hi = _nuisance_bounds(1)
-        result = least_squares(residual, np.zeros(2), bounds=(lo, hi), diff_step=DIFF_STEP, max_nfev=30)
-        out.append((float(result.x[0]), float(result.x[1])))
+        result = least_squares(residual, np.zeros(NUISANCE), bounds=(lo, hi), diff_step=DIFF_STEP, max_nfev=30)
+        out.append(result.x)
     return out
 
 
@@ -429,14 +430,14 @@ def _sigmas(plant: PlantParams) -> tuple[float, float]:
 
 
 def rms_errors(
-    plant: PlantParams, runs: Sequence[RecordedRun], initial: Sequence[tuple[float, float]] | None = None
+    plant: PlantParams, runs: Sequence[RecordedRun], initial: Sequence[np.ndarray] | None = None
 ) -> tuple[float, float]:
     """(angle RMS [deg], pressure RMS [kPa]) of plant's replay against the runs' measurements, pooled."""
     initial = initial if initial is not None else fit_initial_states(plant, runs)
     packed = plant.pack()
     da, dp = [], []
-    for run, (za, zp) in zip(runs, initial, strict=True):
-        theta, pressure = replay_run(plant, packed, run, za, zp)
+    for run, z0 in zip(runs, initial, strict=True):
+        theta, pressure = replay_run(plant, packed, run, z0)
         da.append(theta - run.theta)
         dp.append(pressure - run.pressure)
     a, p = np.concatenate(da), np.concatenate(dp)
@@ -533,7 +534,7 @@ def identify(
     names = check_parameters(list(parameters) if parameters is not None else list(DEFAULT_PARAMETERS))
     sigma_a, sigma_p = _sigmas(base)
     problem = _Problem(base, names, runs, sigma_a, sigma_p)
-    z_base = np.concatenate((problem.scaled(parameter_values(base, base, names)), np.zeros(2 * len(runs))))
+    z_base = np.concatenate((problem.scaled(parameter_values(base, base, names)), np.zeros(NUISANCE * len(runs))))
     if np.any(z_base[: len(names)] < 0.0) or np.any(z_base[: len(names)] > 1.0):
         bad = names[int(np.argmax((z_base[: len(names)] < 0) | (z_base[: len(names)] > 1)))]
         raise ParameterError(bad, "the base's value is outside the range identification searches")
@@ -575,7 +576,7 @@ def identify(
         values = problem.values(best.z)
         evaluations += problem.evaluations
         problem = _Problem(base, tuple(active), runs, problem.sigma_angle, problem.sigma_pressure)
-        z0 = np.concatenate((problem.scaled({n: values[n] for n in active}), best.z[len(names) :][: 2 * len(runs)]))
+        z0 = np.concatenate((problem.scaled({n: values[n] for n in active}), best.z[len(names) :]))
         names = tuple(active)
         best = _solve(problem, z0, max_nfev)
 
@@ -590,9 +591,8 @@ def identify(
             intervals[n] = (values[n] - w, values[n] + w)
     chosen = check_parameters([*fixed, *active])
     fitted = parameter_values(plant, base, chosen)
-    train_a, train_p = rms_errors(
-        plant, runs, [(best.z[len(active) + 2 * r], best.z[len(active) + 2 * r + 1]) for r in range(len(runs))]
-    )
+    nuisance = best.z[len(active) :]
+    train_a, train_p = rms_errors(plant, runs, [nuisance[NUISANCE * r : NUISANCE * (r + 1)] for r in range(len(runs))])
     fit: dict[str, float | None] = {
         "train_angle_rms_deg": train_a,
         "train_pressure_rms_kpa": train_p,

@@ -33,6 +33,7 @@ from app.api import routes, view3d, ws
 from app.api import tuning as tuning_routes
 from app.api.deps import Services
 from app.auth import Tickets, Tokens
+from app.children import end_process
 from app.control.client import ControlClient, ControlUnavailable
 from app.control.commands import Ack, Event
 from app.control.drivers.sim_memory import forget_arm, rig_for_database
@@ -228,6 +229,11 @@ def _echo(value: Any) -> Any:
     except (TypeError, ValueError):
         return repr(value)[:200]
     return cleaned
+
+
+def _say(doing: str) -> None:
+    """What the start-up is waiting for, as it begins to."""
+    print(f"pamlab: {doing} ...", file=sys.stderr, flush=True)
 
 
 def _announce_admin_password(password: str) -> None:
@@ -540,6 +546,7 @@ def create_app(settings: Settings) -> FastAPI:
         try:
             # before serving, so the first Start is as prompt as the later ones; before the control process
             # too, whose heartbeat watch this GIL-holding compile could otherwise starve
+            _say("loading the compiled kernels (compiled here if their cache is cold: scripts/setup.sh does it)")
             await asyncio.to_thread(runs.warm_up)
             if settings.viser_port:
                 # loopback only: browsers reach it through /view3d/, signed in
@@ -550,10 +557,12 @@ def create_app(settings: Settings) -> FastAPI:
             gc.collect()
             gc.freeze()
             # in a worker thread: the event loop keeps beating the heartbeat while the process warms up
+            _say(f"starting the control process: its warm-up, then the driver (up to {settings.start_timeout_s:g} s)")
             try:
-                await asyncio.to_thread(client.start)
+                await asyncio.to_thread(client.start, settings.start_timeout_s)
             except ControlUnavailable as exc:
                 print(f"pamlab: cannot start the control process: {exc}", file=sys.stderr, flush=True)
+                end_process(client.process)  # a warm-up does not stop for SIGTERM: stopping it must not wait
                 raise
             background.append(asyncio.create_task(runs.presence.run()))
             app.state.services = Services(

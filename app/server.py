@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import sys
 from collections.abc import Awaitable, Callable
 from typing import Any
 
 import uvicorn
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
+from app.children import end_children
 from app.logs import log_to_stderr
 from app.main import create_app
 from app.settings import Settings
@@ -101,14 +103,21 @@ def serve(settings: Settings) -> None:
     app: Any = create_app(settings)
     if settings.behind_proxy:
         app = ProxyOnly(app, settings.proxy_addresses)
-    uvicorn.run(
-        app,
-        host=settings.host,
-        port=settings.port,
-        log_level="warning",
-        ws_ping_interval=10.0,
-        ws_ping_timeout=10.0,
-        ssl_keyfile=str(settings.ssl_keyfile) if settings.ssl_keyfile else None,
-        ssl_certfile=str(settings.ssl_certfile) if settings.ssl_certfile else None,
-        proxy_headers=False,  # behind a proxy, ProxyOnly reads its headers, from the proxy's addresses only
-    )
+    try:
+        uvicorn.run(
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level="warning",
+            ws_ping_interval=10.0,
+            ws_ping_timeout=10.0,
+            ssl_keyfile=str(settings.ssl_keyfile) if settings.ssl_keyfile else None,
+            ssl_certfile=str(settings.ssl_certfile) if settings.ssl_certfile else None,
+            proxy_headers=False,  # behind a proxy, ProxyOnly reads its headers, from the proxy's addresses only
+        )
+    finally:
+        # a failed start, or a stop that left a child: multiprocessing's exit handler would wait for it
+        # without a limit (app/children.py)
+        killed = end_children()
+        if killed:
+            print(f"pamlab: killed {', '.join(killed)}: it did not stop", file=sys.stderr, flush=True)

@@ -58,6 +58,9 @@ class Settings(BaseSettings):
     max_speed_deg_s: float = Field(90.0, ge=5.0, le=500.0, description="measured joint speed above this: HOLD")
     stale_reads: int = Field(10, ge=1, le=1000, description="stale driver reads in a row: FAULT")
     max_body_bytes: int = Field(64 * 1024, ge=1024)
+    start_timeout_s: float = Field(
+        120.0, gt=0.0, le=3600.0, description="the control process reports ready within this, or the start fails"
+    )
 
     @field_validator("proxy_addresses")
     @classmethod

@@ -1,0 +1,146 @@
+"""Start-up and shut-down of a real `pamlab serve`: a failed start exits non-zero within seconds and leaves
+no child (control process, tuning cluster and its workers); Ctrl-C at the terminal stops the tuning
+cluster with the service; neither leaves multiprocessing's "leaked semaphore objects" warning."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.app.conftest import ADMIN_PASSWORD, free_port
+from tests.app.procs import MARK, kill_marked, marked, wait_gone
+
+FAILED = "pamlab: cannot start the control process"
+
+
+class Service:
+    def __init__(self, tmp_path: Path, env: dict[str, str]) -> None:
+        self.mark = uuid.uuid4().hex[:12]
+        self.log = tmp_path / "serve.log"
+        port = free_port()
+        self.url = f"http://127.0.0.1:{port}"
+        database_url = f"sqlite:///{tmp_path / 'pamlab.db'}"
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--database-url", database_url],
+            stdout=self.log.open("wb"),
+            stderr=subprocess.STDOUT,
+            env={
+                **os.environ,
+                MARK: self.mark,
+                "PAMLAB_ADMIN_PASSWORD": ADMIN_PASSWORD,
+                "PAMLAB_VISER_PORT": "0",
+                **env,
+            },
+            start_new_session=True,  # its own process group, as at a terminal: killpg is the terminal's Ctrl-C
+        )
+
+    def text(self) -> str:
+        return self.log.read_text(errors="replace")
+
+    def wait_for(self, needle: str, seconds: float) -> float:
+        """The monotonic time at which the log first holds `needle`."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            if needle in self.text():
+                return time.monotonic()
+            if self.process.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise AssertionError(f"no {needle!r} in the log: {self.text()[-3000:]}")
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+        kill_marked(self.mark)
+
+
+@pytest.fixture
+def start(tmp_path: Path) -> Iterator[Callable[..., Service]]:
+    started: list[Service] = []
+
+    def _start(**env: str) -> Service:
+        service = Service(tmp_path, env)
+        started.append(service)
+        return service
+
+    yield _start
+    for service in started:
+        service.stop()
+
+
+def _leaves_at_once(service: Service) -> None:
+    failed_at = service.wait_for(FAILED, 240.0)
+    code = service.process.wait(60)
+    took = time.monotonic() - failed_at
+    left = wait_gone(service.mark, 1.0)
+    assert code != 0
+    # before: 10 s (the tuning cluster's thread was waited for) and the cluster left running; at the start
+    # limit, for as long as the control process's warm-up took (multiprocessing's exit handler joined it)
+    assert took < 5.0, service.text()[-3000:]
+    assert left == {}, left
+    assert "leaked" not in service.text()
+
+
+def test_a_start_past_the_start_limit_exits_at_once_and_leaves_no_child(start):
+    # the control process cannot be ready in 10 ms: it is still in its warm-up, which ignores SIGTERM
+    service = start(PAMLAB_START_TIMEOUT_S="0.01")
+    _leaves_at_once(service)
+    text = service.text()
+    # the start-up said what it was waiting for, and for how long
+    assert "pamlab: loading the compiled kernels" in text
+    assert "pamlab: starting the control process: its warm-up, then the driver (up to 0.01 s)" in text
+    assert f"{FAILED}: the control process did not start" in text
+
+
+def test_a_driver_that_cannot_be_opened_exits_at_once_and_leaves_no_child(start):
+    service = start(PAMLAB_DRIVER="no-such-driver")
+    _leaves_at_once(service)
+    assert "unknown driver 'no-such-driver'" in service.text()
+
+
+def test_a_start_limit_that_is_not_a_positive_time_is_refused(start):
+    for bad in ("0", "-5", "nan", "inf"):
+        service = start(PAMLAB_START_TIMEOUT_S=bad)
+        assert service.process.wait(60) == 2, bad
+        assert "start_timeout_s" in service.text(), service.text()
+        assert wait_gone(service.mark, 1.0) == {}
+
+
+def test_ctrl_c_stops_the_tuning_cluster_with_the_service(start):
+    service = start()
+    deadline = time.monotonic() + 240.0
+    token = None
+    while time.monotonic() < deadline and service.process.poll() is None:
+        try:
+            if token is None:
+                answer = httpx.post(
+                    f"{service.url}/api/auth/token", data={"username": "admin", "password": ADMIN_PASSWORD}
+                )
+                token = answer.json()["access_token"] if answer.status_code == 200 else None
+            elif httpx.get(f"{service.url}/api/tuning/cluster", headers={"Authorization": f"Bearer {token}"}).json()[
+                "ready"
+            ]:
+                break
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    else:
+        raise AssertionError(f"the tuning cluster did not come up: {service.text()[-3000:]}")
+    children = marked(service.mark)
+    assert len(children) >= 4, children  # control process, cluster process, its workers (and trackers)
+    os.killpg(service.process.pid, signal.SIGINT)  # the terminal's Ctrl-C: to every process of the group
+    assert service.process.wait(30) == 0
+    # before: the cluster and its two workers lived on for about 35 s after the service at two cores' load
+    left = wait_gone(service.mark, 1.0)
+    assert left == {}, left
+    assert "leaked" not in service.text()

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from app.report.claims import NO, PARTLY, SEEDS, UNTESTABLE, YES, Claim, claims, evaluate
+from app.report.claims.fig05 import basin_rise
 from app.report.figures import all_figures, gain_text
 from app.report.study import RIG, SIM, Study
 from app.simulation import json_safe
@@ -89,12 +90,17 @@ def fig5_convergence(study: Study) -> list[str]:
     ladder = study.fig5_ladder
     if not ladder:
         return []
-    lines = ["| grid g1 × h | step (g1, h) | J optimum (g1, h) |", "|---|---|---|"]
+    lines = [
+        "| grid g1 × h | step (g1, h) | J optimum (g1, h) | worst J within ±0.075 / ±0.15 of it (fig05.flat_basin) |",
+        "|---|---|---|---|",
+    ]
     for g in ladder:
         mark = " (this report's)" if g is study.fig5 else ""
         sx, sy = g.steps
         bx, by = g.best("j")
-        lines.append(f"| {len(g.x)} × {len(g.y)}{mark} | {sx:g}, {sy:g} | {bx:.4g}, {by:.4g} |")
+        lines.append(
+            f"| {len(g.x)} × {len(g.y)}{mark} | {sx:g}, {sy:g} | {bx:.4g}, {by:.4g} | {basin_rise(g):.0%} above |"
+        )
     assert study.fig5 is not None
     here, finer = study.fig5.best("j"), ladder[-1].best("j")
     sx, sy = study.fig5.steps
@@ -207,6 +213,17 @@ def write_report(
         lines += [f"### {caption}", "", f"Plant: **{plant}**.", "", f"![{caption}]({name})", ""]
         if key == "fig05":
             lines += [*fig5_convergence(study), ""]
+        if key == "fig10" and study.hold_variants:
+            lines += [
+                f"PID's hold limit cycle (k_P 1.4, k_I 2.5, 23 kg, {study.rig_plant}): peak-to-peak of the measured "
+                "angle over the last 3 s of the hold, with one suspected cause changed at a time "
+                "(docs/model.md §7):",
+                "",
+                "| change | peak-to-peak [deg] |",
+                "|---|---|",
+                *(f"| {name} | {v:.2f} |" for name, v in study.hold_variants.items()),
+                "",
+            ]
         under = [c for c in rows if _FIGURE_OF_CLAIM[c.key.split(".")[0]] == key]
         lines += [f"- {c.key}: **{c.verdict}**: {c.measured}" + (f" ({c.why})" if c.why else "") for c in under]
         lines += [""]
@@ -241,6 +258,7 @@ def write_report(
                 for g in study.fig5_ladder
             ],
         },
+        "pid_hold_cycle_deg": study.hold_variants,
         "fig14": {
             "k_m": study.km_values.tolist(),
             "rms_error_deg": [r.metrics.overall.rms_error_deg for r in study.km_runs],

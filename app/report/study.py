@@ -15,7 +15,7 @@ from pamcore.batch import MAX_DEG, NU, OMEGA, RMS_DEG, score_runs
 from pamcore.controllers import make_controller
 from pamcore.controllers.gains import FuzzyGains, Gains, PIDGains, pack
 from pamcore.metrics import CURVATURE_CUTOFF_HZ, RunMetrics, combined_score, score
-from pamcore.plant import nominal_model, plant_preset
+from pamcore.plant import PlantParams, nominal_model, plant_preset
 from pamcore.sim import SimulationResult, simulate, simulate_batch
 from pamcore.trajectory import PayloadChange, PayloadSchedule, Trajectory, lift_hold_return, steps
 
@@ -214,6 +214,44 @@ def fig5_grid(plant: str, step: tuple[float, float], seed: int = 0) -> Grid:
 HIGH_SUPPLY_GAUGE_PA = 1.2e6
 
 
+def hold_ptp_deg(r: Run, window_s: float = 3.0) -> float:
+    """Peak-to-peak of the measured angle over the last window_s of the hold [deg]."""
+    hold = r.result.trajectory.phase("hold")
+    window = (r.result.t >= hold.end_s - window_s) & (r.result.t < hold.end_s)
+    return float(np.degrees(np.ptp(r.result.theta_measured[window])))
+
+
+def _run_on(
+    plant: PlantParams, name: str, controller: str, payload_kg: float, gains: dict[str, float], seed: int
+) -> Run:
+    trajectory = lift_hold_return()
+    c = make_controller(controller, gains)
+    result = simulate(c, trajectory, payload_kg, plant=plant, seed=seed)
+    phases = trajectory.phases
+    measured = score(result.t, result.theta_desired, result.theta_measured, phases, CURVATURE_CUTOFF_HZ)
+    return Run(name, result, c.describe_gains(), measured, score(result.t, result.theta_desired, result.theta, phases))
+
+
+def hold_cycle_variants(plant: str, payload_kg: float = 23.0, seed: int = 0) -> dict[str, float]:
+    """PID's hold peak-to-peak (last 3 s) on the plant and on variants of it or of the gains: which
+    suspected cause of the limit cycle removes it (docs/model.md §7)."""
+    base = plant_preset(plant)
+    table = list(base.valve.table_u_v)
+    table[1] = 0.01  # the dead band's edge, 0.10 V, moved to 0.01 V
+    variants: dict[str, tuple[PlantParams, dict[str, float]]] = {
+        "as modelled": (base, {}),
+        "dead band 0.01 V (from 0.1 V)": (replace(base, valve=replace(base.valve, table_u_v=tuple(table))), {}),
+        "damping b 40 (from 20)": (replace(base, arm=replace(base.arm, viscous_nms=40.0)), {}),
+        "no Coulomb friction": (replace(base, arm=replace(base.arm, coulomb_nm=0.0)), {}),
+        "no output low-pass": (base, {"output_cutoff_hz": NO_LOW_PASS_HZ}),
+        "k_I 0 (from 2.5)": (base, {"k_i": 0.0}),
+        "k_P 5 (from 1.4)": (base, {"k_p": 5.0}),
+    }
+    return {
+        name: hold_ptp_deg(_run_on(p, plant, "pid", payload_kg, gains, seed)) for name, (p, gains) in variants.items()
+    }
+
+
 def supply_run(
     plant: str, supply_gauge_pa: float, controller: str, payload_kg: float, gains: dict[str, float], seed: int = 0
 ) -> Run:
@@ -281,6 +319,7 @@ class Study:
     fig9_pid: dict[tuple[str, float], Grid] = field(default_factory=dict)  # (plant, payload)
     fig9_fuzzy: dict[tuple[str, float], Grid] = field(default_factory=dict)
     open_loop: list[OpenLoop] = field(default_factory=list)
+    hold_variants: dict[str, float] = field(default_factory=dict)  # check_grid only: hold_cycle_variants
     high_supply: Run | None = None  # Fig 6's ff + fuzzy at 45 kg with HIGH_SUPPLY_GAUGE_PA
     km_values: np.ndarray = field(default_factory=lambda: np.zeros(0))
     km_runs: list[Run] = field(default_factory=list)
@@ -310,6 +349,7 @@ class Study:
             coarse = fig5_grid(sim, (2 * FIG5_STEP[0], 2 * FIG5_STEP[1]), self.seed)
             finer = fig5_grid(sim, (FIG5_STEP[0] / 2, FIG5_STEP[1] / 2), self.seed)
             self.fig5_ladder = [coarse, self.fig5, finer]
+            self.hold_variants = hold_cycle_variants(rig, 23.0, self.seed)
         # k_P reaches down to 0.2 so that an optimum below the paper's 1.4 is inside the grid, not on its edge
         k_p, k_i = _axis(0.2, 2.6, 0.4), _axis(0.5, 4.0, 1.0 if self.quick else 0.5)
         g1, h = _axis(0.15, 1.05, 0.15), _axis(0.2, 2.0, 0.3)

@@ -13,6 +13,14 @@ from app.report.claims._base import (
 from app.report.study import Grid, Study
 
 
+def basin_rise(g: Grid) -> float:
+    """How far above the J minimum the worst grid point within ±0.075 in g1 and ±0.15 in h of it lies (a
+    fraction). The window is fixed in gain units: one in grid steps would shrink as the grid gets finer."""
+    g1, h = g.best("j")
+    near = (np.abs(g.x - g1) <= 0.075 + 1e-9)[:, None] & (np.abs(g.y - h) <= 0.15 + 1e-9)[None, :]
+    return float(np.max(g.j[near]) / g.j.min() - 1.0)
+
+
 @register(calibrated=True)  # the fuzzy output universe ±2.5 was chosen so that this optimum appears (model.md §7)
 def fig5_j_optimum(s: Study) -> Claim:
     g = s.fig5
@@ -62,10 +70,7 @@ def fig5_separate_optima(s: Study) -> Claim:
 def fig5_flat_basin(s: Study) -> Claim:
     g = s.fig5
     assert g is not None
-    g1, h = g.best("j")
-    # a window fixed in gain units (±0.075 in g1, ±0.15 in h): a grid step would shrink as the grid gets finer
-    near = (np.abs(g.x - g1) <= 0.075 + 1e-9)[:, None] & (np.abs(g.y - h) <= 0.15 + 1e-9)[None, :]
-    worst = float(np.max(g.j[near]) / g.j.min() - 1.0)
+    worst = basin_rise(g)
     return _claim(
         "fig05.flat_basin",
         "Fig 5",

@@ -159,7 +159,8 @@ def fig9_sim_predicts_gains(s: Study) -> Claim:
         "the experimental PID gains are within a reasonable range of those simulated",
         "J-optimal gains on the two plants, PID (k_P 0.2-2.6 × k_I) and fuzzy (g1 × h, g2 0.3) at 11, 23 and 34 kg: "
         "yes if in all 6 cases both optima are inside the grid (not on its edge) and within 0.4 in k_P and 1.0 "
-        "in k_I (fuzzy: 0.15 in g1, 0.3 in h); partly in 4",
+        "in k_I (fuzzy: 0.15 in g1, 0.3 in h); partly in 4. The two plants differ only in p_lo, so this tests how "
+        "far the deficit moves the optimum, not the model against the rig",
         "; ".join(cases),
         grade(n == 6, n >= 4),
         "an optimum on the grid's edge, or one that moves with the low-pressure deficit (the only difference of "
@@ -181,7 +182,8 @@ def fig9_trends(s: Study) -> Claim:
         f"{s.sim_plant} vs {s.rig_plant}",
         "the trends of the simulated and experimental gain maps agree, for each payload",
         "Spearman ρ between the two plants' J maps, PID and fuzzy at 11, 23, 34 kg: yes if every ρ ≥ 0.8; "
-        "partly if every ρ ≥ 0.5",
+        "partly if every ρ ≥ 0.5. The two plants differ only in p_lo: a high ρ says the deficit does not reorder "
+        "the map, not that the model matches the rig",
         "ρ PID " + _fmt_list(rhos[:3], "") + "; fuzzy " + _fmt_list(rhos[3:], ""),
         grade(min(rhos) >= 0.8, min(rhos) >= 0.5),
         "the low-pressure deficit reorders the gains that start the lift from rest.",

@@ -15,6 +15,7 @@ from app.report.claims._base import (
 )
 from app.report.study import (
     Study,
+    hold_ptp_deg,
 )
 from pamcore.plant import plant_preset
 
@@ -108,11 +109,7 @@ def fig10_overshoot_past_rest(s: Study) -> Claim:
 
 @register
 def fig10_hold_converges(s: Study) -> Claim:
-    ptp = []
-    for r in _pid(s):
-        hold = r.result.trajectory.phase("hold")
-        window = (r.result.t >= hold.end_s - 3.0) & (r.result.t < hold.end_s)
-        ptp.append(float(np.degrees(np.ptp(r.result.theta_measured[window]))))
+    ptp = [hold_ptp_deg(r) for r in _pid(s)]
     return _claim(
         "fig10.hold_converges",
         "Fig 10",
@@ -122,9 +119,9 @@ def fig10_hold_converges(s: Study) -> Claim:
         "all three; partly below 3°",
         "peak-to-peak " + _fmt_list(ptp, "°"),
         grade(max(ptp) < 1.0, max(ptp) < 3.0),
-        "PID hunts at hold in a stick-slip limit cycle: with gains per radian the 0.1 V valve dead band needs about "
-        "4° of error before the valve opens, then the hysteresis blend and the assumed damping b let it overshoot "
-        "(docs/model.md §7).",
+        "PID hunts at hold in a limit cycle that the gains set, not the plant's details: with k_I 0 or k_P 5 it "
+        "shrinks to 1-3.3° at 11-34 kg, while a smaller valve dead band, more damping or no Coulomb friction leave it "
+        "(the table under Fig 10; docs/model.md §7).",
     )
 
 

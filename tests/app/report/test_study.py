@@ -20,7 +20,17 @@ from app.report.claims import (
 from app.report.claims.fig16_sec6 import sec6_stable
 from app.report.figures import run_caption
 from app.report.reproduce import write_report
-from app.report.study import FIG5_STEP, FIG6_FF_FUZZY, RIG, SIM, OpenLoop, Study, disturbance, fig5_grid
+from app.report.study import (
+    FIG5_STEP,
+    FIG6_FF_FUZZY,
+    RIG,
+    SIM,
+    OpenLoop,
+    Study,
+    disturbance,
+    fig5_grid,
+    hold_cycle_variants,
+)
 
 # The verdicts at seed 0 (the report takes them over SEEDS). A change of model or criterion that flips one
 # must change this table too, on purpose, with the row's reason in the report.
@@ -243,3 +253,11 @@ def test_report_writes_markdown_plots_and_the_same_table_as_json(study, rows, tm
         assert repr_mark not in text, repr_mark
     for name in ("fig05_fuzzy_sweep.png", "fig06_ff_fuzzy.png", "fig07_ff_pid.png", "fig14_km_sweep.png"):
         assert (tmp_path / name).stat().st_size > 10_000
+
+
+def test_pid_hold_limit_cycle_is_the_integral_not_the_dead_band_or_the_damping():
+    # docs/model.md §7: the 13-15° hold cycle stays with a smaller dead band and more damping, goes with k_I 0
+    v = hold_cycle_variants(RIG, 23.0)
+    assert v["as modelled"] > 10.0
+    assert v["dead band 0.01 V (from 0.1 V)"] > 10.0 and v["damping b 40 (from 20)"] > 10.0
+    assert v["k_I 0 (from 2.5)"] < 3.0 and v["k_P 5 (from 1.4)"] < 3.0

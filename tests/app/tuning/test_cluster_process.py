@@ -57,7 +57,7 @@ def test_the_local_cluster_serves_no_http(mark: str):
 PARENT = """
 import sys, time
 from app.tuning.cluster import ClusterConfig, connect, launch
-if sys.argv[1] == "starting":
+if sys.argv[1] != "up":
     proc = launch(ClusterConfig(workers=2, nice=5))
 else:
     _client, proc = connect(ClusterConfig(workers=2, nice=5))
@@ -66,20 +66,33 @@ time.sleep(600)
 """
 
 
-@pytest.mark.parametrize("when", ["starting", "up"])
+@pytest.mark.parametrize("when", ["starting", "workers starting", "up"])
 def test_the_cluster_process_dies_with_its_parent(mark: str, when: str):
-    parent = subprocess.Popen([sys.executable, "-c", PARENT, when], stdout=subprocess.PIPE, start_new_session=True)
-    assert parent.stdout is not None
+    parent = subprocess.Popen(
+        [sys.executable, "-c", PARENT, when], stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )
+    assert parent.stdout is not None and parent.stderr is not None
     cluster_pid = int(parent.stdout.readline())
     assert cluster_pid in marked(mark)
+    if when == "workers starting":
+        # the parent, the cluster's process, its resource tracker and a worker: the nannies' queues exist
+        deadline = time.monotonic() + 60.0
+        while len(marked(mark)) < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
     os.kill(parent.pid, signal.SIGKILL)  # as a failed or killed service: no chance to stop anything
     parent.wait()
     parent.stdout.close()
     # before, it lived on with parent 1 until its start-up ended and its address could not be printed,
     # 33-37 s here, 20-38 min on a loaded machine; while starting it now leaves at once, and a cluster that
     # is up closes within its grace
-    left = wait_gone(mark, (2.0 if when == "starting" else EXIT_GRACE_S) + 3.0)
+    left = wait_gone(mark, (2.0 if when != "up" else EXIT_GRACE_S) + 3.0)
     assert left == {}, left
+    # the cluster's stderr (and its resource tracker's) is the parent's: read to its end, now that all of
+    # them are gone; a cluster process that just exited would leave its workers' queues' semaphores to the
+    # tracker, which warns of them ("There appear to be 12 leaked semaphore objects")
+    errors = parent.stderr.read().decode(errors="replace")
+    parent.stderr.close()
+    assert "leaked" not in errors, errors
 
 
 def test_a_service_stopped_while_its_cluster_starts_stops_the_cluster(mark: str, sessions):

@@ -139,10 +139,21 @@ def recorded_run(run_id: int, samples: np.ndarray, start_tick: int | None) -> Re
 
 
 def _db_runs(url: str, wanted: Sequence[int]) -> dict[int, RecordedRun]:
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError, SQLAlchemyError
+
     from app.db import models as m
     from app.db.engine import make_engine, session_factory
     from app.services.recorder import load_samples
 
+    try:
+        parsed = make_url(url)
+    except ArgumentError as exc:
+        raise ParameterError("--db", f"not a database URL: {exc}") from None
+    # SQLite would create an empty database at a mistyped path: refuse the path instead
+    file = parsed.database if parsed.get_backend_name() == "sqlite" else None
+    if file not in (None, "", ":memory:") and not Path(str(file)).is_file():
+        raise ParameterError("--db", f"no database file {parsed.database}")
     engine = make_engine(url)
     try:
         with session_factory(engine)() as session:
@@ -153,6 +164,8 @@ def _db_runs(url: str, wanted: Sequence[int]) -> dict[int, RecordedRun]:
                     raise ParameterError("--runs", f"no run {run_id} in the database")
                 out[run_id] = recorded_run(run_id, load_samples(session, run_id), run.start_tick)
             return out
+    except SQLAlchemyError as exc:
+        raise ParameterError("--db", f"cannot read runs there (a pamlab database?): {exc.__class__.__name__}") from None
     finally:
         engine.dispose()
 

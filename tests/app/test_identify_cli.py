@@ -154,3 +154,18 @@ def test_a_bad_runs_file_exits_2(capsys, tmp_path):
             main(["identify", "--runs-file", str(path), "--runs", "1", "--holdout", "2"])
         assert exit_.value.code == 2
         assert needle in capsys.readouterr().err
+
+
+def test_a_database_that_is_not_there_exits_2(capsys, tmp_path):
+    empty = tmp_path / "empty.db"
+    empty.write_bytes(b"")
+    for url, needle in (
+        (f"sqlite:///{tmp_path / 'missing.db'}", "--db: no database file"),
+        (f"sqlite:///{empty}", "--db: cannot read runs there (a pamlab database?)"),
+        ("not a url", "--db: not a database URL"),
+    ):
+        with pytest.raises(SystemExit) as exit_:
+            main(["identify", "--db", url, "--runs", "1", "--holdout", "2"])
+        assert exit_.value.code == 2
+        assert needle in capsys.readouterr().err
+    assert not (tmp_path / "missing.db").exists()

@@ -1,0 +1,97 @@
+"""The simulated rig of a real `pamlab serve` runs a hidden plant (PAMLAB_SIM_PLANT_FILE); `pamlab identify`
+fits it from the runs the service recorded (docs/identification.md)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+from app.cli import main
+from pamcore.identify import DEFAULT_PARAMETERS, parameter_values, plant_for
+from pamcore.plant import default_plant
+from pamcore.plant_file import overrides_of
+from tests.app.conftest import start_server, stop_server
+
+TRAJECTORY = {
+    "kind": "lift-hold-return",
+    "rest_angle_deg": 10.0,
+    "hold_angle_deg": 60.0,
+    "rest_s": 0.5,
+    "lift_s": 2.0,
+    "hold_s": 1.0,
+    "return_s": 2.0,
+    "final_rest_s": 0.5,
+}
+# paper-sim with six parameters moved 10-40 % and the dead time two ticks longer
+TRUTH = {
+    "viscous_damping_nms": 22.0 * 1.3,
+    "coulomb_friction_nm": 2.2 * 0.8,
+    "muscle_force_scale": 0.95 * 0.85,
+    "low_pressure_deficit_pa": 90e3 * 1.25,
+    "valve_discharge_scale": 0.8,
+    "inertia_scale": 1.05 * 1.2,
+    "dead_time_s": 0.008,
+}
+
+
+def _wait(operator, run_id: int, deadline_s: float = 120.0) -> dict:
+    deadline = time.monotonic() + deadline_s
+    while time.monotonic() < deadline:
+        run = operator.get(f"/api/runs/{run_id}").json()
+        if run["status"] not in ("pending", "running"):
+            return run
+        time.sleep(0.25)
+    raise AssertionError(f"run {run_id} did not end: {run}")
+
+
+@pytest.mark.timing
+def test_identify_the_services_simulated_rig_from_its_recorded_runs(tmp_path: Path, capsys):
+    base = default_plant()
+    hidden = plant_for(base, TRUTH)
+    plant_file = tmp_path / "hidden.json"
+    plant_file.write_text(json.dumps(overrides_of(hidden, base)))
+    url = f"sqlite:///{tmp_path / 'pamlab.db'}"
+    server = start_server(url, tmp_path / "serve.log", env={"PAMLAB_SIM_PLANT_FILE": str(plant_file)})
+    try:
+        admin = server.client(server.token())
+        operator = server.client(server.add_user(admin, "olga", "operator"))
+        ids = []
+        for payload_kg in (0.0, 30.0, 45.0, 15.0):
+            # the hidden arm does not stay where it was left: each run is brought to its start on a ramp, so
+            # it begins moving slowly, from commands before its record (the fit's initial speed covers it)
+            body = {"payload_kg": payload_kg, "controller": "ff+pid", "trajectory": TRAJECTORY}
+            created = operator.post("/api/runs", json={**body, "position_rate_deg_s": 10.0})
+            assert created.status_code == 201, created.text
+            run = _wait(operator, created.json()["id"])
+            assert run["status"] == "completed", run
+            ids.append(run["id"])
+    finally:
+        stop_server(server)
+    main(
+        [
+            "identify",
+            "--db",
+            url,
+            "--runs",
+            ",".join(str(i) for i in ids[:3]),
+            "--holdout",
+            str(ids[3]),
+            "--starts",
+            "1",
+            "--json",
+        ]
+    )
+    out = json.loads(capsys.readouterr().out)
+    fit = out["fit"]
+    assert fit["holdout_angle_rms_deg"] <= 0.5, out
+    assert fit["holdout_pressure_rms_kpa"] <= 10.0, out
+    assert fit["holdout_angle_rms_deg"] <= 0.5 * fit["base_holdout_angle_rms_deg"], out
+    truth = parameter_values(hidden, base, DEFAULT_PARAMETERS)
+    identified = [name for name, ok in out["identifiable"].items() if ok]
+    assert len(identified) >= 6, out
+    for name in identified:
+        low, high = out["intervals"][name]
+        assert low <= truth[name] <= high, (name, truth[name], out)

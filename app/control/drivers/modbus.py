@@ -200,6 +200,11 @@ class ModbusDriver:
             if _ready(status):
                 self._settle(0, give_up)
                 break
+            if time.monotonic() > give_up:  # it answers, but its fault stays (a sensor fault's cause remains)
+                raise DriverFault(
+                    f"modbus {self.address}: the device did not clear its fault in "
+                    f"{self.settings.reset_timeout_s:g} s ({_bit_names(status.bits)})"
+                )
         self.last_error = ""
 
     def _settle(self, control: int, give_up: float) -> r.DeviceStatus:

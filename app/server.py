@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import logging
+import os
 import sys
 from collections.abc import Awaitable, Callable
 from typing import Any
@@ -96,10 +98,25 @@ class ProxyOnly:
         await send({"type": "http.response.body", "body": body})
 
 
+def raise_priority(nice: int) -> str:
+    """The web process ahead of a browser or a build on the rig PC: an e-stop waits in its event loop behind
+    whatever else it serves. Set before any thread or child starts, so they all inherit it (Linux keeps a
+    niceness per thread); the tuning cluster lowers its own again. Where this process may not, it says so."""
+    current = os.getpriority(os.PRIO_PROCESS, 0)
+    if nice >= current:
+        return f"nice {current}"
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except PermissionError:
+        return f"nice {current} (may not lower it to {nice})"
+    return f"nice {nice}"
+
+
 def serve(settings: Settings) -> None:
     # the web process's own log: state changes, faults, command outcomes and runs (INFO and up); only
     # pamlab's loggers, so the libraries' chatter stays at their own defaults
     log_to_stderr("web")
+    logging.getLogger("pamlab").info("web process at %s", raise_priority(settings.web_nice))
     app: Any = create_app(settings)
     if settings.behind_proxy:
         app = ProxyOnly(app, settings.proxy_addresses)

@@ -38,6 +38,9 @@ class Settings(BaseSettings):
     sim_seed: int = 0
     rest_angle_deg: float = Field(10.0, ge=0.0, le=30.0)
     realtime: bool = Field(True, description="SCHED_FIFO for the control loop where permitted")
+    web_nice: int = Field(
+        -10, ge=-20, le=19, description="niceness of the web process (the e-stop's path), where it may lower its own"
+    )
     allowed_origins: list[str] = Field(default_factory=list, description="extra Origins allowed on the WebSocket")
     telemetry_flush_s: float = Field(0.1, gt=0.0, le=5.0)
     sim_plant: Literal["paper-sim", "rig-like"] = Field("paper-sim", description="plant preset of the simulated rig")

@@ -1,10 +1,12 @@
 """E-stop latency: POST /api/estop -> the first tick in ESTOP, as the loop stamped it in the ring.
 
-    python bench/bench_estop.py [--trials 200] [--hogs 2] [--clients 10] [--poll-hz 50]
+    python bench/bench_estop.py [--trials 200] [--hogs 2] [--clients 10] [--poll-hz 50] [--nice 0 -5]
 
-Measures the same trials twice in one run, side by side: on the idle service, then under the soak's load
-(CPU hogs on both cores, WebSocket clients, status polling). Prints p50/p99/max of the latency to the
-ESTOP tick and of the HTTP round trip. The goal without load: p99 <= 20 ms.
+Measures the same trials side by side in one run: on the idle service, then under the soak's load (CPU hogs
+on both cores, WebSocket clients, status polling), once for each web-process niceness given (`--nice`,
+PAMLAB_WEB_NICE: 0 is what the service ran at before it raised its own priority). The load comes from its
+own process, so that the measuring client never waits for the load generators' GIL. Prints p50/p99/max of
+the latency to the ESTOP tick and of the HTTP round trip. Goals: p99 <= 20 ms idle, <= 10 ms loaded.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import threading
+import multiprocessing as mp
 import time
 
 import httpx
@@ -23,6 +25,7 @@ from app.control.ring import INDEX, TelemetryRing
 from app.control.supervisor import State
 
 GOAL_P99_MS = 20.0
+GOAL_LOADED_P99_MS = 10.0
 
 
 def _trials(svc: Service, ring: TelemetryRing, trials: int) -> dict[str, float]:
@@ -52,23 +55,31 @@ def _trials(svc: Service, ring: TelemetryRing, trials: int) -> dict[str, float]:
     return {"trials": trials, "to_estop_tick_ms": stats(to_tick), "http_round_trip_ms": stats(round_trip)}  # type: ignore[dict-item]
 
 
+def _load_process(svc: Service, clients: int, poll_hz: float, seconds: float) -> None:
+    async def load() -> None:
+        await asyncio.gather(websocket_clients(svc, clients, seconds), poll_status(svc, poll_hz, seconds))
+
+    asyncio.run(load())
+
+
 def _loaded(svc: Service, ring: TelemetryRing, args: argparse.Namespace) -> dict[str, float]:
-    out: dict[str, dict[str, float]] = {}
-
-    def measure() -> None:
-        out["result"] = _trials(svc, ring, args.trials)
-
-    worker = threading.Thread(target=measure)
+    seconds = 1.5 + args.trials * 0.05
+    load = mp.get_context("spawn").Process(target=_load_process, args=(svc, args.clients, args.poll_hz, seconds))
     with cpu_hogs(args.hogs):
-        worker.start()
+        load.start()
+        time.sleep(1.0)  # the clients connected and streaming
+        result = _trials(svc, ring, args.trials)
+        load.join(seconds + 30.0)
+    return result
 
-        async def load() -> None:
-            seconds = 0.5 + args.trials * 0.05
-            await asyncio.gather(websocket_clients(svc, args.clients, seconds), poll_status(svc, args.poll_hz, seconds))
 
-        asyncio.run(load())
-        worker.join()
-    return out["result"]
+def _measure(nice: int, args: argparse.Namespace) -> dict[str, object]:
+    with service({"PAMLAB_WEB_NICE": str(nice)}) as svc:
+        ring = TelemetryRing(svc.status()["telemetry_ring"])
+        idle = _trials(svc, ring, args.trials)
+        loaded = _loaded(svc, ring, args)
+        ring.close()
+    return {"web_nice": nice, "idle": idle, "loaded": loaded}
 
 
 def main() -> None:
@@ -77,19 +88,22 @@ def main() -> None:
     parser.add_argument("--hogs", type=int, default=2)
     parser.add_argument("--clients", type=int, default=10)
     parser.add_argument("--poll-hz", type=float, default=50.0)
+    parser.add_argument("--nice", type=int, nargs="+", default=[0, -10], help="web-process niceness to compare")
     args = parser.parse_args()
-    with service() as svc:
-        ring = TelemetryRing(svc.status()["telemetry_ring"])
-        idle = _trials(svc, ring, args.trials)
-        loaded = _loaded(svc, ring, args)
-        ring.close()
+    results = [_measure(nice, args) for nice in args.nice]
+    p99 = {r["web_nice"]: r["loaded"]["to_estop_tick_ms"]["p99"] for r in results}  # type: ignore[index]
+    last = results[-1]
     print(
         json.dumps(
             {
-                "idle": idle,
-                "loaded": {**loaded, "cpu_hogs": args.hogs, "websocket_clients": args.clients, "poll_hz": args.poll_hz},
+                "results": results,
+                "load": {"cpu_hogs": args.hogs, "websocket_clients": args.clients, "poll_hz": args.poll_hz},
+                "loaded_p99_ms_by_nice": p99,
+                "loaded_p99_ratio_first_to_last": p99[args.nice[0]] / p99[args.nice[-1]],
                 "goal_idle_p99_ms": GOAL_P99_MS,
-                "meets_goal": idle["to_estop_tick_ms"]["p99"] <= GOAL_P99_MS,  # type: ignore[index]
+                "goal_loaded_p99_ms": GOAL_LOADED_P99_MS,
+                "meets_goals": last["idle"]["to_estop_tick_ms"]["p99"] <= GOAL_P99_MS  # type: ignore[index]
+                and last["loaded"]["to_estop_tick_ms"]["p99"] <= GOAL_LOADED_P99_MS,  # type: ignore[index]
             },
             indent=2,
         )

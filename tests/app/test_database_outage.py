@@ -7,7 +7,6 @@ from __future__ import annotations
 import contextlib
 import os
 import subprocess
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -15,18 +14,9 @@ import httpx
 import pytest
 
 from tests.app.conftest import Server, start_server, stop_server
+from tests.support.wait import wait_for
 
 RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
-
-
-def wait_for(predicate, timeout_s: float, period_s: float = 0.05):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(period_s)
-    raise AssertionError(f"not within {timeout_s} s")
 
 
 @pytest.fixture

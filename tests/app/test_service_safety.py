@@ -21,19 +21,10 @@ from app.db import models as m
 from app.services.control import PENDING_REASON
 from app.services.recorder import chunk
 from tests.app.conftest import Server
+from tests.support.wait import wait_for
 
 RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
 pytestmark = [pytest.mark.timing, pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)]
-
-
-def wait_for(predicate, timeout_s: float, period_s: float = 0.02):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(period_s)
-    raise AssertionError(f"not within {timeout_s} s")
 
 
 def test_a_web_process_stopped_for_2_s_holds_within_the_bound_and_stays_held(server: Server):

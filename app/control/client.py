@@ -362,8 +362,12 @@ class ControlClient:
             self._watcher.join(1.0)
         if proc.reader is not None:
             proc.reader.join(1.0)
-        proc.ring.close()
-        proc.heartbeat.close()
+        code = proc.process.exitcode
+        if code is not None and code < 0:
+            _release(proc)  # killed (a failed start's warm-up is): it could not unlink its shared memory itself
+        else:
+            proc.ring.close()
+            proc.heartbeat.close()
 
 
 def _release(proc: _Process) -> None:

@@ -93,8 +93,11 @@ def _leaves_at_once(service: Service) -> None:
 
 def test_a_start_past_the_start_limit_exits_at_once_and_leaves_no_child(start):
     # the control process cannot be ready in 10 ms: it is still in its warm-up, which ignores SIGTERM
+    segments = set(Path("/dev/shm").glob("pamlab-*-ring")) | set(Path("/dev/shm").glob("pamlab-*-hb"))
     service = start(PAMLAB_START_TIMEOUT_S="0.01")
     _leaves_at_once(service)
+    left = set(Path("/dev/shm").glob("pamlab-*-ring")) | set(Path("/dev/shm").glob("pamlab-*-hb"))
+    assert left - segments == set()  # the killed control process's ring and heartbeat are unlinked for it
     text = service.text()
     # the start-up said what it was waiting for, and for how long
     assert "pamlab: loading the compiled kernels" in text

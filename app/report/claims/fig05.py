@@ -32,7 +32,8 @@ def fig5_j_optimum(s: Study) -> Claim:
         "fig05.j_optimum",
         "Fig 5",
         s.sim_plant,
-        "combined metric J optimal at g1 = 0.45, h = 0.65 (fuzzy, 23 kg, g2 = 0.6)",
+        '§4.1.2: "a combined metric that includes characteristics of both individual metrics and returns a new '
+        'optimal value ($g_1 = 0.45, h = 0.65$)"',
         f"yes if the J optimum of the g1 {g.x[0]:g}-{g.x[-1]:g} × h {g.y[0]:g}-{g.y[-1]:g} grid is within ±0.1 in g1 "
         "and ±0.15 in h of (0.45, 0.65); partly within ±0.2 / ±0.3",
         f"J optimum g1 = {g1:.3g}, h = {h:.3g} (J = {g.j.min():.2f})",
@@ -56,7 +57,8 @@ def fig5_separate_optima(s: Study) -> Claim:
         "fig05.separate_optima",
         "Fig 5",
         s.sim_plant,
-        "the optima of the error metric ν and the smoothness metric ω differ; J returns a new optimum",
+        '§4.1.2: "the optimal gain set according to the error metric and smoothness metric are different, producing a '
+        'combined metric that includes characteristics of both individual metrics and returns a new optimal value"',
         "yes if the ν and ω optima are at least 0.15 apart in g1 or 0.3 in h and the J optimum is neither; "
         "partly if only the first holds",
         f"ν optimum (g1, h) = ({nu[0]:.3g}, {nu[1]:.3g}); ω optimum ({om[0]:.3g}, {om[1]:.3g}); "
@@ -75,7 +77,7 @@ def fig5_flat_basin(s: Study) -> Claim:
         "fig05.flat_basin",
         "Fig 5",
         s.sim_plant,
-        "the area directly surrounding this minimum is smooth and relatively flat",
+        '§4.1.2: "the area directly surrounding this minimum is smooth and relatively flat"',
         "yes if every grid point within ±0.075 in g1 and ±0.15 in h of the J optimum has J within 15 % of the "
         "minimum; partly within 30 %",
         f"worst neighbour {worst:.0%} above the minimum",
@@ -103,7 +105,8 @@ def sec41_similar_maps(s: Study) -> Claim:
         "sec4_1.similar_maps",
         "§4.1",
         s.sim_plant,
-        "similar maps were obtained for the PID controller and for the fuzzy controller with other g2",
+        '§4.1.2: "surface contour plots of the performance metrics from fuzzy gain tuning simulations (similar '
+        'results were also obtained for the PID controller)"',
         "23 kg: yes if on the PID map (k_P × k_I) and on the fuzzy map at g2 = 0.3 (g1 × h) the ν and ω optima lie "
         "two or more grid steps apart and the J optimum is at neither, as on Fig 5; partly if on one",
         f"PID: {pid_text}; fuzzy g2 0.3: {fz_text}",

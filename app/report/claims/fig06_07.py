@@ -39,7 +39,7 @@ def fig6_tracks(s: Study) -> Claim:
         "fig06.tracks",
         "Fig 6",
         s.sim_plant,
-        "the reference trajectory is closely followed in all three cases (ff + fuzzy, k_M = 1.0)",
+        '§4.2: "both the reference trajectory and pressure are closely followed in all three cases"',
         "yes if the RMS error over 25 s is below 3° at 11, 23 and 45 kg; partly below 5°",
         "RMS " + _fmt_list(rms, "°"),
         grade(max(rms) < 3.0, max(rms) < 5.0),
@@ -54,7 +54,7 @@ def fig6_pressure_followed(s: Study) -> Claim:
         "fig06.pressure_followed",
         "Fig 6",
         s.sim_plant,
-        "the pressure is closely followed in all three cases",
+        '§4.2: "both the reference trajectory and pressure are closely followed in all three cases"',
         "yes if the RMS of measured minus desired pressure is at most 10 % of the peak desired pressure at "
         "every payload; partly at most 20 %",
         "RMS(P − P_d) / max P_d = " + ", ".join(f"{v:.1%}" for v in frac),
@@ -70,7 +70,7 @@ def fig6_pressure_grows(s: Study) -> Claim:
         "fig06.pressure_grows",
         "Fig 6",
         s.sim_plant,
-        "larger payloads require higher pressure to achieve the maximum angle",
+        '§4.2: "larger payloads require higher pressure to achieve the maximum angle"',
         "yes if the mean pressure over the last 2 s of the hold rises strictly with payload (11 < 23 < 45 kg)",
         "hold pressure " + _fmt_list(kpa, " kPa", 0),
         grade(bool(np.all(np.diff(kpa) > 0))),
@@ -86,7 +86,7 @@ def fig6_lift_error_grows(s: Study) -> Claim:
         "fig06.lift_error_grows",
         "Fig 6",
         s.sim_plant,
-        "error during the lift ramp increases with increasing payload",
+        '§4.2: "Error during the lift ramp is seen to increase with increasing payload"',
         "yes if the lift-phase RMS error rises strictly 11 < 23 < 45 kg and by more than 0.5° from 11 to 45 kg; "
         "partly if it only rises",
         "lift RMS " + _fmt_list(lift, "°"),
@@ -106,7 +106,8 @@ def fig7_return_error(s: Study) -> Claim:
         "fig07.return_error",
         "Fig 7",
         s.sim_plant,
-        "ff + PID: slightly increased error in the return stage compared with ff + fuzzy",
+        '§4.2: "Operation is similar to feedforward control with fuzzy feedback; however, there is slightly increased '
+        'error in the return stage"',
         "yes if the return-phase RMS of ff + PID exceeds that of ff + fuzzy at all three payloads, by less than 2×; "
         "partly if it exceeds it at two",
         f"return RMS ff+pid {_fmt_list(pid, '°')} vs ff+fuzzy {_fmt_list(fuzzy, '°')}",
@@ -124,7 +125,8 @@ def fig67_no_overshoot(s: Study) -> Claim:
         "fig06_07.no_overshoot",
         "Figs 6-7",
         s.sim_plant,
-        "in both trials ... no overshoot is present",
+        '§4.2: "In both trials, the operation of the model-based controller is smooth and accurate across a large '
+        'range of payloads and no overshoot is present"',
         "yes if no run of Figs 6-7 goes more than 1° above the hold angle or below the rest angle; partly 2°",
         f"largest over- or undershoot {worst:.2f}°",
         grade(worst < 1.0, worst < 2.0),
@@ -154,7 +156,7 @@ def fig67_smooth(s: Study) -> Claim:
         "fig06_07.smooth",
         "Figs 6-7",
         s.sim_plant,
-        "the responses are smooth (ff + fuzzy and ff + PID, 11/23/45 kg)",
+        '§4.2: "In both trials, the operation of the model-based controller is smooth"',
         "yes if no run of Figs 6-7 moves back against its ramp (lift or return) by more than 0.3° on the smoothed "
         "measured angle; partly 1°",
         "largest counter-motion ff+fuzzy " + _fmt_list(back[:3], "°") + "; ff+pid " + _fmt_list(back[3:], "°"),

@@ -41,7 +41,8 @@ def fig8_metrics_disagree(s: Study) -> Claim:
         "fig08.metrics_disagree",
         "Fig 8",
         s.rig_plant,
-        "each metric gives its best response with a different k_P, at a different k_I",
+        '§5.1.2: "each gives a best response (minimum value) with a different value of k_P , and that minimum metric '
+        'value occurs at a different gain value of k_I"',
         "on k_P ∈ {1.4, 2.6} × the k_I sweep (23 kg): yes if the ν and ω optima differ in k_P and in k_I; "
         "partly if they differ in one",
         f"ν best (k_P, k_I) = {best_nu}; ω best {best_om}",
@@ -63,7 +64,8 @@ def fig8_combined_best(s: Study) -> Claim:
         "fig08.combined_best",
         "Fig 8",
         s.rig_plant,
-        "the combined metric is best at k_P = 1.4, k_I = 2.5",
+        '§5.1.2: "the best overall closed-loop response with respect to these metrics and weights occurs when $k_P = '
+        '1.4$ and $k_I = 2.5$"',
         "yes if the J optimum over k_P ∈ {1.4, 2.6} is k_P = 1.4 with k_I within ±0.5 of 2.5; "
         "partly if one of the two holds",
         f"J best (k_P, k_I) = {best}",
@@ -83,7 +85,7 @@ def fig8_best_error_oscillates(s: Study) -> Claim:
         "fig08.best_error_oscillates",
         "Fig 8",
         s.rig_plant,
-        "'Best Error' follows the desired angle closest but has the largest oscillations",
+        '§5.1.2: "“Best Error” follows the “Desired Angle” the closest, but it also has the largest oscillations"',
         "yes if, of the ν-, ω- and J-best runs, the ν-best has the largest ω",
         "ω of the best runs: " + ", ".join(f"{k} {v:.3f}" for k, v in omega_at.items()),
         grade(omega_at["ν"] >= max(omega_at.values())),
@@ -102,7 +104,7 @@ def fig8_smooth_and_combined_close(s: Study) -> Claim:
         "fig08.smooth_and_combined_close",
         "Fig 8",
         s.rig_plant,
-        "the best-smoothness and the best-combined responses are close to each other",
+        '§5.1.2: "“Best Smoothness” and “Best Combined” are much closer to each other"',
         "the ω-best and J-best runs of k_P ∈ {1.4, 2.6} × k_I (23 kg): yes if their measured angle traces differ "
         "by less than 1° RMS; partly 2°",
         f"ω best {best_om}, J best {best_j}: RMS difference {diff:.2f}°",
@@ -127,7 +129,7 @@ def fig8_second_minimum(s: Study) -> Claim:
         "fig08.second_minimum",
         "Fig 8",
         s.rig_plant,
-        "a second minimum of the combined metric near k_P = 1.4, k_I = 3.0",
+        '§5.1.2: "the other local minimum in Figure 8c, ($k_P = 1.4, k_I = 3.0$)"',
         "J over k_I on the k_P = 1.4 row (normalised over k_P ∈ {1.4, 2.6}): yes if it has a local minimum besides "
         "its lowest one with k_I within ±0.5 of 3.0; partly if it has a second local minimum elsewhere",
         "J at k_P 1.4: " + ", ".join(f"{k:g}: {v:.2f}" for k, v in zip(ki, row, strict=True)),
@@ -156,7 +158,8 @@ def fig9_sim_predicts_gains(s: Study) -> Claim:
         "fig09.sim_predicts_gains",
         "Fig 9",
         f"{s.sim_plant} vs {s.rig_plant}",
-        "the experimental PID gains are within a reasonable range of those simulated",
+        '§5.1.2: "the experimentally determined optimal gains are fairly similar to the optimal gains predicted by '
+        'the simulation model"',
         "J-optimal gains on the two plants, PID (k_P 0.2-2.6 × k_I) and fuzzy (g1 × h, g2 0.3) at 11, 23 and 34 kg: "
         "yes if in all 6 cases both optima are inside the grid (not on its edge) and within 0.4 in k_P and 1.0 "
         "in k_I (fuzzy: 0.15 in g1, 0.3 in h); partly in 4. The two plants differ only in p_lo, so this tests how "
@@ -180,7 +183,7 @@ def fig9_trends(s: Study) -> Claim:
         "fig09.trends",
         "Fig 9",
         f"{s.sim_plant} vs {s.rig_plant}",
-        "the trends of the simulated and experimental gain maps agree, for each payload",
+        '§5.1.2: "Both g_2 and h follow experimental trends better"',
         "Spearman ρ between the two plants' J maps, PID and fuzzy at 11, 23, 34 kg: yes if every ρ ≥ 0.8; "
         "partly if every ρ ≥ 0.5. The two plants differ only in p_lo: a high ρ says the deficit does not reorder "
         "the map, not that the model matches the rig",

@@ -27,7 +27,7 @@ def fig10_start_delay(s: Study) -> Claim:
         "fig10.start_delay",
         "Fig 10",
         s.rig_plant,
-        "the joint initiated positive rotation with about 1 s of delay",
+        '§5.1.3: "the joint initiated positive rotation with about 1 s of delay"',
         "start delay (lift start until θ is 1° up), PID at 11/23/34 kg: yes if all in 0.6-1.4 s; partly in 0.4-1.8 s",
         "start delay " + _fmt_list(delays, " s"),
         grade(all(0.6 <= d <= 1.4 for d in delays), all(0.4 <= d <= 1.8 for d in delays)),
@@ -42,7 +42,8 @@ def fig10_delay_grows(s: Study) -> Claim:
         "fig10.delay_grows",
         "Fig 10",
         s.rig_plant,
-        "additional payload prevented contraction until the pressure increased, which slightly added to the delay",
+        '§5.1.3: "Additional payload prevented contraction until the pressure increased, which slightly added to the '
+        'delay"',
         "yes if the start delay rises strictly 11 < 23 < 34 kg; partly if 34 kg's exceeds 11 kg's",
         "start delay " + _fmt_list(delays, " s"),
         grade(bool(np.all(np.diff(delays) > 0)), delays[-1] > delays[0]),
@@ -57,7 +58,7 @@ def fig10_error_grows(s: Study) -> Claim:
         "fig10.error_grows",
         "Fig 10",
         s.rig_plant,
-        "the cumulative angle error over the trajectory also increases with payload",
+        '§5.1.3: "The cumulative angle error over the trajectory also increases with payload"',
         "yes if ν (eq 15) rises strictly 11 < 23 < 34 kg; partly if 34 kg's exceeds 11 kg's",
         "ν " + _fmt_list(nu, " rad² s", 4),
         grade(bool(np.all(np.diff(nu) > 0)), nu[-1] > nu[0]),
@@ -76,7 +77,8 @@ def fig10_return_windup(s: Study) -> Claim:
         "fig10.return_windup",
         "Fig 10",
         s.rig_plant,
-        "large error in the return stage; with 34 kg attributable to integrator windup",
+        '§5.1.3: "the undesirably large error in the return stage (arm lowering). With 34 kg (75 lb), this is '
+        'attributable to integrator windup"',
         "yes if at 34 kg the return-phase RMS is at least 1.5× the lift-phase RMS and bounding the integral "
         "(0.3 V) lowers it; partly if one holds",
         f"return/lift RMS {ratio:.2f}; return RMS {_phase(r, 'return'):.2f}° unbounded, "
@@ -98,7 +100,7 @@ def fig10_overshoot_past_rest(s: Study) -> Claim:
         "fig10.overshoot_past_rest",
         "Fig 10",
         s.rig_plant,
-        "a considerable overshoot past the rest position when the arm is lowered (34 kg)",
+        '§5.1.3: "a considerable overshoot past the rest position when the arm is lowered"',
         f"yes if PID at 34 kg goes more than 2° below the rest angle and stays off the {stop_deg:g}° stop (the "
         "controller, not the stop, sets the size); partly if it goes more than 0.5° below or runs into the stop",
         f"{under:.2f}° below rest; lowest true angle {lowest:.2f}°" + (" (on the stop)" if at_stop else ""),
@@ -114,7 +116,7 @@ def fig10_hold_converges(s: Study) -> Claim:
         "fig10.hold_converges",
         "Fig 10",
         s.rig_plant,
-        "PID quickly converged to a steady state during the hold",
+        '§5.1.3: "quickly converged to a steady-state during the hold stage"',
         "peak-to-peak of the measured angle over the last 3 s of the hold, PID at 11/23/34 kg: yes if below 1° at "
         "all three; partly below 3°",
         "peak-to-peak " + _fmt_list(ptp, "°"),
@@ -135,7 +137,7 @@ def fig10_bound_cuts(s: Study) -> Claim:
         "fig10.bound_cuts",
         "Fig 10",
         s.rig_plant,
-        "this problem could be mitigated by preventing the integral term from increasing over certain bounds",
+        '§5.1.3: "This problem could be mitigated by preventing the integral term from increasing over certain bounds"',
         "yes if bounding |k_I ∫e| at 0.3 V cuts the undershoot at 34 kg by at least 60 %; partly by 30 %",
         f"{off:.2f}° → {on:.2f}° ({cut:.0%} less)",
         grade(cut >= 0.6, cut >= 0.3),
@@ -151,7 +153,8 @@ def fig10_bound_not_complete(s: Study) -> Claim:
         "fig10.bound_not_complete",
         "Fig 10",
         s.rig_plant,
-        "an anti-windup will not remove this overshoot completely, unless the integral gain is set to zero",
+        '§5.1.3: "an anti-integrator windup will not remove this overshoot phenomenon completely, unless the integral '
+        'gain is set to zero"',
         "yes if the bounded PID still goes more than 0.2° below rest at 34 kg",
         f"{on:.2f}° below rest with the bound",
         grade(on > 0.2),

@@ -33,7 +33,8 @@ def fig13_agree_but_rest(s: Study) -> Claim:
         "fig13.agree_but_rest",
         "Fig 13",
         f"{s.sim_plant} vs {s.rig_plant}",
-        "the only major difference between simulation and experiment is the final resting angle (45 kg)",
+        '§5.2.1: "The only major difference between simulation and experimental results is the final resting angle '
+        'after the return stage"',
         "not testable in simulation: the two plants differ only in p_lo by construction (docs/model.md §2.3), "
         "so their agreement before the final rest is built in, and the repository holds no plant identified "
         "from the rig to compare with; shown for reference only",
@@ -57,7 +58,8 @@ def fig13_final_rest_error(s: Study) -> Claim:
         "fig13.final_rest_error",
         "Fig 13",
         f"{s.sim_plant} vs {s.rig_plant}",
-        "a steady-state error at the final rest even after 5 s in the experiment, from the low-pressure model error",
+        '§5.2.1: "the final resting angle after the return stage, which maintains a steady-state error even after 5 s '
+        'in the experiment. The major cause of the discrepancy is that the PAM model is inaccurate at low pressures"',
         "yes if the rig-like |error| over the last second of the final rest is at least 1° and twice "
         "paper-sim's; partly at least 0.5°",
         f"|final-rest error| {s.rig_plant} {e_rig:.2f}°, {s.sim_plant} {e_sim:.2f}°; rest pressure {p_plant:.0f} kPa "

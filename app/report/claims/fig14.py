@@ -31,7 +31,7 @@ def fig14_optimum(s: Study) -> Claim:
         "fig14.optimum",
         "Fig 14",
         s.rig_plant,
-        "the optimal gain based on an RMS error over the 25 s interval is k_M = 0.5 (ff + fuzzy, 23 kg)",
+        '§5.2.2: "The optimal gain based on an RMS error over the 25 s interval is $k_M = 0.5$"',
         f"k_M {km[0]:g}-{km[-1]:g}: yes if the RMS optimum is within ±0.2 of 0.5; partly within 0.2-1.0",
         f"optimum k_M = {km[best]:g} ({rms[best]:.2f}° RMS; {rms[0]:.2f}° at 0, {rms[-1]:.2f}° at {km[-1]:g})",
         grade(abs(km[best] - 0.5) <= 0.2 + 1e-9, 0.2 <= km[best] <= 1.0),
@@ -50,7 +50,7 @@ def fig14_km0_lags(s: Study) -> Claim:
         "fig14.km0_lags",
         "Fig 14",
         s.rig_plant,
-        "with k_M = 0 (pure fuzzy feedback) the responsiveness is low, and the lag increases error",
+        '§5.2.2: "With $k_M = 0$ (pure fuzzy feedback), the responsiveness is low, and the lag increases error"',
         "yes if k_M = 0 lags the lift more than the optimum and its RMS error is at least 0.2° higher; partly if "
         "that holds for fuzzy alone with the same gains (the paper's reading of k_M = 0)",
         f"lift lag {lag0:.2f} s at k_M = 0, {lag_best:.2f} s at {km[best]:g}, {alone.lag_s:.2f} s fuzzy alone; "
@@ -74,7 +74,8 @@ def fig14_km0_lowest_rest_error(s: Study) -> Claim:
         "fig14.km0_lowest_rest_error",
         "Fig 14",
         s.rig_plant,
-        "k_M = 0 has the lowest steady-state error at the initial/final angle, where the model is inaccurate",
+        '§5.2.2: "this case has the lowest steady-state error at the initial/final angle, where the model is '
+        'inaccurate"',
         "yes if the |error| over the last second of the final rest is lowest at k_M = 0; partly if k_M = 0 is "
         "within 0.2° of the lowest",
         f"lowest at k_M = {km[lowest]:g} ({errors[lowest]:.2f}°); {errors[0]:.2f}° at k_M = 0",
@@ -94,7 +95,8 @@ def fig14_rest_error_grows(s: Study) -> Claim:
         "fig14.rest_error_grows",
         "Fig 14",
         s.rig_plant,
-        "as k_M increases ... the steady-state error at low angles (low pressures) increases",
+        '§5.2.2: "As k_M increases, the model aids the system in quickly responding to changes in direction, but the '
+        'steady-state error at low angles (i.e., low pressures) increases"',
         "Spearman ρ of the final-rest |error| against k_M over k_M ≥ 0.5: yes if ρ ≥ 0.8; partly ρ ≥ 0.5",
         f"ρ = {rho:.2f}; final-rest |error| {errors[upper][0]:.2f}° at {km[upper][0]:g} to "
         f"{errors[upper][-1]:.2f}° at {km[upper][-1]:g}",
@@ -112,7 +114,7 @@ def fig14_pressure_follows(s: Study) -> Claim:
         "fig14.pressure_follows",
         "Fig 14",
         s.rig_plant,
-        "trials with higher k_M follow the predicted pressure (dotted line) more closely",
+        '§5.2.2: "trials with higher k_M follow the predicted pressure (dotted line) more closely"',
         "Spearman ρ of RMS(P − P_d) against k_M over the sweep: yes if ρ ≤ −0.8; partly ρ ≤ −0.5",
         f"ρ = {rho:.2f}; RMS(P − P_d) / max P_d {frac[0]:.1%} at 0 to {frac[-1]:.1%} at {km[-1]:g}",
         grade(rho <= -0.8, rho <= -0.5),
@@ -139,7 +141,7 @@ def fig14_faster_turns(s: Study) -> Claim:
         "fig14.faster_turns",
         "Fig 14",
         s.rig_plant,
-        "a higher k_M answers the changes of direction faster",
+        '§5.2.2: "As k_M increases, the model aids the system in quickly responding to changes in direction"',
         "time until the measured angle has moved 1° after the lift and after the return start, summed, against "
         "k_M: yes if Spearman ρ ≤ −0.8; partly ρ ≤ −0.5",
         f"ρ = {rho:.2f}; {delays[0]:.2f} s at k_M = 0 to {delays[-1]:.2f} s at {km[-1]:g}",

@@ -31,7 +31,7 @@ def fig15_all_stages(s: Study) -> Claim:
         "fig15.all_stages",
         "Fig 15",
         s.rig_plant,
-        "the feedforward term increases accuracy in all stages of the response (11 kg)",
+        '§5.3: "the feedforward term increases accuracy in all stages of the response"',
         "phase RMS of ff+pid vs pid and ff+fuzzy vs fuzzy over lift, hold, return and final rest: yes if "
         "feedforward is better in all 8; partly in 6",
         f"better in {n_won} of 8" + (f" (not: {', '.join(lost)})" if lost else ""),
@@ -51,7 +51,7 @@ def fig15_less_oscillation(s: Study) -> Claim:
         "fig15.less_oscillation",
         "Fig 15",
         s.rig_plant,
-        "feedforward with PID control also decreases oscillation in comparison to PID control alone",
+        '§5.3: "Feedforward with PID control also decreases oscillation in comparison to PID control alone"',
         "yes if ω of ff+pid is below ω of PID at 11 kg",
         f"ω ff+pid {ffpid:.3f}, PID {pid:.3f}",
         grade(ffpid < pid),
@@ -74,7 +74,9 @@ def fig15_ff_beats_feedback(s: Study) -> Claim:
         "fig15.ff_beats_feedback",
         "Fig 15",
         s.rig_plant,
-        "model-based feedforward with feedback is more accurate than feedback alone, for varying payloads",
+        '§6: "To improve closed-loop performance, model-based feedforward control augmented with output feedback was '
+        "implemented. This approach was shown to produce smooth and precise motions with low error for varying "
+        'payloads"',
         "yes if both feedforward controllers have a lower RMS error than both feedback ones at 11, 23 and "
         "45 kg; partly at two of them",
         "; ".join(rows),
@@ -110,7 +112,8 @@ def fig15_pressure_delay_small(s: Study) -> Claim:
         "fig15.pressure_delay_small",
         "Fig 15",
         s.rig_plant,
-        "the delay of the pressure is much smaller than the delay of the angle (ff + PID, 11 kg)",
+        '§5.3: "While there is a large time delay in joint angle, there is significantly less time delay in achieving '
+        'desired pressure"',
         "delay of the half-way crossing on the lift, P behind P_d and θ behind θ_d: yes if the pressure's "
         "is 0 to half the angle's and the angle's at least 0.05 s (a delay to compare); partly if the pressure's "
         "is smaller in size",
@@ -136,7 +139,7 @@ def fig15_pressure_no_overshoot(s: Study) -> Claim:
         "fig15.pressure_no_overshoot",
         "Fig 15",
         s.rig_plant,
-        "the pressure converges to the desired pressure without overshoot (ff + PID, 11 kg)",
+        '§5.3: "the convergence of actual and predicted pressure occurs smoothly and without overshoot"',
         "largest measured pressure in the hold above its mean over the hold's last second, as a fraction of the "
         "rise from rest: yes if at most 5 %; partly at most 15 %",
         f"{over:.1%} of the {(final - start) / 1e3:.0f} kPa rise",

@@ -22,7 +22,7 @@ def fig16_deflection(s: Study) -> Claim:
         "fig16.deflection",
         "Fig 16",
         s.rig_plant,
-        "the system deflects by about 10 deg when 27 kg is added (ff + PID)",
+        '§5.3: "The system deflects by about 10 deg"',
         "27 kg added over 2 s at hold: yes if the largest deflection is 5-15°; partly 3-20°",
         f"{d.deflection_deg:.1f}°",
         grade(5.0 <= d.deflection_deg <= 15.0, 3.0 <= d.deflection_deg <= 20.0),
@@ -38,7 +38,7 @@ def fig16_recovery(s: Study) -> Claim:
         "fig16.recovery",
         "Fig 16",
         s.rig_plant,
-        "but soon recovers to the desired angle",
+        '§5.3: "but soon recovers to the desired angle"',
         "yes if the arm is back within 2° within 5 s of the start of loading; partly within 8 s",
         f"{d.recovered_after_s:.2f} s",
         grade(d.recovered_after_s <= 5.0, d.recovered_after_s <= 8.0),
@@ -53,8 +53,8 @@ def sec6_stable(s: Study) -> Claim:
         "sec6.stable",
         "§5-6",
         s.rig_plant,
-        "stable because of the large passive damping component inherent to pneumatic muscles (the open-loop "
-        "static equilibrium)",
+        '§6: "When the open-loop system is in static equilibrium at any point between the joint limits, the system is '
+        'stable because of the large passive damping component inherent to pneumatic muscles"',
         f"valves shut (u = 0) at an equilibrium at 30/60/80° with 0/23/45 kg, pushed by {OPEN_LOOP_PUSH_KG:g} kg "
         "more: yes if in all 9 cases the true angle's peak-to-peak over the last 2 s of 10 s is below 5 % of its "
         "first swing; partly below 20 %",

@@ -17,7 +17,8 @@ def sec311_low_pass(s: Study) -> Claim:
         "sec3_1_1.low_pass",
         "§3.1.1",
         s.rig_plant,
-        "the low-pass filter on the controller output gives a smoother response at the cost of slightly more error",
+        '§3.1.1: "adding a low-pass filter to the controller output to eliminate high-frequency content and to '
+        'provide a smoother response, while only slightly increasing total error"',
         f"PID at 23 kg with its 5-Hz output low-pass against {NO_LOW_PASS_HZ:g} Hz (none, in effect): yes if ω is "
         "lower with the filter and the RMS error higher by at most 25 %; partly if ω is lower",
         f"ω {on.omega:.3f} with, {off.omega:.3f} without; RMS {on.rms_error_deg:.2f}° with, "
@@ -37,7 +38,9 @@ def text_higher_supply(s: Study) -> Claim:
         "text.higher_supply",
         "text (Fig 6)",
         s.sim_plant,
-        "a higher supply pressure would lower the error of the heavy lift",
+        '§4.2: "Error during the lift ramp is seen to increase with increasing payload, because the maximum mass flow '
+        "rate of air decreases as upstream pressure and downstream pressure converge. This effect could be reduced "
+        'with higher source pressure"',
         f"ff + fuzzy (Fig 6 gains) at 45 kg, plant and model at {HIGH_SUPPLY_GAUGE_PA / 1e6:g} MPa against 0.83 MPa "
         "gauge: yes if the lift-phase RMS error falls by at least 10 %; partly if it falls",
         f"lift RMS {base:.2f}° at 0.83 MPa, {high:.2f}° at {HIGH_SUPPLY_GAUGE_PA / 1e6:g} MPa",
@@ -55,7 +58,7 @@ def conclusions_pid_lift(s: Study) -> Claim:
         "conclusions.pid_lift",
         "conclusions",
         s.rig_plant,
-        "PID control was more accurate than fuzzy control in the lift",
+        '§6: "PID control demonstrated higher accuracy and smoothness than fuzzy control during the lifting phase"',
         "yes if PID's lift-phase RMS error is below fuzzy's at 11, 23 and 34 kg; partly at one or two",
         f"lift RMS PID {_fmt_list(pid, '°')} vs fuzzy {_fmt_list(fz, '°')}",
         grade(all(better), any(better)),
@@ -74,7 +77,8 @@ def conclusions_robust_to_payload(s: Study) -> Claim:
         "conclusions.robust_to_payload",
         "conclusions",
         s.rig_plant,
-        "output feedback alone (PID, fuzzy) is robust to the payload",
+        '§6: "output feedback controllers demonstrated robustness to variations in payload weight over a large range '
+        'of motion"',
         "RMS error over 25 s at 11-45 kg: yes if for PID and for fuzzy the largest is at most 1.5× the smallest; "
         "partly at most 2×",
         "largest / smallest RMS " + ", ".join(f"{c} {v:.2f}" for c, v in spread.items()),

@@ -542,6 +542,7 @@ def create_app(settings: Settings) -> FastAPI:
         recorder.start()
         pump.start()
         view: ArmView | None = None
+        served = False  # a start that failed leaves the previous end's note as it was
         background: list[asyncio.Task[None]] = [asyncio.create_task(_beat(client))]
         try:
             # before serving, so the first Start is as prompt as the later ones; before the control process
@@ -579,12 +580,15 @@ def create_app(settings: Settings) -> FastAPI:
             print(f"pamlab: serving on http://{settings.host}:{settings.port}", file=sys.stderr, flush=True)
             if generated:
                 _announce_admin_password(generated)
+            served = True
             yield
         finally:
             if view is not None:
                 view.stop()
             await asyncio.to_thread(client.stop)
-            if not client.process.is_alive():  # stopped through its safe exit: the next start need not hold
+            # stopped through its safe exit after serving: the next start need not hold (a start that failed
+            # after an unclean end must not clear it: the one after it still holds)
+            if served and not client.process.is_alive():
                 try:
                     takeover.end(sessions)
                 except DBAPIError:

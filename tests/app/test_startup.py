@@ -147,3 +147,21 @@ def test_ctrl_c_stops_the_tuning_cluster_with_the_service(start):
     left = wait_gone(service.mark, 1.0)
     assert left == {}, left
     assert "leaked" not in service.text()
+
+
+def test_a_failed_start_after_an_unclean_end_leaves_the_next_start_latched(start, tmp_path: Path):
+    from app.db.engine import make_engine, migrate, session_factory
+    from app.services import takeover
+
+    url = f"sqlite:///{tmp_path / 'pamlab.db'}"
+    migrate(url)
+    engine = make_engine(url)
+    sessions = session_factory(engine)
+    try:
+        takeover.begin(sessions)  # a start that then ended without shutting down (kill -9)
+        service = start(PAMLAB_START_TIMEOUT_S="0.01")
+        _leaves_at_once(service)
+        # the failed start did not note a clean stop: the next start still holds the arm
+        assert takeover.begin(sessions).latched_reason is not None
+    finally:
+        engine.dispose()

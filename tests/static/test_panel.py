@@ -72,7 +72,9 @@ def close_pages() -> Iterator[None]:
 
 
 def sign_in(browser: Browser, server: Server, user: str, size: tuple[int, int] = DESKTOP) -> Page:
-    page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+    # Playwright's wait_for_function polls by compiling its predicate in the page, which the panel's CSP
+    # (no eval) refuses; the CSP itself is tested in test_page_security.py, on a page that keeps it
+    page = browser.new_page(viewport={"width": size[0], "height": size[1]}, bypass_csp=True)
     OPEN_PAGES.append(page)
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))

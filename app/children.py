@@ -1,7 +1,7 @@
 """Ending the web process's multiprocessing children (the control process) that a stop did not end.
 
 multiprocessing's exit handler joins every child without a time limit, after a SIGTERM that a control
-process in its warm-up only notes (app.control.process: the loop acts on it at its next tick): a start
+process in its warm-up only notes (app.control.proc.process: the loop acts on it at its next tick): a start
 that failed while the control process was still warming up, a minute and more on a loaded machine, would
 keep `pamlab serve` and its children alive for as long.
 """

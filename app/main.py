@@ -34,12 +34,12 @@ from app.api import tuning as tuning_routes
 from app.api.deps import Services
 from app.auth import Tickets, Tokens
 from app.children import end_process
-from app.control.client import ControlClient, ControlUnavailable
-from app.control.commands import Ack, Event
 from app.control.drivers.sim_memory import forget_arm, rig_for_database
-from app.control.process import LoopConfig
-from app.control.ring import TelemetryRing
-from app.control.supervisor import Limits, State, Trip
+from app.control.proc.process import LoopConfig
+from app.control.shared.commands import Ack, Event
+from app.control.shared.ring import TelemetryRing
+from app.control.shared.safety import Limits, State, Trip
+from app.control.web.client import ControlClient, ControlUnavailable
 from app.db.engine import make_engine, migrate, session_factory
 from app.schemas.api import errors
 from app.services import audit, takeover

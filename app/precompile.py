@@ -16,7 +16,7 @@ import time
 def compile_kernels() -> dict[str, float]:
     """Run what each process warms up at its start (the same calls, so the same specialisations are
     cached); seconds taken by each."""
-    from app.control.process import warm_up as control_warm_up
+    from app.control.proc.process import warm_up as control_warm_up
     from app.main import loop_config
     from app.schemas.api import RunCreate
     from app.schemas.motion import LiftHoldReturnSpec

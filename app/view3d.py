@@ -16,7 +16,7 @@ import viser
 import viser.infra
 from websockets.asyncio.server import ServerConnection
 
-from app.control.ring import INDEX
+from app.control.shared.ring import INDEX
 from pamcore import layout as ix
 from pamcore.arm import joint_geometry
 from pamcore.muscle import shape

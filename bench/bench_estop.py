@@ -21,8 +21,8 @@ import httpx
 import numpy as np
 from loadgen import Service, cpu_hogs, poll_status, service, websocket_clients
 
-from app.control.ring import INDEX, TelemetryRing
-from app.control.supervisor import State
+from app.control.shared.ring import INDEX, TelemetryRing
+from app.control.shared.safety import State
 
 GOAL_P99_MS = 20.0
 GOAL_LOADED_P99_MS = 10.0

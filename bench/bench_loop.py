@@ -26,7 +26,7 @@ import httpx
 import numpy as np
 import websockets
 
-from app.control.ring import INDEX, TelemetryRing
+from app.control.shared.ring import INDEX, TelemetryRing
 
 GOALS = {"period_error_p99_ms": 0.25, "overruns": 0, "latency_p95_ms": 50.0}
 

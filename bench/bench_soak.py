@@ -20,8 +20,8 @@ import httpx
 import numpy as np
 from loadgen import Service, browser_on_panel, cpu_hogs, poll_status, service, websocket_clients
 
-from app.control.ring import INDEX, TelemetryRing
-from app.control.supervisor import LATCHED
+from app.control.shared.ring import INDEX, TelemetryRing
+from app.control.shared.safety import LATCHED
 
 
 async def _runs(svc: Service, seconds: float) -> tuple[int, int]:

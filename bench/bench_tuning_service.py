@@ -26,7 +26,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from app.control.ring import INDEX, TelemetryRing
+from app.control.shared.ring import INDEX, TelemetryRing
 from app.tuning.bench import fig5_spec
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

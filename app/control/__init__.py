@@ -1,1 +1,4 @@
-"""The control process (loop, supervisor, drivers) and the one client the web process reaches it by."""
+"""The control side, split by process.
+
+web/ runs in the web process, proc/ in the control process, shared/ in both; drivers/ talk to the arm.
+"""

@@ -13,10 +13,10 @@ import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.auth import Principal
-from app.control import commands as c
-from app.control.client import ControlClient, ControlUnavailable
-from app.control.ring import INDEX
-from app.control.supervisor import State
+from app.control.shared import commands as c
+from app.control.shared.ring import INDEX
+from app.control.shared.safety import State
+from app.control.web.client import ControlClient, ControlUnavailable
 from app.services.audit import AuditLog
 from app.services.errors import Conflict, Invalid
 from app.services.telemetry import TelemetryPump

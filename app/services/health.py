@@ -10,7 +10,7 @@ from typing import Any
 from sqlalchemy import text
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.control.client import ControlClient
+from app.control.web.client import ControlClient
 from app.services.audit import AuditLog
 from app.services.hub import TelemetryHub
 from app.services.recorder import Recorder

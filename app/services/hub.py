@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from app.control import commands as c
-from app.control.ring import INDEX
-from app.control.supervisor import State
+from app.control.shared import commands as c
+from app.control.shared.ring import INDEX
+from app.control.shared.safety import State
 from app.schemas.telemetry import UNITS
 from app.simulation import json_safe
 

@@ -25,8 +25,8 @@ from sqlalchemy import select
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.control import commands as c
-from app.control.ring import FIELDS, INDEX
+from app.control.shared import commands as c
+from app.control.shared.ring import FIELDS, INDEX
 from app.db import models as m
 from app.schemas.motion import trajectory_from_record
 from pamcore.metrics import score

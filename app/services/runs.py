@@ -18,10 +18,10 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.auth import Principal
-from app.control import commands as c
-from app.control.client import ControlUnavailable
-from app.control.ring import INDEX, TelemetryRing
-from app.control.supervisor import State
+from app.control.shared import commands as c
+from app.control.shared.ring import INDEX, TelemetryRing
+from app.control.shared.safety import State
+from app.control.web.client import ControlUnavailable
 from app.db import models as m
 from app.schemas.api import RunCreate
 from app.schemas.motion import LiftHoldReturnSpec, TrajectorySpec, trajectory_from_record

@@ -7,7 +7,7 @@ process's pid, whether it stopped cleanly). The next start reads that note:
   two loops);
 - an unclean end (kill -9, a crash, a power cut): the new service starts latched in HOLD, so nothing moves
   until an operator has looked at the arm and reset. If the old control process still lives (an orphan
-  holding the arm, app/control/process.py), its telemetry ring is read first, for the run's samples and
+  holding the arm, app/control/proc/process.py), its telemetry ring is read first, for the run's samples and
   state changes, and then it is asked to leave (SIGTERM: its safe exit) before the new control process opens
   the rig, so that one loop alone ever drives the arm.
 """

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from app.control.ring import INDEX, Batch, TelemetryRing
+from app.control.shared.ring import INDEX, Batch, TelemetryRing
 
 PUMP_PERIOD_S = 0.005
 log = logging.getLogger("pamlab.telemetry")

@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from app.control.ring import INDEX, TelemetryRing
-from app.control.supervisor import State
+from app.control.shared.ring import INDEX, TelemetryRing
+from app.control.shared.safety import State
 from tests.app.conftest import Server, start_server, stop_server
 
 

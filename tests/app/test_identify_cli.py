@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.control.ring import FIELDS, INDEX
+from app.control.shared.ring import FIELDS, INDEX
 from pamcore.controllers import make_controller
 from pamcore.identify import plant_for
 from pamcore.plant import default_plant

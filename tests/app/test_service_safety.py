@@ -15,8 +15,8 @@ import pytest
 from sqlalchemy import create_engine
 from sqlalchemy.orm import Session
 
-from app.control.ring import INDEX, TelemetryRing
-from app.control.supervisor import State
+from app.control.shared.ring import INDEX, TelemetryRing
+from app.control.shared.safety import State
 from app.db import models as m
 from app.services.control import PENDING_REASON
 from app.services.recorder import chunk

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from app.control.adaptive import Adaptive, calibrated_for, rig_estimator_params
+from app.control.proc.adaptive import Adaptive, calibrated_for, rig_estimator_params
 from pamcore.controllers import make_controller
 from pamcore.controllers.gains import FeedforwardFuzzyGains
 from pamcore.gain_schedule import GainSchedule
@@ -20,7 +20,7 @@ def test_adaptation_over_a_run_with_the_wrong_typed_payload():
         payloads_kg=(11.0, 45.0),
         gains=(FeedforwardFuzzyGains(h=0.5), FeedforwardFuzzyGains(h=0.9)),
     )
-    # calibrated as the control process calibrates a simulated rig (app.control.adaptive.rig_estimator_params)
+    # calibrated as the control process calibrates a simulated rig (app.control.proc.adaptive.rig_estimator_params)
     a = Adaptive.for_run(nominal_model(), 0.0, feed=True, schedule=schedule, params=calibrated_for(default_plant()))
     assert a.initial_gains(0.0) == schedule.gains[0]
     events, told, last_gains = [], [], None

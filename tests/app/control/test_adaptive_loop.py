@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from app.control import commands as c
-from app.control.ring import INDEX
-from app.control.supervisor import State
+from app.control.shared import commands as c
+from app.control.shared.ring import INDEX
+from app.control.shared.safety import State
 from pamcore.controllers import make_controller
 from pamcore.gain_schedule import GainSchedule
 from pamcore.trajectory import lift_hold_return

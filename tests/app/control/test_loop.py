@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from app.control import commands as c
 from app.control.drivers import DriverFault, Sample
 from app.control.drivers.sim import SimulatorDriver
-from app.control.loop import ControlLoop
-from app.control.ring import INDEX
-from app.control.supervisor import State
+from app.control.proc.loop import ControlLoop
+from app.control.shared import commands as c
+from app.control.shared.ring import INDEX
+from app.control.shared.safety import State
 from pamcore.trajectory import lift_hold_return
 
 DT = 1e-3

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from app.control import commands as c
-from app.control.client import COMMAND_QUEUE, ControlClient, ControlUnavailable
-from app.control.process import LoopConfig
+from app.control.proc.process import LoopConfig
+from app.control.shared import commands as c
+from app.control.web.client import COMMAND_QUEUE, ControlClient, ControlUnavailable
 from pamcore.trajectory import lift_hold_return
 
 pytestmark = pytest.mark.timing

@@ -1,6 +1,6 @@
 import numpy as np
 
-from app.control.ring import FIELDS, Heartbeat, TelemetryRing
+from app.control.shared.ring import FIELDS, Heartbeat, TelemetryRing
 
 
 def test_reader_gets_every_row_in_order_and_counts_what_it_lost():

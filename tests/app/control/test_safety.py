@@ -9,12 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.control import commands as c
 from app.control.drivers import DriverFault, RigLost, Sample, StaleRead
 from app.control.drivers.sim import SimulatorDriver
-from app.control.loop import FRESH_SAMPLE_TICKS, ControlLoop
-from app.control.ring import INDEX
-from app.control.supervisor import Limits, State
+from app.control.proc.loop import FRESH_SAMPLE_TICKS, ControlLoop
+from app.control.shared import commands as c
+from app.control.shared.ring import INDEX
+from app.control.shared.safety import Limits, State
 from pamcore.trajectory import lift_hold_return
 
 DT = 1e-3

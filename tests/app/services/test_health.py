@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from app.control.client import ControlClient
-from app.control.process import LoopConfig
+from app.control.proc.process import LoopConfig
+from app.control.web.client import ControlClient
 from app.db.engine import make_engine, migrate, session_factory
 from app.services.audit import AuditLog
 from app.services.health import DatabaseProbe, Health

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from sqlalchemy import Engine, event, select
 
-from app.control import commands as c
-from app.control.ring import FIELDS, INDEX
+from app.control.shared import commands as c
+from app.control.shared.ring import FIELDS, INDEX
 from app.db import models as m
 from app.db.engine import make_engine, migrate, session_factory
 from app.schemas.motion import LiftHoldReturnSpec

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.control.ring import FIELDS, INDEX
-from app.control.supervisor import State
+from app.control.shared.ring import FIELDS, INDEX
+from app.control.shared.safety import State
 from app.db.engine import make_engine, migrate, session_factory
 from app.services import takeover
 from app.services.runs import ORPHAN_REASON, _state_changes

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.control.ring import FIELDS, INDEX, TelemetryRing
-from app.control.supervisor import State
+from app.control.shared.ring import FIELDS, INDEX, TelemetryRing
+from app.control.shared.safety import State
 from app.services.telemetry import TelemetryPump
 
 

@@ -28,12 +28,12 @@ from multiprocessing.queues import Queue
 from types import FrameType
 from typing import Any
 
-from app.control import commands as c
 from app.control.drivers import DriverConfig, make_driver
 from app.control.drivers.sim import SimulatorDriver
-from app.control.loop import ControlLoop
-from app.control.ring import Heartbeat, TelemetryRing
-from app.control.supervisor import Limits, State, Trip
+from app.control.proc.loop import ControlLoop
+from app.control.shared import commands as c
+from app.control.shared.ring import Heartbeat, TelemetryRing
+from app.control.shared.safety import Limits, State, Trip
 from app.logs import log_to_stderr
 
 PR_SET_TIMERSLACK = 29

@@ -29,10 +29,10 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-from app.control import commands as c
-from app.control.process import Generation, LoopConfig, run
-from app.control.ring import INDEX, Heartbeat, TelemetryRing
-from app.control.supervisor import State, Trip
+from app.control.proc.process import Generation, LoopConfig, run
+from app.control.shared import commands as c
+from app.control.shared.ring import INDEX, Heartbeat, TelemetryRing
+from app.control.shared.safety import State, Trip
 
 log = logging.getLogger("pamlab.control.client")
 COMMAND_QUEUE = 64  # commands waiting for the loop; a full queue answers 503 at once

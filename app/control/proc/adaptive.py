@@ -1,7 +1,7 @@
 """Payload adaptation in the control process: the online payload estimate and the payload-scheduled gains,
 as one object the loop asks once per tick. The numerics are pamcore's (payload_estimate, gain_schedule);
 this only puts them together in the order a tick needs them, and calibrates the estimator for the rig
-(rig_estimator_params). The loop (app/control/loop.py) calls it as below.
+(rig_estimator_params). The loop (app/control/proc/loop.py) calls it as below.
 
 Per tick, after the driver read and before the controller update::
 

@@ -18,11 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from app.control import commands as c
-from app.control.adaptive import Adaptive, rig_estimator_params
 from app.control.drivers import Driver, DriverFault, PayloadDriver, RigLost, Sample, StaleRead
-from app.control.ring import FIELDS, INDEX
-from app.control.supervisor import LATCHED, MOVING, RECOVERY_MARGIN_RAD, Limits, State, Supervisor, Trip
+from app.control.proc.adaptive import Adaptive, rig_estimator_params
+from app.control.proc.supervisor import RECOVERY_MARGIN_RAD, Supervisor
+from app.control.shared import commands as c
+from app.control.shared.ring import FIELDS, INDEX
+from app.control.shared.safety import LATCHED, MOVING, Limits, State, Trip
 from app.simulation import json_safe
 from pamcore.controllers import Controller, Measurement, Reference, make_controller
 from pamcore.controllers.gains import GainChanges, with_changes

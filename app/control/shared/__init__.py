@@ -1,0 +1,1 @@
+"""What both processes share: the telemetry ring, the command and event kinds, the safety states and limits."""

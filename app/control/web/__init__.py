@@ -1,0 +1,1 @@
+"""What of the control side runs in the web process: the one client that starts, commands and watches it."""

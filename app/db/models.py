@@ -51,6 +51,8 @@ class Run(Base):
     metrics: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     feed_payload_estimate: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     schedule: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # {name, version} of a stored gain schedule
+    # a replay (app/services/replay.py): the recorded run it was made from
+    source_run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id"), index=True)
 
 
 class TelemetryChunk(Base):

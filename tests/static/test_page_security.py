@@ -55,7 +55,8 @@ def test_the_panel_works_under_its_csp(browser: Browser, csp_server: Server):  #
     answer = page.goto(csp_server.url)
     assert answer is not None and answer.headers["content-security-policy"] == PAGE_CSP
     _sign_in(page, csp_server)
-    page.wait_for_function("Object.keys(pamlab.controllers).length > 0 && typeof uPlot === 'function'")
+    # the controllers listed and the gains drawn: the modules ran (uPlot is one of them, no global)
+    expect(page.get_by_test_id("active-controller")).not_to_be_empty(timeout=10_000)
     # the 3D view, framed (it starts paused where WebGL is drawn in software)
     if page.get_by_test_id("view3d").get_attribute("src") is None:
         page.click("[data-testid=view3d-toggle]")

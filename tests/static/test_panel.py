@@ -71,6 +71,19 @@ def close_pages() -> Iterator[None]:
             page.close()
 
 
+# The panel's modules share no globals; a test reads their state through the same module instances the page
+# runs (an import of the same URL), put on `window` for the test's expressions only
+EXPOSE = """async () => {
+    window.pamlab = (await import('/js/state.js')).pamlab;
+    window.live = (await import('/js/live.js')).live;
+    window.webglInSoftware = (await import('/js/view3d.js')).webglInSoftware;
+}"""
+
+
+def expose(page: Page) -> None:
+    page.evaluate(EXPOSE)
+
+
 def sign_in(browser: Browser, server: Server, user: str, size: tuple[int, int] = DESKTOP) -> Page:
     # Playwright's wait_for_function polls by compiling its predicate in the page, which the panel's CSP
     # (no eval) refuses; the CSP itself is tested in test_page_security.py, on a page that keeps it
@@ -80,6 +93,7 @@ def sign_in(browser: Browser, server: Server, user: str, size: tuple[int, int] =
     page.on("pageerror", lambda exc: errors.append(str(exc)))
     page.errors = errors  # type: ignore[attr-defined]
     page.goto(server.url)
+    expose(page)
     page.fill("input[name=username]", user)
     page.fill("input[name=password]", f"{user}-password")
     page.click("#signin-form button")

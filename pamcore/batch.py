@@ -4,7 +4,7 @@ A tuning job needs nu, omega, RMS and max error of each run, not its signals. Ke
 angle of one run at a time (and scoring it there) means no (runs x ticks) arrays, so a batch of any size
 costs memory for one run per thread. Each run may have its own gains, payload and plant (a Monte Carlo
 draw of the plant); all share the trajectory, the controller's model and one sensor-noise realisation
-(common random numbers), exactly as pamcore.sim.simulate_batch does.
+(common random numbers), exactly as pamcore.sim.simulate_batch does; each tick is pamcore.closed_loop's.
 
 The scores equal pamcore.metrics.score_batch on the measured angle with CURVATURE_CUTOFF_HZ to round-off:
 the zero-phase low-pass is scipy's filtfilt (odd padding of 3 (order + 1) samples, steady-state initial
@@ -21,11 +21,13 @@ import numpy as np
 from numba import njit, prange
 from scipy.signal import butter, lfilter_zi
 
+from pamcore import closed_loop as cl
+from pamcore.closed_loop import initial_state
+from pamcore.closed_loop import noise_for as noise_for  # its earlier home, kept importable
 from pamcore.controllers import kernel as k
 from pamcore.metrics import CURVATURE_CUTOFF_HZ
-from pamcore.plant import PlantParams, rk4_step
-from pamcore.sensing import delay_steps, delayed_command, sense, sensor_vector
-from pamcore.sim import initial_state
+from pamcore.plant import PlantParams
+from pamcore.sensing import delay_steps, sensor_vector
 from pamcore.trajectory import Trajectory
 
 FILTER_PAD = 9  # scipy's filtfilt default padlen for a 2nd-order filter: 3 * max(len(a), len(b))
@@ -52,20 +54,34 @@ def measured_angle(
     x0: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """One run at a constant payload; writes the measured angle of each tick into out (the tick of
-    pamcore.sim._run, step for step, without the channels a score does not read)."""
+    """One run at a constant payload; writes the measured angle of each tick into out (pamcore.closed_loop's
+    tick, as pamcore.sim._run takes it, without the channels a score does not read)."""
     state = np.zeros(k.S_SIZE)
     terms = np.zeros(k.T_SIZE)
-    queue = np.zeros(delay_ticks + 1)
-    theta, omega, pressure = x0[0], x0[1], x0[2]
+    queue = cl.delay_line(delay_ticks)
+    x = x0.copy()
     for i in range(theta_d.shape[0]):
-        theta_m, p_m = sense(theta, pressure, noise[i, 0], noise[i, 1], sensors)
-        u = k.update(
-            kind, gains, state, model, dt, theta_d[i], omega_d[i], alpha_d[i], theta_m, p_m, model_payload_kg, terms
+        theta_m, _, _ = cl.tick(
+            x,
+            queue,
+            i,
+            noise[i, cl.NOISE_ANGLE],
+            noise[i, cl.NOISE_PRESSURE],
+            payload_kg,
+            plant,
+            sensors,
+            kind,
+            gains,
+            state,
+            model,
+            theta_d[i],
+            omega_d[i],
+            alpha_d[i],
+            model_payload_kg,
+            terms,
+            dt,
         )
-        u_valve = delayed_command(queue, i, u)
         out[i] = theta_m
-        theta, omega, pressure = rk4_step(theta, omega, pressure, u_valve, payload_kg, dt, plant)
 
 
 @njit(cache=True, error_model="numpy")
@@ -216,11 +232,6 @@ class RunScores:
         return RunScores(m[:, NU].copy(), m[:, OMEGA].copy(), m[:, RMS_DEG].copy(), m[:, MAX_DEG].copy())
 
 
-def noise_for(seed: int, ticks: int) -> np.ndarray:
-    """The sensor-noise realisation pamcore.sim uses for a seed (angle, pressure unit normals per tick)."""
-    return np.random.default_rng(seed).standard_normal((ticks, 2))
-
-
 def score_runs(
     kind: int,
     model_vector: np.ndarray,
@@ -246,14 +257,13 @@ def score_runs(
         raise ValueError("gain_rows, plant_index and payloads need one entry per run")
     if runs and (plant_index.min() < 0 or plant_index.max() >= len(plants)):
         raise ValueError("plant_index out of range")
-    ticks = int(round(trajectory.duration_s / dt))
-    t = np.arange(ticks) * dt
-    theta_d, omega_d, alpha_d = trajectory.sample(t)
+    t, theta_d, omega_d, alpha_d = cl.sample_reference(trajectory, dt)
+    ticks = t.size
     plant_rows = np.stack([p.pack() for p in plants])
     sensor_rows = np.stack([sensor_vector(p) for p in plants])
     delay_rows = np.array([delay_steps(p, dt) for p in plants], dtype=np.int64)
     x0_cache: dict[tuple[int, float], np.ndarray] = {}
-    x0_rows = np.empty((runs, 3))
+    x0_rows = np.empty((runs, cl.X_SIZE))
     for r in range(runs):
         key = (int(plant_index[r]), float(payloads[r]))
         if key not in x0_cache:

@@ -25,6 +25,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.stats import norm
 
+from pamcore.closed_loop import plant_state
 from pamcore.params import ParameterError
 from pamcore.plant import PlantParams
 from pamcore.plant_file import overrides_of
@@ -185,6 +186,15 @@ PARAMETERS: dict[str, Parameter] = {
             lambda p, b, v: _muscle(p, extension_bracket_scale=v),
         ),
         Parameter(
+            "hysteresis_travel_m",
+            "m",
+            "hysteresis memory: contraction from one force branch to the other (hysteresis_travel_m, "
+            "docs/model.md §2.4); fit it on a base that has memory, 0 there being the velocity blend",
+            lambda b: (0.5e-3, 20e-3),
+            lambda p, b: p.hysteresis_travel_m,
+            lambda p, b, v: dataclasses.replace(p, hysteresis_travel_m=v),
+        ),
+        Parameter(
             "payload_offset_kg",
             "kg",
             "a mass at the payload's place the recorded payload misses: folded into arm mass, centre and I_z",
@@ -217,6 +227,29 @@ def check_parameters(names: Sequence[str]) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise ParameterError("parameters", "a parameter is named twice")
     return tuple(n for n in PARAMETERS if n in names)
+
+
+def check_bounds(
+    base: PlantParams, names: Sequence[str], bounds: Mapping[str, tuple[float, float]]
+) -> dict[str, tuple[float, float]]:
+    """Narrower search ranges, checked: each of a chosen parameter, finite, low < high, inside the
+    parameter's own range; ParameterError (field "bounds.NAME") otherwise."""
+    out = {}
+    for name, pair in bounds.items():
+        field_name = f"bounds.{name}"
+        if name not in names:
+            raise ParameterError(field_name, f"{name!r} is not one of the parameters fitted ({', '.join(names)})")
+        low, high = (float(v) for v in pair)
+        if not (math.isfinite(low) and math.isfinite(high)):
+            raise ParameterError(field_name, "must be finite")
+        if not low < high:
+            raise ParameterError(field_name, f"low {low:g} is not below high {high:g}")
+        own_low, own_high = PARAMETERS[name].bounds(base)
+        if low < own_low or high > own_high:
+            where = f"[{low:g}, {high:g}] is outside the parameter's range [{own_low:g}, {own_high:g}]"
+            raise ParameterError(field_name, where)
+        out[name] = (low, high)
+    return out
 
 
 def plant_for(base: PlantParams, values: Mapping[str, float]) -> PlantParams:
@@ -313,9 +346,10 @@ class _Problem:
     low: np.ndarray = field(init=False)
     span: np.ndarray = field(init=False)
     evaluations: int = 0
+    bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)  # narrower than a parameter's own
 
     def __post_init__(self) -> None:
-        b = np.array([PARAMETERS[n].bounds(self.base) for n in self.names], dtype=float)
+        b = np.array([self.bounds.get(n) or PARAMETERS[n].bounds(self.base) for n in self.names], dtype=float)
         self.low, self.span = b[:, 0], b[:, 1] - b[:, 0]
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -386,7 +420,7 @@ def first_state(run: RecordedRun, z0: np.ndarray | None = None, p_atm: float = 1
     za, zw, zp = (0.0, 0.0, 0.0) if z0 is None else (float(z0[0]), float(z0[1]), float(z0[2]))
     theta0 = float(np.mean(run.theta[:FIRST_SAMPLES])) + za * NUISANCE_ANGLE_RAD
     p0 = float(np.mean(run.pressure[:FIRST_SAMPLES])) + zp * NUISANCE_PRESSURE_PA
-    return np.array([theta0, zw * NUISANCE_RATE_RAD_S, p0 + p_atm])
+    return plant_state(theta0, zw * NUISANCE_RATE_RAD_S, p0 + p_atm)
 
 
 def replay_run(
@@ -521,19 +555,22 @@ def identify(
     starts: int = 3,
     seed: int = 0,
     max_nfev: int = 40,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
 ) -> Identification:
     """Fit the named parameters (default DEFAULT_PARAMETERS) of base to runs; score on holdout.
 
     `starts`: the base itself and starts - 1 points drawn around it (a quarter of each range either
-    side, seeded). ParameterError for an unknown parameter or no runs.
+    side, seeded). `bounds`: a narrower [low, high] searched for some of the parameters (check_bounds).
+    ParameterError for an unknown parameter, bounds crossed or outside the parameter's range, or no runs.
     """
     if not runs:
         raise ParameterError("runs", "name at least one recorded run to fit")
     if starts < 1:
         raise ParameterError("starts", "must be at least 1")
     names = check_parameters(list(parameters) if parameters is not None else list(DEFAULT_PARAMETERS))
+    searched = check_bounds(base, names, bounds or {})
     sigma_a, sigma_p = _sigmas(base)
-    problem = _Problem(base, names, runs, sigma_a, sigma_p)
+    problem = _Problem(base, names, runs, sigma_a, sigma_p, bounds=searched)
     z_base = np.concatenate((problem.scaled(parameter_values(base, base, names)), np.zeros(NUISANCE * len(runs))))
     if np.any(z_base[: len(names)] < 0.0) or np.any(z_base[: len(names)] > 1.0):
         bad = names[int(np.argmax((z_base[: len(names)] < 0) | (z_base[: len(names)] > 1)))]
@@ -575,7 +612,7 @@ def identify(
             break
         values = problem.values(best.z)
         evaluations += problem.evaluations
-        problem = _Problem(base, tuple(active), runs, problem.sigma_angle, problem.sigma_pressure)
+        problem = _Problem(base, tuple(active), runs, problem.sigma_angle, problem.sigma_pressure, bounds=searched)
         z0 = np.concatenate((problem.scaled({n: values[n] for n in active}), best.z[len(names) :]))
         names = tuple(active)
         best = _solve(problem, z0, max_nfev)

@@ -383,26 +383,24 @@ def simulate_with_estimate(
 ) -> EstimatedRun:
     """One closed-loop run, tick by tick as the control process runs it, with the estimator beside the
     controller; feed: tell the feedforward the estimate (FeedPolicy) instead of the typed payload."""
+    from pamcore.closed_loop import sample_reference
     from pamcore.controllers.base import Measurement, Reference
-    from pamcore.plant import rk4_step
-    from pamcore.sensing import delay_steps, delayed_command, sense, sensor_vector
-    from pamcore.sim import initial_state
+    from pamcore.rig import SimulatedRig
 
     policy = policy or FeedPolicy()
     estimator = PayloadEstimator(controller.model, params)
-    ticks = int(round(trajectory.duration_s / dt))
-    t = np.arange(ticks) * dt
-    theta_d, omega_d, alpha_d = trajectory.sample(t)
-    noise = np.random.default_rng(seed).standard_normal((ticks, 2))
-    sensors, packed = sensor_vector(plant), plant.pack()
-    queue = np.zeros(delay_steps(plant, dt) + 1)
-    theta, omega, pressure = initial_state(plant, trajectory.start_rad, payload_kg)
+    t, theta_d, omega_d, alpha_d = sample_reference(trajectory, dt)
+    ticks = t.size
+    # the closed-loop tick split where the estimator sits: between the sensors and the controller
+    rig = SimulatedRig(plant, theta=trajectory.start_rad, payload_kg=payload_kg, dt=dt, seed=seed)
     out_theta, out_meas = np.empty(ticks), np.empty(ticks)
     estimates, told = np.empty((ticks, 3)), np.empty(ticks)
     told_kg, latched = typed_kg, math.nan
     controller.reset()
     for i in range(ticks):
-        theta_m, p_m = sense(theta, pressure, noise[i, 0], noise[i, 1], sensors)
+        out_theta[i] = rig.theta
+        sensors = rig.sense()
+        theta_m, p_m = sensors.theta, sensors.pressure_gauge
         estimates[i] = estimator.step(theta_m, p_m, dt)
         reference = Reference(theta_d[i], omega_d[i], alpha_d[i])
         if feed:
@@ -412,7 +410,6 @@ def simulate_with_estimate(
                 handover(controller, reference, Measurement(theta_m, p_m, before), before, told_kg)
         told[i] = told_kg
         command = controller.update(t[i], dt, reference, Measurement(theta_m, p_m, told_kg))
-        u_valve = delayed_command(queue, i, command.u)
-        out_theta[i], out_meas[i] = theta, theta_m
-        theta, omega, pressure = rk4_step(theta, omega, pressure, u_valve, payload_kg, dt, packed)
+        out_meas[i] = theta_m
+        rig.apply(command.u)
     return EstimatedRun(t, theta_d, out_theta, out_meas, estimates, told)

@@ -1,7 +1,7 @@
 """Open-loop replay: a recorded valve command through the plant, with the simulator's own step.
 
-The simulator (pamcore.sim) puts each tick's command into the valve's transport delay and steps the
-plant with pamcore.plant.rk4_step; here the command comes from a record instead of a controller. The
+The closed loop (pamcore.closed_loop.tick) puts each tick's command into the valve's transport delay and
+steps the plant with closed_loop.plant_step; here the command comes from a record instead of a controller. The
 delay may be a fraction of a tick, so that identification (pamcore.identify) can move it smoothly: the
 command reaching the orifice is then the linear blend of the two recorded commands either side. At a
 whole number of ticks the replay is the simulator's plant path exactly.
@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from pamcore import closed_loop as cl
 from pamcore import layout as ix
-from pamcore.plant import rk4_step
 
 
 @njit(cache=True, error_model="numpy")
@@ -27,16 +27,16 @@ def replay(
     theta_out: np.ndarray,
     pressure_gauge_out: np.ndarray,
 ) -> None:
-    """True angle [rad] and gauge pressure [Pa] at each tick (before that tick's step), from state x0
-    (theta, omega, absolute pressure); before the record the valve is at its closed centre (0 V)."""
+    """True angle [rad] and gauge pressure [Pa] at each tick (before that tick's step), from plant state
+    x0 (pamcore.closed_loop.X_*); before the record the valve is at its closed centre (0 V)."""
     n = u.shape[0]
     whole = int(np.floor(delay_ticks))
     frac = delay_ticks - whole
-    theta, omega, pressure = x0[0], x0[1], x0[2]
+    x = x0.copy()
     p_atm = plant[ix.P_ATM]
     for i in range(n):
-        theta_out[i] = theta
-        pressure_gauge_out[i] = pressure - p_atm
+        theta_out[i] = x[cl.X_THETA]
+        pressure_gauge_out[i] = x[cl.X_PRESSURE] - p_atm
         j = i - whole
         near = u[j] if j >= 0 else 0.0
         if frac > 0.0:
@@ -44,4 +44,4 @@ def replay(
             u_valve = (1.0 - frac) * near + frac * far
         else:
             u_valve = near
-        theta, omega, pressure = rk4_step(theta, omega, pressure, u_valve, payload_kg[i], dt, plant)
+        cl.plant_step(x, u_valve, payload_kg[i], dt, plant)

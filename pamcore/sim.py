@@ -1,7 +1,7 @@
 """Closed-loop simulation at a fixed step: single runs with every signal, batches for tuning.
 
-The loop per tick k: sample the sensors at t_k (quantised, noisy), run the controller, queue its
-command through the valve's transport delay, integrate the plant over [t_k, t_k + dt] with RK4.
+Each tick is pamcore.closed_loop.tick (sense, controller, transport delay, RK4); this module records
+its signals. initial_state is pamcore.closed_loop's, kept importable from here.
 """
 
 from __future__ import annotations
@@ -12,13 +12,14 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from pamcore import closed_loop as cl
 from pamcore import layout as ix
+from pamcore.closed_loop import initial_state as initial_state  # its earlier home, kept importable
 from pamcore.controllers import kernel as k
 from pamcore.controllers.base import Controller
 from pamcore.controllers.gains import Gains, pack
-from pamcore.plant import PlantParams, default_plant, extension_weight, rk4_step
-from pamcore.sensing import delay_steps, delayed_command, sense, sensor_vector
-from pamcore.statics import hold_pressure
+from pamcore.plant import PlantParams, default_plant
+from pamcore.sensing import delay_steps, sensor_vector
 from pamcore.trajectory import PayloadSchedule, Trajectory
 
 # rows of the single-run output matrix
@@ -72,38 +73,41 @@ def _run(
     n = theta_d.shape[0]
     state = np.zeros(k.S_SIZE)
     terms = np.zeros(k.T_SIZE)
-    queue = np.zeros(delay_ticks + 1)
-    theta, omega, pressure = x0[0], x0[1], x0[2]
+    queue = cl.delay_line(delay_ticks)
+    x = x0.copy()
     p_atm = plant[ix.P_ATM]
     for i in range(n):
-        theta_m, p_m = sense(theta, pressure, noise[i, 0], noise[i, 1], sensors)
-        u = k.update(
+        out[C_THETA, i] = x[cl.X_THETA]
+        out[C_OMEGA, i] = x[cl.X_OMEGA]
+        out[C_PRESSURE, i] = x[cl.X_PRESSURE] - p_atm
+        theta_m, p_m, u = cl.tick(
+            x,
+            queue,
+            i,
+            noise[i, cl.NOISE_ANGLE],
+            noise[i, cl.NOISE_PRESSURE],
+            payload[i],
+            plant,
+            sensors,
             kind,
             gains,
             state,
             model,
-            dt,
             theta_d[i],
             omega_d[i],
             alpha_d[i],
-            theta_m,
-            p_m,
             payload_model[i],
             terms,
+            dt,
         )
-        u_valve = delayed_command(queue, i, u)
         out[C_THETA_D, i] = theta_d[i]
-        out[C_THETA, i] = theta
         out[C_THETA_M, i] = theta_m
-        out[C_OMEGA, i] = omega
-        out[C_PRESSURE, i] = pressure - p_atm
         out[C_PRESSURE_M, i] = p_m
         out[C_PRESSURE_D, i] = terms[k.T_PRESSURE_DESIRED]
         out[C_U, i] = u
         out[C_U_FF, i] = terms[k.T_FEEDFORWARD]
         out[C_U_FB, i] = terms[k.T_FEEDBACK]
         out[C_PAYLOAD, i] = payload[i]
-        theta, omega, pressure = rk4_step(theta, omega, pressure, u_valve, payload[i], dt, plant)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -187,18 +191,6 @@ class BatchResult:
     dt: float
 
 
-def _noise(seed: int, ticks: int) -> np.ndarray:
-    return np.random.default_rng(seed).standard_normal((ticks, 2))
-
-
-def initial_state(plant: PlantParams, theta: float, payload_kg: float) -> np.ndarray:
-    """At rest at theta, with the pressure that holds the payload there (both force branches blended
-    half and half, as the plant's hysteresis model has them at zero velocity)."""
-    p = plant.pack()
-    pressure = hold_pressure(plant, theta, payload_kg, extending=extension_weight(0.0, p))
-    return np.array([theta, 0.0, pressure + plant.valve.atmosphere_pa])
-
-
 def _schedule(payload: PayloadSchedule | float) -> PayloadSchedule:
     return payload if isinstance(payload, PayloadSchedule) else PayloadSchedule(float(payload))
 
@@ -217,9 +209,8 @@ def simulate(
     initial payload, known a priori as in the paper); later payload changes are disturbances to it."""
     plant = plant if plant is not None else default_plant()
     schedule = _schedule(payload)
-    ticks = int(round(trajectory.duration_s / dt))
-    t = np.arange(ticks) * dt
-    theta_d, omega_d, alpha_d = trajectory.sample(t)
+    t, theta_d, omega_d, alpha_d = cl.sample_reference(trajectory, dt)
+    ticks = t.size
     payload_trace = schedule.sample(t)
     assumed = schedule.initial_kg if model_payload_kg is None else model_payload_kg
     out = np.empty((len(CHANNELS), ticks))
@@ -234,7 +225,7 @@ def simulate(
         alpha_d,
         payload_trace,
         np.full(ticks, assumed),
-        _noise(seed, ticks),
+        cl.noise_for(seed, ticks),
         sensor_vector(plant),
         delay_steps(plant, dt),
         dt,
@@ -263,9 +254,8 @@ def simulate_batch(
     """
     plant = plant if plant is not None else default_plant()
     payloads = np.asarray(payloads_kg, dtype=float)
-    ticks = int(round(trajectory.duration_s / dt))
-    t = np.arange(ticks) * dt
-    theta_d, omega_d, alpha_d = trajectory.sample(t)
+    t, theta_d, omega_d, alpha_d = cl.sample_reference(trajectory, dt)
+    ticks = t.size
     schedules = [PayloadSchedule(float(m), tuple(payload_changes)) for m in payloads]
     payload_rows = np.stack([s.sample(t) for s in schedules])
     model_rows = np.repeat(payloads[:, None], ticks, axis=1)
@@ -287,7 +277,7 @@ def simulate_batch(
         payload_rows,
         model_rows,
         payload_index,
-        _noise(seed, ticks),
+        cl.noise_for(seed, ticks),
         sensor_vector(plant),
         delay_steps(plant, dt),
         dt,

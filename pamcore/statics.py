@@ -6,7 +6,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from pamcore import layout as ix
 from pamcore.arm import gravity_torque, joint_geometry, tendon_angle
@@ -86,6 +85,9 @@ def fill_time(
 
     Eq 3 with dV/dt = 0, integrated by scipy. u > 0 fills towards supply, u < 0 vents to atmosphere.
     """
+    # here, not at the top: the closed loop (and so the control process) imports this module's statics
+    from scipy.integrate import solve_ivp
+
     p = params.pack()
     dl, _ = joint_geometry(theta, p)
     volume = air_volume(dl, p)

@@ -239,6 +239,10 @@ def cmd_serve(args: argparse.Namespace) -> None:
         settings = Settings(**overrides)
     except ValidationError as exc:
         raise UsageError(_validation_text(exc)) from None
+    try:
+        settings.rate_hz()  # an unknown driver, or a rate above the driver's maximum (its capabilities)
+    except ValueError as exc:
+        raise UsageError(f"control_rate_hz: {exc}") from None
     if not is_loopback(settings.host):
         problems = exposure_problems(settings, users_exist=_user_service(settings.database_url).count() > 0)
         if problems:

@@ -41,6 +41,7 @@ from app.control.shared.ring import TelemetryRing
 from app.control.shared.safety import Limits, State, Trip
 from app.control.web.client import ControlClient, ControlUnavailable
 from app.db.engine import make_engine, migrate, session_factory
+from app.json_safe import json_safe
 from app.schemas.api import errors
 from app.services import audit, takeover
 from app.services.audit import AuditLog
@@ -55,7 +56,6 @@ from app.services.telemetry import TelemetryPump
 from app.services.tuning import TuningService
 from app.services.users import PresetService, UserService
 from app.settings import Settings
-from app.simulation import json_safe
 from app.view3d import ArmView
 
 log = logging.getLogger("pamlab")
@@ -75,9 +75,10 @@ def simulated_rig(settings: Settings) -> str:
 
 
 def loop_config(settings: Settings) -> LoopConfig:
-    dt = 1.0 / settings.control_rate_hz
+    rate_hz = settings.rate_hz()
+    dt = 1.0 / rate_hz
     return LoopConfig(
-        rate_hz=settings.control_rate_hz,
+        rate_hz=rate_hz,
         driver=settings.driver,
         seed=settings.sim_seed,
         rest_angle_deg=settings.rest_angle_deg,
@@ -495,15 +496,16 @@ def create_app(settings: Settings) -> FastAPI:
         sessions = session_factory(engine)
         users = UserService(sessions)
         generated = users.ensure_admin(settings.admin_password)
-        dt = 1.0 / settings.control_rate_hz
+        config = loop_config(settings)
+        dt = 1.0 / config.rate_hz
         try:
             previous = takeover.begin(sessions)
         except takeover.ServiceBusy as exc:
             print(f"pamlab: {exc}", file=sys.stderr, flush=True)
             raise
         latched = Trip(State.HOLD, previous.latched_reason) if previous.latched_reason else None
-        client = ControlClient(loop_config(settings), initial=latched)
-        pump = TelemetryPump(client.reader(), settings.control_rate_hz)
+        client = ControlClient(config, initial=latched)
+        pump = TelemetryPump(client.reader(), config.rate_hz)
         audit_log = AuditLog(sessions)
         control = ControlService(client, pump, sessions, settings.rest_angle_deg, settings.viser_port, audit_log)
         runs = RunService(sessions, control, dt)

@@ -30,8 +30,11 @@ class Settings(BaseSettings):
         description="with behind_proxy: the proxy's addresses (or networks); every other peer is refused",
     )
     token_minutes: int = Field(12 * 60, ge=1, le=7 * 24 * 60)
-    control_rate_hz: float = Field(
-        1000.0, ge=50.0, le=2000.0, description="default: 1000 Hz, or the driver's own default (Modbus: 500 Hz)"
+    control_rate_hz: float | None = Field(
+        None,
+        ge=50.0,
+        le=2000.0,
+        description="default: the driver's (its capabilities: sim 1000 Hz, Modbus 500 Hz); above its maximum: refused",
     )
     driver: str = "sim"
     driver_modules: list[str] = Field(default_factory=list, description="modules that register more drivers")
@@ -75,14 +78,6 @@ class Settings(BaseSettings):
                 raise ValueError(f"{address!r} is not an IP address or network") from None
         return value
 
-    @model_validator(mode="before")
-    @classmethod
-    def _driver_rate(cls, data: Any) -> Any:
-        # a Modbus rig's round trip leaves no margin at 1 kHz (docs/modbus.md): its default is 500 Hz
-        if isinstance(data, dict) and data.get("control_rate_hz") is None and data.get("driver") == "modbus":
-            data = {**data, "control_rate_hz": DRIVER_DEFAULT_RATE_HZ["modbus"]}
-        return data
-
     @model_validator(mode="after")
     def _plant_file(self) -> Settings:
         # read and checked here, so that a bad file stops `pamlab serve` before anything starts
@@ -95,10 +90,18 @@ class Settings(BaseSettings):
                 raise ValueError(f"sim_plant_file: {exc.field}: {exc.reason}") from None
         return self
 
+    def rate_hz(self) -> float:
+        """The control rate: control_rate_hz, else the driver's default; refused (RateRefused, a ValueError)
+        above what the driver declares it serves. Read from the driver's capabilities, no rig opened."""
+        from app.control.drivers import check_rate, driver_capabilities
+
+        capabilities = driver_capabilities(self.driver, self.driver_modules)
+        rate = self.control_rate_hz if self.control_rate_hz is not None else capabilities.default_rate_hz
+        check_rate(self.driver, rate, capabilities)
+        return rate
+
     @property
     def sim_plant_overrides(self) -> dict[str, Any]:
         """The overrides of sim_plant_file ({} without one), as checked when the settings were read."""
         return dict(self._sim_plant_overrides)
 
-
-DRIVER_DEFAULT_RATE_HZ = {"sim": 1000.0, "modbus": 500.0}

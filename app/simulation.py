@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from app.json_safe import json_safe as json_safe  # its old home: importers of run_simulation use both
 from pamcore.controllers import make_controller
 from pamcore.metrics import CURVATURE_CUTOFF_HZ, RunMetrics, score
 from pamcore.motion import MotionLimits, check_motion
@@ -62,21 +62,6 @@ def run_simulation(
     metrics = score(result.t, result.theta_desired, result.theta_measured, phases, CURVATURE_CUTOFF_HZ)
     true_metrics = score(result.t, result.theta_desired, result.theta, phases)
     return SimulationOutcome(result, metrics, true_metrics, controller.describe_gains(), plant)
-
-
-def json_safe(value: Any) -> Any:
-    """Non-finite floats become None, so the output is strict JSON."""
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    if isinstance(value, bool | np.bool_):
-        return bool(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        return float(value) if math.isfinite(value) else None
-    return value
 
 
 def write_csv(result: SimulationResult, path: Path) -> None:

@@ -11,7 +11,7 @@ from alembic.config import Config
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.simulation import json_safe
+from app.json_safe import json_safe
 
 MIGRATIONS = Path(__file__).resolve().parents[2] / "migrations"
 

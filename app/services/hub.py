@@ -18,8 +18,8 @@ import numpy as np
 from app.control.shared import commands as c
 from app.control.shared.ring import INDEX
 from app.control.shared.safety import State
+from app.json_safe import json_safe
 from app.schemas.telemetry import UNITS
-from app.simulation import json_safe
 
 QUEUE_MESSAGES = 64
 SLOW_CLIENT_S = 3.0  # a client whose backlog stays full this long is closed

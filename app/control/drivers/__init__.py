@@ -1,9 +1,12 @@
 """The driver contract: the one interface between the control loop and a rig, simulated or real.
 
 The loop asks a driver only what this contract says: read a sample within the tick's deadline, write a
-valve command, write the safe output, describe itself. It never asks for a driver's class. Drivers are
-found by name in DRIVERS; each one builds itself from a DriverConfig and, for hardware, its own
-settings (environment variables with its own prefix).
+valve command, write the safe output, describe itself. What a rig can do (a simulated payload, a sample
+counter, its rates) it declares once, in its Capabilities: the loop and the process decide on those, never
+on a driver's class or name. Drivers are found by name in DRIVERS, registered with their factory and their
+capabilities (readable before the rig is opened: the service takes its default rate from them); each one
+builds itself from a DriverConfig and, for hardware, its own settings (environment variables with its own
+prefix).
 
 Two ways a read can fail:
 - StaleRead: nothing fresh this tick (late, lost, or the same sample again). The supervisor counts
@@ -16,9 +19,47 @@ Two ways a read can fail:
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import importlib
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+if TYPE_CHECKING:  # the contract stays light to import: the web process reads capabilities too
+    from pamcore.plant import PlantParams
+
+
+@dataclass(frozen=True, kw_only=True)
+class Capabilities:
+    """What a driver's rig can do: the one place the loop and the control process learn it from."""
+
+    max_rate_hz: float  # the fastest control rate the driver serves: a faster configured rate is refused
+    default_rate_hz: float  # the control rate when none is configured
+    simulated: bool = False  # a simulation: a fresh service starts it IDLE, a real arm latched in HOLD
+    # the service may set the payload on the arm (a simulated person getting in or out): the driver is then
+    # a PayloadDriver, and its payload is what the telemetry shows when the samples carry none
+    simulated_payload: bool = False
+    # the samples carry the device's own counter, so a repeated sample is known by it; else by equal values
+    sample_counter: bool = False
+    # the plant a simulated rig runs, for the payload estimator's calibration; None: the uncalibrated balance
+    plant: PlantParams | None = None
+
+    def __post_init__(self) -> None:
+        if not 0 < self.default_rate_hz <= self.max_rate_hz:
+            raise ValueError(f"default_rate_hz {self.default_rate_hz:g} must be in (0, {self.max_rate_hz:g}] Hz")
+
+
+class RateRefused(ValueError):
+    """A control rate above what the driver declares it can serve."""
+
+
+def check_rate(driver: str, rate_hz: float, capabilities: Capabilities) -> None:
+    """Refuse a control rate the driver cannot serve, naming both and the setting that chose the rate."""
+    if not rate_hz <= capabilities.max_rate_hz * (1 + 1e-9):
+        raise RateRefused(
+            f"the {driver!r} driver serves at most {capabilities.max_rate_hz:g} Hz; the loop is configured for "
+            f"{rate_hz:g} Hz: lower PAMLAB_CONTROL_RATE_HZ (or leave it unset for the driver's "
+            f"{capabilities.default_rate_hz:g} Hz)"
+        )
 
 
 class DriverFault(RuntimeError):
@@ -54,9 +95,8 @@ class DriverConfig:
 @runtime_checkable
 class Driver(Protocol):
     name: str
-    simulated: bool
     safe_output_v: float  # the command that holds the arm: the valve at its closed centre
-    max_rate_hz: float  # the fastest control rate the driver can serve
+    capabilities: Capabilities
 
     def read(self, deadline_s: float) -> Sample:
         """This tick's sample; StaleRead when none arrives within deadline_s, DriverFault when lost."""
@@ -84,7 +124,8 @@ class Driver(Protocol):
 
 @runtime_checkable
 class PayloadDriver(Driver, Protocol):
-    """A simulated rig whose payload the service may set (a person getting in or out)."""
+    """A simulated rig whose payload the service may set (a person getting in or out). The loop takes a driver
+    for one when its capabilities say simulated_payload, never by its type."""
 
     @property
     def payload_kg(self) -> float: ...
@@ -96,19 +137,33 @@ class PayloadDriver(Driver, Protocol):
 
 DriverFactory = Callable[[DriverConfig], Driver]
 DRIVERS: dict[str, DriverFactory] = {}
+# what each registered driver declares, before a rig is opened (a callable where its own settings decide)
+CAPABILITIES: dict[str, Capabilities | Callable[[], Capabilities]] = {}
 
 
-def register(name: str, factory: DriverFactory) -> None:
+def register(name: str, factory: DriverFactory, capabilities: Capabilities | Callable[[], Capabilities]) -> None:
     DRIVERS[name] = factory
+    CAPABILITIES[name] = capabilities
+
+
+def _known(name: str) -> None:
+    _load_builtin()
+    if name not in DRIVERS:
+        raise ValueError(f"unknown driver {name!r}; this build has: {', '.join(sorted(DRIVERS))}")
 
 
 def make_driver(name: str, config: DriverConfig) -> Driver:
-    _load_builtin()
-    try:
-        factory = DRIVERS[name]
-    except KeyError:
-        raise ValueError(f"unknown driver {name!r}; this build has: {', '.join(sorted(DRIVERS))}") from None
-    return factory(config)
+    _known(name)
+    return DRIVERS[name](config)
+
+
+def driver_capabilities(name: str, modules: Iterable[str] = ()) -> Capabilities:
+    """What the driver `name` declares, without opening a rig; `modules` register more drivers first."""
+    for module in modules:
+        importlib.import_module(module)
+    _known(name)
+    declared = CAPABILITIES[name]
+    return declared if isinstance(declared, Capabilities) else declared()
 
 
 def _load_builtin() -> None:

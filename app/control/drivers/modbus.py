@@ -46,11 +46,22 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from pymodbus.pdu.register_message import ReadWriteMultipleRegistersRequest
 
-from app.control.drivers import DriverConfig, DriverFault, RigLost, Sample, StaleRead, register
+from app.control.drivers import (
+    Capabilities,
+    DriverConfig,
+    DriverFault,
+    RigLost,
+    Sample,
+    StaleRead,
+    check_rate,
+    register,
+)
 from app.control.drivers.modbus_link import LinkLost, ModbusLink, NoReply
 from app.rig import registers as r
 from app.rig.lock import RigLock, acquire_rig_lock
 
+# a Modbus rig's round trip leaves no margin at 1 kHz (docs/modbus.md): its default rate, where it serves that
+DEFAULT_RATE_HZ = 500.0
 RTT_WINDOW = 4096  # round trips kept for p50/p99 (4 s at 1 kHz)
 RESET_POLL_S = 0.002
 RESET_HOLD_EXCHANGES = 10
@@ -92,19 +103,24 @@ class ModbusSettings(BaseSettings):
         return f"{self.host}:{self.port}"
 
 
+def capabilities(settings: ModbusSettings) -> Capabilities:
+    """A real rig, its rate bounded by the link (PAMLAB_MODBUS_MAX_RATE_HZ), its samples counted by the device."""
+    return Capabilities(
+        max_rate_hz=settings.max_rate_hz,
+        default_rate_hz=min(DEFAULT_RATE_HZ, settings.max_rate_hz),
+        sample_counter=True,
+    )
+
+
 class ModbusDriver:
     name = "modbus"
-    simulated = False
     safe_output_v = 0.0
 
     def __init__(self, settings: ModbusSettings, dt: float) -> None:
         self.settings = settings
-        self.max_rate_hz = settings.max_rate_hz
-        if 1.0 / dt > self.max_rate_hz * (1 + 1e-9):
-            raise ValueError(
-                f"the Modbus rig serves at most {self.max_rate_hz:g} Hz (PAMLAB_MODBUS_MAX_RATE_HZ); "
-                f"the loop asks for {1.0 / dt:g} Hz: set PAMLAB_CONTROL_RATE_HZ"
-            )
+        self.capabilities = capabilities(settings)
+        # the control process refuses such a rate before opening any driver; this guards other openers
+        check_rate(self.name, 1.0 / dt, self.capabilities)
         self.map = settings.register_map()
         self.address = settings.address
         # quiet: pymodbus's framer logs every skipped late reply at ERROR, which at 1 kHz would cost the loop
@@ -241,7 +257,7 @@ class ModbusDriver:
             # what the device says is on the arm (a load cell; the emulator: its emulated payload), or None
             "payload_kg": status.payload_kg if status else None,
             "payload_source": "device" if status and status.payload_kg is not None else None,
-            "max_rate_hz": self.max_rate_hz,
+            "max_rate_hz": self.capabilities.max_rate_hz,
             "last_error": self.last_error,
         }
 
@@ -312,4 +328,4 @@ def _make(config: DriverConfig) -> ModbusDriver:
     return ModbusDriver(ModbusSettings(**config.options), config.dt)
 
 
-register("modbus", _make)
+register("modbus", _make, lambda: capabilities(ModbusSettings()))

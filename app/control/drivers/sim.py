@@ -2,23 +2,27 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
-from app.control.drivers import DriverConfig, Sample, register
+from app.control.drivers import Capabilities, DriverConfig, Sample, register
 from app.control.drivers.sim_memory import ArmMemory
 from pamcore.plant import PlantParams, default_plant, plant_preset
 from pamcore.plant_file import plant_with_overrides
 from pamcore.rig import SimulatedRig
+
+# the plant's RK4 step is cheap: the rate is bounded by the loop's own budget, not by a link
+CAPABILITIES = Capabilities(
+    max_rate_hz=2000.0, default_rate_hz=1000.0, simulated=True, simulated_payload=True, sample_counter=True
+)
 
 
 class SimulatorDriver:
     """The arm hangs at rest when nothing commands it; every read is a fresh sample."""
 
     name = "sim"
-    simulated = True
     safe_output_v = 0.0
-    max_rate_hz = 2000.0
 
     def __init__(
         self,
@@ -30,6 +34,7 @@ class SimulatorDriver:
         memory: ArmMemory | None = None,
     ) -> None:
         self.rig = SimulatedRig(params or default_plant(), theta=rest_angle_rad, payload_kg=0.0, dt=dt, seed=seed)
+        self.capabilities = dataclasses.replace(CAPABILITIES, plant=self.rig.params)
         self._dt = dt
         self._count = 0
         # where the arm outlives this process (app/control/drivers/sim_memory.py); None: it starts at rest
@@ -105,4 +110,4 @@ def _make(config: DriverConfig) -> SimulatorDriver:
     )
 
 
-register("sim", _make)
+register("sim", _make, CAPABILITIES)

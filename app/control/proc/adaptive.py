@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from app.control.drivers import Capabilities
 from pamcore.controllers.base import Controller, Measurement, Reference
 from pamcore.controllers.gains import Gains
 from pamcore.gain_schedule import GainSchedule, GainScheduler
@@ -50,12 +51,12 @@ def calibrated_for(plant: PlantParams) -> EstimatorParams:
     return calibrate(nominal_model(), calibration_holds(plant, CALIBRATION_PAYLOADS_KG, CALIBRATION_ANGLES_DEG))
 
 
-def rig_estimator_params(driver: Any) -> EstimatorParams:
-    """The estimator's parameters for the rig a driver drives: a simulated rig (the driver has `rig.params`)
-    is calibrated on its plant; any other rig gets the uncalibrated balance, whose sigma carries the
-    model's force uncertainty (docs/model.md §2.1), so it is seldom confident enough to be fed."""
-    plant = getattr(getattr(driver, "rig", None), "params", None)
-    return calibrated_for(plant) if isinstance(plant, PlantParams) else EstimatorParams()
+def rig_estimator_params(capabilities: Capabilities) -> EstimatorParams:
+    """The estimator's parameters for the rig a driver drives: a simulated rig (its capabilities name the
+    plant it runs) is calibrated on its plant; any other rig gets the uncalibrated balance, whose sigma
+    carries the model's force uncertainty (docs/model.md §2.1), so it is seldom confident enough to be fed."""
+    plant = capabilities.plant
+    return calibrated_for(plant) if plant is not None else EstimatorParams()
 
 
 @dataclass

@@ -14,17 +14,17 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from app.control.drivers import Driver, DriverFault, PayloadDriver, RigLost, Sample, StaleRead
+from app.control.drivers import Driver, DriverFault, PayloadDriver, RigLost, Sample, StaleRead, check_rate
 from app.control.proc.adaptive import Adaptive, rig_estimator_params
 from app.control.proc.supervisor import RECOVERY_MARGIN_RAD, Supervisor
 from app.control.shared import commands as c
 from app.control.shared.ring import FIELDS, INDEX
 from app.control.shared.safety import LATCHED, MOVING, Limits, State, Trip
-from app.simulation import json_safe
+from app.json_safe import json_safe
 from pamcore.controllers import Controller, Measurement, Reference, make_controller
 from pamcore.controllers.gains import GainChanges, with_changes
 from pamcore.motion import MotionLimits, check_motion
@@ -73,6 +73,9 @@ class ControlLoop:
         first_seq: int = 0,
         initial: Trip | None = None,
     ) -> None:
+        # the loop decides on what the driver declares, never on its class or name
+        self.capabilities = driver.capabilities
+        check_rate(driver.name, 1.0 / dt, self.capabilities)
         self.driver = driver
         self.dt = dt
         self._emit = emit
@@ -86,10 +89,10 @@ class ControlLoop:
         # the payload estimate runs whatever the state (its figures are recorded); a run may feed it to the
         # model and to a gain schedule
         # calibrated for this rig: the model alone reads 45 kg as 47.5 on paper-sim (pamcore.payload_estimate)
-        self.estimator_params = rig_estimator_params(driver)
+        self.estimator_params = rig_estimator_params(self.capabilities)
         self.adaptive = Adaptive.for_run(nominal_model(), 0.0, params=self.estimator_params)
         self.shutdown = False
-        self._payload_driver = driver if isinstance(driver, PayloadDriver) else None
+        self._payload_driver = cast(PayloadDriver, driver) if self.capabilities.simulated_payload else None
         self._row = np.zeros(len(FIELDS))
         self._last_u = 0.0
         self._last_theta = math.nan
@@ -576,7 +579,7 @@ class ControlLoop:
         if sample is not None and last is not None:
             repeated = (
                 sample.counter == last.counter
-                if sample.counter >= 0
+                if self.capabilities.sample_counter
                 else (sample.theta == last.theta and sample.pressure_gauge == last.pressure_gauge)
             )
             if repeated:

@@ -26,9 +26,9 @@ import time
 from dataclasses import dataclass, field
 from multiprocessing.queues import Queue
 from types import FrameType
-from typing import Any
+from typing import Any, NoReturn
 
-from app.control.drivers import DriverConfig, make_driver
+from app.control.drivers import DriverConfig, check_rate, driver_capabilities, make_driver
 from app.control.drivers.sim import SimulatorDriver
 from app.control.proc.loop import ControlLoop
 from app.control.shared import commands as c
@@ -171,6 +171,17 @@ def _flush(out: Queue, timeout_s: float = 2.0) -> None:
     out.cancel_join_thread()
 
 
+def _refuse_start(
+    reason: str, out: Queue, ring: TelemetryRing, heartbeat: Heartbeat, generation: Generation
+) -> NoReturn:
+    """The start failed before the loop began (the web process reports the reason and exits): go."""
+    out.put_nowait(c.Event("start_failed", generation.first_tick, time.time(), "control", None, {"reason": reason}))
+    _flush(out)
+    ring.close(unlink=True)
+    heartbeat.close(unlink=True)
+    sys.exit(3)
+
+
 def run(
     config: LoopConfig,
     commands: Queue,
@@ -189,9 +200,14 @@ def run(
     ring = TelemetryRing(ring_name)
     heartbeat = Heartbeat(heartbeat_name)
     period = 1.0 / config.rate_hz
-    warm_up(period, config)
     for module in config.driver_modules:
         importlib.import_module(module)
+    try:
+        # a rate the driver cannot serve is refused before the warm-up and before the rig is opened
+        check_rate(config.driver, config.rate_hz, driver_capabilities(config.driver))
+    except ValueError as exc:
+        _refuse_start(str(exc), out, ring, heartbeat, generation)
+    warm_up(period, config)
     # A full collection walks every object numpy, scipy and numba brought in: a hundred milliseconds and
     # more, at a moment of the allocator's choosing. Collect now, before the rig is opened (a device
     # watchdog counts from its first exchange), freeze what is left, and from here on collect only the
@@ -211,15 +227,10 @@ def run(
             ),
         )
     except Exception as exc:  # the rig is held by another, unreachable, misconfigured: say which, and go
-        reason = f"driver {config.driver!r} could not be opened: {exc}"
-        out.put_nowait(c.Event("start_failed", generation.first_tick, time.time(), "control", None, {"reason": reason}))
-        _flush(out)
-        ring.close(unlink=True)
-        heartbeat.close(unlink=True)
-        sys.exit(3)
+        _refuse_start(f"driver {config.driver!r} could not be opened: {exc}", out, ring, heartbeat, generation)
     driver.write_safe()
     initial = generation.initial
-    if initial is None and not driver.simulated:
+    if initial is None and not driver.capabilities.simulated:
         # a fresh service cannot know what happened to a real arm while no loop drove it
         initial = Trip(State.HOLD, "the service started on a rig: check the arm, then reset")
     # only now: the warm-up's compiling and loading at real-time priority would hold a core for seconds

@@ -3,10 +3,11 @@ of a control process in another process (where the driver object itself cannot b
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from app.control.drivers import DriverConfig, register
-from app.control.drivers.sim import SimulatorDriver
+from app.control.drivers.sim import CAPABILITIES, SimulatorDriver
 
 
 class RecordingDriver(SimulatorDriver):
@@ -34,4 +35,6 @@ class RecordingDriver(SimulatorDriver):
         self._note(f"close last={self.last_command}")
 
 
-register("recording", RecordingDriver)
+register("recording", RecordingDriver, CAPABILITIES)
+# the same rig, declared to serve at most 500 Hz: the control process must refuse a faster loop before opening it
+register("recording-500", RecordingDriver, dataclasses.replace(CAPABILITIES, max_rate_hz=500.0, default_rate_hz=500.0))

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 
+from app.control.drivers import Capabilities
 from app.control.proc.adaptive import Adaptive, calibrated_for, rig_estimator_params
 from pamcore.controllers import make_controller
 from pamcore.controllers.gains import FeedforwardFuzzyGains
@@ -53,7 +54,10 @@ def test_a_simulated_rig_is_calibrated_and_any_other_rig_is_not():
     from pamcore.plant import rig_like_plant
 
     for plant, deficit_pa in ((default_plant(), 90e3), (rig_like_plant(), 150e3)):
-        params = rig_estimator_params(SimulatorDriver(dt=1e-3, rest_angle_rad=math.radians(10.0), params=plant))
+        driver = SimulatorDriver(dt=1e-3, rest_angle_rad=math.radians(10.0), params=plant)
+        params = rig_estimator_params(driver.capabilities)
         assert abs(params.force_scale - 0.95) < 0.003 and abs(params.low_pressure_deficit_pa - deficit_pa) <= 10e3
         assert params.force_sigma == 0.0
-    assert rig_estimator_params(object()) == EstimatorParams()  # a rig it cannot simulate: uncalibrated
+    # a rig whose capabilities name no plant it runs: uncalibrated
+    real = Capabilities(max_rate_hz=500.0, default_rate_hz=500.0, sample_counter=True)
+    assert rig_estimator_params(real) == EstimatorParams()

@@ -61,7 +61,7 @@ def test_round_trip_scales_angle_pressure_and_valve_command(emulator):
     params = default_plant()
     hold_pa = initial_state(params, math.radians(10.0), 0.0)[2] - params.valve.atmosphere_pa
     driver = make_driver("modbus", DriverConfig(dt=0.002, rest_angle_rad=0.0, options={"port": emulator.port}))
-    assert isinstance(driver, ModbusDriver) and not driver.simulated and driver.safe_output_v == 0.0
+    assert isinstance(driver, ModbusDriver) and not driver.capabilities.simulated and driver.safe_output_v == 0.0
     try:
         first = fresh(driver)
         assert math.degrees(first.theta) == pytest.approx(10.0, abs=0.5)

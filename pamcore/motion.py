@@ -8,7 +8,7 @@ delta/T, of the quintic 1.875 delta/T; peak acceleration of the quintic 10/sqrt(
 from the sampled reference at the control period (largest |d theta| / dt), which also catches a
 jump between segments. A linear ramp's corner is a jump in rate, not an acceleration: its size is
 bounded by the rate limit. A step (a segment of zero duration that moves) is refused: the rig
-cannot move in no time.
+cannot move in no time. A cubic (constant jerk, pamcore.planning's pieces) has its exact peaks.
 """
 
 from __future__ import annotations
@@ -51,7 +51,10 @@ def peak_rates(trajectory: Trajectory) -> tuple[float, float]:
             continue
         if seg.shape == "step" or span <= 0.0:
             return math.inf, math.inf
-        if seg.shape == "linear":
+        if seg.shape == "cubic":
+            seg_rate, seg_accel = seg.cubic_peaks()
+            rate, accel = max(rate, seg_rate), max(accel, seg_accel)
+        elif seg.shape == "linear":
             rate = max(rate, delta / span)
         else:
             rate = max(rate, QUINTIC_PEAK_RATE * delta / span)
@@ -70,7 +73,9 @@ def check_motion(trajectory: Trajectory, limits: MotionLimits, dt: float = 1e-3)
     """Raise MotionLimitError naming the limit the trajectory breaks."""
     for k, seg in enumerate(trajectory.segments):
         span = seg.end_s - seg.start_s
-        if seg.to_rad != seg.from_rad and span < limits.min_segment_s:
+        # a cubic is a piece of a planned motion, continuous in rate and acceleration with its neighbours:
+        # short, it is no step in disguise (the sampled rate below still sees any jump)
+        if seg.to_rad != seg.from_rad and span < limits.min_segment_s and seg.shape != "cubic":
             raise MotionLimitError(
                 f"segments[{k}]",
                 f"moves {math.degrees(abs(seg.to_rad - seg.from_rad)):.1f} deg in {span:.3g} s: "

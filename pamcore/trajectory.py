@@ -1,7 +1,8 @@
 """Reference trajectories (theta_d with analytic rate and acceleration) and payload schedules.
 
 Angles in rad, times in s. A trajectory is a chain of segments; each segment moves from one angle
-to the next with a linear ramp (the paper's), a quintic smooth ramp, or a step.
+to the next with a linear ramp (the paper's), a quintic smooth ramp, a step, or a cubic: a piece of
+constant jerk from a given rate and acceleration (the pieces of a planned motion, pamcore.planning).
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ import numpy as np
 
 from pamcore.params import ParameterError
 
-Shape = Literal["linear", "smooth", "step"]
-SHAPES = ("linear", "smooth", "step")
+Shape = Literal["linear", "smooth", "step", "cubic"]
+SHAPES = ("linear", "smooth", "step", "cubic")
+_CUBIC_END_TOLERANCE_RAD = 1e-9
 
 
 @dataclass(frozen=True)
@@ -32,6 +34,27 @@ class Segment:
     from_rad: float
     to_rad: float
     shape: Shape
+    # a cubic's rate and acceleration at its start and its constant jerk (the other shapes ignore them)
+    rate_rad_s: float = 0.0
+    accel_rad_s2: float = 0.0
+    jerk_rad_s3: float = 0.0
+
+    def cubic_at(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A cubic's (angle, rate, acceleration) at tau seconds into it."""
+        v0, a0, j = self.rate_rad_s, self.accel_rad_s2, self.jerk_rad_s3
+        pos = self.from_rad + tau * (v0 + tau * (a0 / 2.0 + tau * j / 6.0))
+        return pos, v0 + tau * (a0 + tau * j / 2.0), a0 + j * tau
+
+    def cubic_peaks(self) -> tuple[float, float]:
+        """A cubic's largest |rate| and |acceleration| over its span: at its ends, or where the rate turns."""
+        span = self.end_s - self.start_s
+        candidates = [0.0, span]
+        if self.jerk_rad_s3 != 0.0:
+            turn = -self.accel_rad_s2 / self.jerk_rad_s3
+            if 0.0 < turn < span:
+                candidates.append(turn)
+        _, vel, acc = self.cubic_at(np.array(candidates))
+        return float(np.max(np.abs(vel))), float(np.max(np.abs(acc)))
 
 
 def _check_finite(name: str, value: float) -> None:
@@ -56,6 +79,12 @@ class Trajectory:
                 raise ParameterError(f"segments[{k}].shape", f"must be one of {SHAPES}")
             if k and seg.start_s < segments[k - 1].end_s - 1e-12:
                 raise ParameterError(f"segments[{k}]", "overlaps the previous segment")
+            for name in ("rate_rad_s", "accel_rad_s2", "jerk_rad_s3"):
+                _check_finite(f"segments[{k}].{name}", getattr(seg, name))
+            if seg.shape == "cubic":
+                end, _, _ = seg.cubic_at(np.array([seg.end_s - seg.start_s]))
+                if abs(float(end[0]) - seg.to_rad) > _CUBIC_END_TOLERANCE_RAD:
+                    raise ParameterError(f"segments[{k}]", "a cubic must end at its to_rad")
         self.segments = tuple(segments)
         self.phases = tuple(phases)
         self.duration_s = duration_s
@@ -79,6 +108,9 @@ class Trajectory:
                     pos[t >= seg.start_s] = seg.to_rad
                 continue
             span = seg.end_s - seg.start_s
+            if seg.shape == "cubic":
+                pos[inside], vel[inside], acc[inside] = seg.cubic_at(t[inside] - seg.start_s)
+                continue
             tau = (t[inside] - seg.start_s) / span
             delta = seg.to_rad - seg.from_rad
             if seg.shape == "linear":
@@ -96,6 +128,9 @@ class Trajectory:
         for seg in self.segments:
             span = seg.end_s - seg.start_s
             if seg.shape == "step" or span <= 0:
+                continue
+            if seg.shape == "cubic":
+                peak = max(peak, seg.cubic_peaks()[0])
                 continue
             factor = 1.0 if seg.shape == "linear" else 1.875
             peak = max(peak, factor * abs(seg.to_rad - seg.from_rad) / span)

@@ -161,6 +161,13 @@ def gravity_torque_at(sin_theta: float, payload_kg: float, p: np.ndarray) -> flo
 
 
 @njit(cache=True, error_model="numpy")
+def payload_for_gravity_torque(torque: float, sin_theta: float, p: np.ndarray) -> float:
+    """Inverse of gravity_torque_at in the payload: the tip payload [kg] whose gravity torque (with the
+    arm's own) at sin_theta is torque; sin_theta must be positive."""
+    return (torque / (p[ix.GRAVITY] * sin_theta) - p[ix.M_ARM] * p[ix.L_COM]) / p[ix.L_ARM]
+
+
+@njit(cache=True, error_model="numpy")
 def tanh_by_exp(x: float) -> float:
     """tanh(x) as 2 / (1 + e^(-2x)) - 1: one exp, a third of the cost of libm's tanh (an expm1) in the
     plant's step, and exact to ~1e-16 absolute (not relative near 0), all a smoothed sign needs. Saturates

@@ -33,7 +33,8 @@ import numpy as np
 from numba import njit
 
 from pamcore import layout as ix
-from pamcore.arm import friction_torque, joint_geometry
+from pamcore.arm import friction_torque, joint_geometry, payload_for_gravity_torque
+from pamcore.controllers import kernel as k
 from pamcore.muscle import muscle_state
 from pamcore.params import ParameterError, bounded, check_bounds
 from pamcore.plant import PlantParams, extension_weight, group_torque
@@ -125,7 +126,7 @@ def static_payload(theta: float, pressure_gauge: float, model: np.ndarray) -> tu
     step = 100.0
     torque_up = group_torque(pressure_gauge + step, AT_REST, moment_arm, ideal, bracket, elastic, model)
     lever = model[ix.GRAVITY] * s * model[ix.L_ARM]
-    payload = (torque / (model[ix.GRAVITY] * s) - model[ix.M_ARM] * model[ix.L_COM]) / model[ix.L_ARM]
+    payload = payload_for_gravity_torque(torque, s, model)
     return payload, model[ix.COULOMB_TAU] / lever, (torque_up - torque) / step / lever
 
 
@@ -141,8 +142,7 @@ def balance_payload(theta: float, omega: float, pressure_gauge: float, model: np
     dl, moment_arm = joint_geometry(theta, model)
     ideal, bracket, elastic, _, _ = muscle_state(dl, model)
     torque = group_torque(pressure_gauge, extension_weight(omega, model), moment_arm, ideal, bracket, elastic, model)
-    held = (torque - friction_torque(omega, model)) / (model[ix.GRAVITY] * s)
-    return (held - model[ix.M_ARM] * model[ix.L_COM]) / model[ix.L_ARM]
+    return payload_for_gravity_torque(torque - friction_torque(omega, model), s, model)
 
 
 @njit(cache=True)
@@ -151,8 +151,7 @@ def estimate_step(
 ) -> None:
     """Advance the estimator by one tick on the measured angle [rad] and gauge pressure [Pa]; the estimate,
     its 1-sigma [kg] and confidence (0..1) are in state[X_ESTIMATE], state[X_SIGMA], state[X_CONFIDENCE]."""
-    tau = 1.0 / (2.0 * math.pi * params[E_CUTOFF])
-    a = dt / (tau + dt)
+    a = k.low_pass_coefficient(params[E_CUTOFF], dt)
     if state[X_PRIMED] == 0.0:
         state[X_THETA_1] = state[X_THETA_2] = state[X_PREVIOUS] = theta_m
         state[X_P_1] = state[X_P_2] = pressure_m
@@ -343,8 +342,6 @@ def handover(controller: Any, reference: Any, measurement: Any, old_kg: float, n
     """Bumpless change of the payload the feedforward is told: a PID's integral gives up what the
     feedforward gains (both in volts, at this tick's reference and measurement), so the command does not
     step and the integral does not have to unwind what it held for the payload the model lacked."""
-    from pamcore.controllers import kernel as k
-
     if old_kg == new_kg or not (k.uses_feedforward(controller.kind) and k.uses_pid(controller.kind)):
         return
     km, model = controller.gain_vector[k.G_KM], controller.model_vector

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pamcore import layout as ix
-from pamcore.arm import gravity_torque, joint_geometry, tendon_angle
+from pamcore.arm import gravity_torque, joint_geometry, payload_for_gravity_torque, tendon_angle
+from pamcore.chamber import pressure_rate
 from pamcore.muscle import air_volume, muscle_state, shape
 from pamcore.plant import PlantParams, group_torque, pressure_for_group_torque
 from pamcore.valve import valve_flows
@@ -30,7 +31,7 @@ class HoldingPoint:
 
 def hold_pressure(params: PlantParams, theta: float, payload_kg: float, extending: float = 0.0) -> float:
     """Gauge pressure [Pa] at which the muscles balance gravity at theta: on the contraction branch
-    (extending = 0, physics.md's figures), or with the branches blended as the plant does at rest (0.5).
+    (extending = 0, docs/model.md §6's figures), or with the branches blended as the plant does at rest (0.5).
 
     The same inverse of the whole muscle model that the feedforward applies (force scale and deficit included).
     """
@@ -51,8 +52,7 @@ def max_payload(params: PlantParams, theta: float) -> float:
     sin_theta = math.sin(theta)
     if sin_theta <= 1e-9:
         return math.inf
-    arm_moment = p[ix.M_ARM] * p[ix.L_COM]
-    return max((torque / (p[ix.GRAVITY] * sin_theta) - arm_moment) / p[ix.L_ARM], 0.0)
+    return max(float(payload_for_gravity_torque(torque, sin_theta, p)), 0.0)
 
 
 def holding_point(params: PlantParams, theta: float, payload_kg: float) -> HoldingPoint:
@@ -90,13 +90,12 @@ def fill_time(
 
     p = params.pack()
     dl, _ = joint_geometry(theta, p)
-    volume = air_volume(dl, p)
-    rt = p[ix.GAS_R] * p[ix.TEMPERATURE]
+    inv_volume = 1.0 / air_volume(dl, p)
     target = p_start_gauge + fraction * (p_end_gauge - p_start_gauge) + p[ix.P_ATM]
 
     def rhs(_t: float, y: np.ndarray) -> list[float]:
         inflow, outflow = valve_flows(u, y[0], p)
-        return [rt / volume * (p[ix.ALPHA_IN] * inflow - p[ix.ALPHA_OUT] * outflow)]
+        return [float(pressure_rate(y[0], inflow, outflow, inv_volume, 0.0, p))]  # the joint held: dV/dt = 0
 
     def reached(_t: float, y: np.ndarray) -> float:
         return float(y[0] - target)

@@ -1,4 +1,4 @@
-"""Elbow: tendon-crank joint geometry (physics.md §4.2), gravity and friction, eq 8.
+"""Elbow: tendon-crank joint geometry (docs/model.md §4), gravity and friction, eq 8.
 
 theta = 0 is the forearm hanging straight down; theta grows on flexion.
 """
@@ -104,7 +104,7 @@ def tendon_from_direction(s: float, c: float, p: np.ndarray) -> tuple[float, flo
 
 @njit(cache=True, error_model="numpy")
 def tendon_vector(theta: float, p: np.ndarray) -> tuple[float, float, float, float]:
-    """The crank geometry of physics.md §4.2, written once: the tendon from the anchor A(theta) to the
+    """The crank geometry of docs/model.md §4, written once: the tendon from the anchor A(theta) to the
     guide G as (dx, dy), and the anchor's direction (sin, cos of theta + beta)."""
     s, c = crank_direction(theta, p)
     dx, dy = tendon_from_direction(s, c, p)

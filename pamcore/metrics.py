@@ -1,4 +1,4 @@
-"""Run scores (DESIGN.md §6): nu (eq 15), omega with |kappa| (eq 16-17), J over a set (eq 18), and the
+"""Run scores (docs/model.md §8): nu (eq 15), omega with |kappa| (eq 16-17), J over a set (eq 18), and the
 engineer's figures: RMS and max error, lag, start delay, overshoot, settling, steady-state error, per phase.
 
 Inputs are angles in rad sampled at a fixed step; figures named *_deg are in degrees. A rig is scored on

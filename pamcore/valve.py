@@ -15,7 +15,7 @@ from numba import njit
 from pamcore import layout as ix
 from pamcore.params import ParameterError, bounded, check_bounds
 
-# physics.md §5: |u| breakpoints [V] and open area as a fraction of A_max (fill and vent alike)
+# docs/model.md §5: |u| breakpoints [V] and open area as a fraction of A_max (fill and vent alike)
 DEFAULT_TABLE_U = (0.0, 0.10, 0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0)
 DEFAULT_TABLE_FRACTION = (0.0, 0.0, 0.02, 0.07, 0.17, 0.27, 0.37, 0.48, 0.59, 0.70, 0.81, 0.92, 1.0)
 COMMAND_LIMIT_V = 5.0

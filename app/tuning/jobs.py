@@ -1,6 +1,6 @@
 """The three kinds of tuning job, over any executor: a grid sweep, an Optuna optimisation, a robust study.
 
-Scores (DESIGN.md §6, eq 15-18) are on the measured angle. J of a grid or robust job is eq 18 within each
+Scores (docs/model.md §8, eq 15-18) are on the measured angle. J of a grid or robust job is eq 18 within each
 (payload, plant draw): nu and omega normalised by their minimum over the candidates, so a one-payload grid
 gives the J map of the paper's Fig 5. An Optuna study cannot normalise by a minimum it has not seen, so
 its J normalises by the runs at the base gains (the controller's defaults with the fixed gains), evaluated

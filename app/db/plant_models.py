@@ -32,7 +32,7 @@ class PlantModel(Base):
     fit: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     evaluations: Mapped[int | None] = mapped_column(Integer)
     elapsed_s: Mapped[float | None] = mapped_column(Float)
-    where: Mapped[str | None] = mapped_column(String(16))  # cluster or process: where the fit ran
+    ran_on: Mapped[str | None] = mapped_column(String(16))  # cluster or process: where the fit ran
     created_by: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     started_at: Mapped[datetime | None]

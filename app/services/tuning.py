@@ -184,6 +184,12 @@ class TuningService:
             self.audit.now(user.username, "tuning_cancel", {"job_id": job_id}, "applied", None)
         return self.get(job_id)
 
+    def cluster_client(self, wait_s: float) -> Any:
+        """The Dask client, once the cluster is up (a start still going on is waited for up to wait_s);
+        None without one (app/services/models.py then fits in a process of its own)."""
+        self._ready.wait(wait_s)
+        return self._client
+
     def _schedule_executor(self) -> DaskExecutor:
         """A schedule's check runs on the cluster, as jobs do (never in the web process)."""
         if not self._ready.wait(CLUSTER_WAIT_S) or self._client is None:

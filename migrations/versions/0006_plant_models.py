@@ -34,7 +34,7 @@ def upgrade() -> None:
         sa.Column("fit", sa.JSON, nullable=True),
         sa.Column("evaluations", sa.Integer, nullable=True),
         sa.Column("elapsed_s", sa.Float, nullable=True),
-        sa.Column("where", sa.String(16), nullable=True),
+        sa.Column("ran_on", sa.String(16), nullable=True),
         sa.Column("created_by", sa.String(64), nullable=False),
         sa.Column("created_at", TS, nullable=False),
         sa.Column("started_at", TS, nullable=True),

@@ -97,7 +97,7 @@ class ControlService:
                 applied = message.applied
                 if message.ok and "positioning" in applied:
                     self.positioning_run = applied.get("run_id")
-            elif message.kind == "state":
+            elif message.kind == c.EventKind.STATE:
                 self.state_reason = str(message.data.get("reason", ""))
                 self.reason_for_state = str(message.data.get("new"))
                 log.log(
@@ -109,20 +109,20 @@ class ControlService:
                     message.actor,
                 )
                 return
-            elif message.kind == "driver_info":
+            elif message.kind == c.EventKind.DRIVER_INFO:
                 self.driver_info = message.data
                 return
-            elif message.kind == "run_ended":
+            elif message.kind == c.EventKind.RUN_ENDED:
                 if message.run_id == self.positioning_run:
                     self.positioning_run = None
                 return
-            elif message.kind in ("control_lost", "control_restarted"):
+            elif message.kind in (c.EventKind.CONTROL_LOST, c.EventKind.CONTROL_RESTARTED):
                 self.state_reason = str(message.data.get("reason", ""))
                 self.reason_for_state = None
                 log.error("%s: %s", message.kind, self.state_reason)
                 return
-            elif message.kind in ("ready", "run_started"):
-                if message.kind == "ready":  # a (re)started control process: its driver, not the last one's
+            elif message.kind in (c.EventKind.READY, c.EventKind.RUN_STARTED):
+                if message.kind == c.EventKind.READY:  # a (re)started control process: its driver, not the last one's
                     self.driver_info = dict(message.data.get("driver") or {})
                 if message.run_id is not None and message.run_id == self.positioning_run:
                     self.positioning_run = None
@@ -149,7 +149,7 @@ class ControlService:
             self.pump.wait_for_tick(ack.tick)  # what a client reads next already shows the command
             return ack
         self._audit(user, action, request, "refused", ack.error)
-        if ack.code == "invalid":
+        if ack.code == c.RefusalCode.INVALID:
             raise Invalid(field, ack.error or "refused")
         raise Conflict(ack.error or "refused in this state")
 

@@ -104,7 +104,7 @@ class TelemetryHub:
                     "applied": message.applied,
                 }
             )
-        elif message.kind == "driver_info":  # the link's live figures, once a second: not an event of a run
+        elif message.kind == c.EventKind.DRIVER_INFO:  # the link's live figures, once a second: not an event of a run
             self.broadcast({"type": "driver", "info": message.data})
         else:
             self.broadcast(

@@ -40,23 +40,8 @@ _RECORDED_INDEX = {name: k for k, name in enumerate(RECORDED)}
 CURVATURE_CUTOFF_HZ = 5.0
 RETRY_S = 0.5  # after a failed write: the database is given this long before the next try
 STOP_GRACE_S = 5.0  # at shut-down, how long a database that is down is waited for
-RECORDED_EVENTS = (
-    "run_started",
-    "run_completed",
-    "run_ended",
-    "gain_change",
-    "controller_switched",
-    "payload_change",
-    "state",
-    "ready",
-    "exited",
-    "control_lost",
-    "control_restarted",
-    "payload_estimate_used",
-    "schedule_move",
-    "schedule_settled",
-    "liveness",
-)
+# every kind but the once-a-second driver_info (its figures go with a run's start and end, and with a trip)
+RECORDED_EVENTS = frozenset(c.EventKind) - {c.EventKind.DRIVER_INFO, c.EventKind.START_FAILED}
 
 
 def encode(rows: np.ndarray) -> bytes:
@@ -235,16 +220,16 @@ class Recorder:
                     data=event.data,
                 )
             )
-            if event.kind == "run_started" and run_id is not None:
+            if event.kind == c.EventKind.RUN_STARTED and run_id is not None:
                 run = session.get(m.Run, run_id)
                 assert run is not None
                 run.status = "running"
                 run.gains = event.data.get("gains", run.gains)
                 run.started_at = datetime.fromtimestamp(event.wall, UTC)
                 run.start_tick = event.tick
-        if event.run_id is not None and event.kind == "run_completed":
+        if event.run_id is not None and event.kind == c.EventKind.RUN_COMPLETED:
             self._finishing[event.run_id] = (event.tick, "completed", None, event.wall)
-        elif event.run_id is not None and event.kind == "run_ended":
+        elif event.run_id is not None and event.kind == c.EventKind.RUN_ENDED:
             status, reason = event.data["status"], event.data.get("reason")
             self._finishing[event.run_id] = (event.tick - 1, status, reason, event.wall)
 

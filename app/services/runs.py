@@ -133,7 +133,7 @@ class RunService:
                 run_id = self._unconfirmed.pop(message.id, None)
             if run_id is not None and not message.ok:
                 self._set_status(run_id, "failed", f"not started: {message.error}")
-        elif message.kind in ("run_started", "run_ended", "run_completed"):
+        elif message.kind in (c.EventKind.RUN_STARTED, *c.RUN_ENDS):
             # the service log says how each run went, beside the state changes and commands control.py logs
             log.info(
                 "run %s %s by %s: %s",
@@ -142,7 +142,7 @@ class RunService:
                 message.actor,
                 json.dumps(message.data, default=str),
             )
-        elif message.kind == "control_lost":
+        elif message.kind == c.EventKind.CONTROL_LOST:
             with self._lock:
                 lost, self._unconfirmed = list(self._unconfirmed.values()), {}
             for run_id in lost:

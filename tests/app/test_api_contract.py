@@ -23,7 +23,9 @@ from fastapi.routing import APIRoute, iter_route_contexts
 from pydantic import BaseModel
 
 from app.db.engine import make_engine, migrate, session_factory
-from app.main import API_CSP, PAGE_CSP, STATIC, SWAGGER_UI, create_app
+from app.main import STATIC, create_app
+from app.middleware import API_CSP, PAGE_CSP
+from app.pages import SWAGGER_UI
 from app.schemas.api import Out
 from app.schemas.tuning import JobOut, ScheduleOut
 from app.services.audit import AuditLog, AuditQuery, audit_log

@@ -10,7 +10,8 @@ from collections.abc import Iterator
 import pytest
 from fastapi.routing import APIRoute, APIWebSocketRoute, iter_route_contexts
 
-from app.main import UNAUDITED, create_app
+from app.main import create_app
+from app.middleware import UNAUDITED
 from app.settings import Settings
 from tests.app.conftest import ADMIN_PASSWORD, Server, start_server, stop_server
 

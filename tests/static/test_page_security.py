@@ -8,7 +8,7 @@ from collections.abc import Iterator
 import pytest
 from playwright.sync_api import Browser, Page, Route, expect
 
-from app.main import PAGE_CSP
+from app.middleware import PAGE_CSP
 from tests.app.conftest import Server, free_port, start_server, stop_server
 from tests.static.test_panel import OPEN_PAGES, browser, close_pages  # noqa: F401 - the fixtures
 

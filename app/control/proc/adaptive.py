@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from app.control.drivers import Capabilities
+from app.control.shared.commands import EventKind
 from pamcore.controllers.base import Controller, Measurement, Reference
 from pamcore.controllers.gains import Gains
 from pamcore.gain_schedule import GainSchedule, GainScheduler
@@ -63,7 +64,7 @@ def rig_estimator_params(capabilities: Capabilities) -> EstimatorParams:
 class TickAdaptation:
     model_payload_kg: float
     gains: Gains | None
-    events: list[tuple[str, dict[str, Any]]]
+    events: list[tuple[EventKind, dict[str, Any]]]
     estimate_kg: float
     sigma_kg: float
     confidence: float
@@ -120,7 +121,7 @@ class Adaptive:
         (pamcore.payload_estimate.handover); the loop applies scheduled gains itself (set_gains)."""
         estimate = self.estimator.step(theta_m, pressure_m, dt)
         before = self.told_kg
-        events: list[tuple[str, dict[str, Any]]] = []
+        events: list[tuple[EventKind, dict[str, Any]]] = []
         if self.feed:
             self.told_kg, self.latched_kg = fed_payload(
                 self.policy, typed_kg, self.told_kg, self.latched_kg, estimate, dt
@@ -128,7 +129,7 @@ class Adaptive:
             latched = self.latched_kg
             if math.isfinite(latched) and not abs(latched - self.recorded_kg) < self.record_step_kg:
                 self.recorded_kg = latched
-                events.append(("payload_estimate_used", {"estimate_kg": latched, "confidence": estimate[2]}))
+                events.append((EventKind.PAYLOAD_ESTIMATE_USED, {"estimate_kg": latched, "confidence": estimate[2]}))
         else:
             self.told_kg = typed_kg
         if controller is not None and reference is not None and math.isfinite(before):
@@ -137,5 +138,5 @@ class Adaptive:
         if self.scheduler is not None:
             gains, event = self.scheduler.step(self.told_kg, dt)
             if event is not None:
-                events.append((event.pop("kind"), event))
+                events.append((EventKind(event.pop("kind")), event))
         return TickAdaptation(self.told_kg, gains, events, *estimate)

@@ -175,7 +175,9 @@ def _refuse_start(
     reason: str, out: Queue, ring: TelemetryRing, heartbeat: Heartbeat, generation: Generation
 ) -> NoReturn:
     """The start failed before the loop began (the web process reports the reason and exits): go."""
-    out.put_nowait(c.Event("start_failed", generation.first_tick, time.time(), "control", None, {"reason": reason}))
+    out.put_nowait(
+        c.Event(c.EventKind.START_FAILED, generation.first_tick, time.time(), "control", None, {"reason": reason})
+    )
     _flush(out)
     ring.close(unlink=True)
     heartbeat.close(unlink=True)
@@ -252,7 +254,7 @@ def run(
         next_gc = time.monotonic() + GC_PERIOD_S
         loop.emit(
             c.Event(
-                "ready",
+                c.EventKind.READY,
                 loop.tick_count,
                 time.time(),
                 "control",
@@ -317,7 +319,9 @@ def run(
         try:
             driver.close()
         finally:
-            out.put_nowait(c.Event("exited", loop.tick_count, time.time(), "control", None, {"reason": exit_reason}))
+            out.put_nowait(
+                c.Event(c.EventKind.EXITED, loop.tick_count, time.time(), "control", None, {"reason": exit_reason})
+            )
             _flush(out)
             # an orphan leaves its ring for the next start of the service, which stores the samples and
             # state changes its web process never received, and then removes it (app/services/takeover.py)

@@ -1,8 +1,13 @@
-"""Messages between the web process and the control process (pickled through multiprocessing queues)."""
+"""Messages between the web process and the control process (pickled through multiprocessing queues).
+
+The kinds of event and the codes of a refusal are enums, compared as such on both sides. They are str
+enums: an event's kind is stored (the events table) and sent (JSON) as its value, unchanged.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 from pamcore.controllers.gains import GainChanges
@@ -98,6 +103,39 @@ class Envelope:
     command: Command
 
 
+class EventKind(StrEnum):
+    # the control process's life
+    READY = "ready"
+    START_FAILED = "start_failed"
+    EXITED = "exited"
+    # noted by the web process's client when the control process dies, and when it has restarted it
+    CONTROL_LOST = "control_lost"
+    CONTROL_RESTARTED = "control_restarted"
+    # the loop
+    STATE = "state"
+    RUN_STARTED = "run_started"
+    RUN_ENDED = "run_ended"
+    RUN_COMPLETED = "run_completed"
+    DRIVER_INFO = "driver_info"  # the link's figures, once a second and at a trip
+    LIVENESS = "liveness"
+    CONTROLLER_SWITCHED = "controller_switched"
+    GAIN_CHANGE = "gain_change"
+    PAYLOAD_CHANGE = "payload_change"
+    # the payload adaptation (app/control/proc/adaptive.py, pamcore/gain_schedule.py)
+    PAYLOAD_ESTIMATE_USED = "payload_estimate_used"
+    SCHEDULE_MOVE = "schedule_move"
+    SCHEDULE_SETTLED = "schedule_settled"
+
+
+RUN_ENDS = (EventKind.RUN_ENDED, EventKind.RUN_COMPLETED)
+
+
+class RefusalCode(StrEnum):
+    STATE = "state"  # not allowed now
+    INVALID = "invalid"  # the values refused
+    ERROR = "error"  # the loop failed on it
+
+
 @dataclass(frozen=True)
 class Ack:
     """The control process's answer to one command, sent at the tick it took effect (or was refused)."""
@@ -107,7 +145,7 @@ class Ack:
     seq: int  # control-process sequence number of the last applied command
     tick: int
     error: str | None = None
-    code: str | None = None  # "state": not allowed now; "invalid": values refused; "error": the loop failed
+    code: RefusalCode | None = None
     applied: dict[str, Any] = field(default_factory=dict)
 
 
@@ -115,7 +153,7 @@ class Ack:
 class Event:
     """Something that happened in the loop, for the run record and the panel."""
 
-    kind: str
+    kind: EventKind
     tick: int
     wall: float
     actor: str

@@ -178,16 +178,16 @@ class ControlClient:
                     future = self._pending.pop(message.id, None)
                 if future is not None and not future.done():
                     future.set_result(message)
-            elif message.kind == "ready":
+            elif message.kind == c.EventKind.READY:
                 self.ready_info = message.data
                 proc.ready.set()
-            elif message.kind in ("exited", "start_failed"):
+            elif message.kind in (c.EventKind.EXITED, c.EventKind.START_FAILED):
                 proc.exit_reason = str(message.data.get("reason"))
-            elif message.kind == "run_started":
+            elif message.kind == c.EventKind.RUN_STARTED:
                 proc.open_run = message.run_id
-            elif message.kind == "driver_info":
+            elif message.kind == c.EventKind.DRIVER_INFO:
                 proc.driver_info = dict(message.data)
-            elif message.kind in ("run_ended", "run_completed") and message.run_id == proc.open_run:
+            elif message.kind in c.RUN_ENDS and message.run_id == proc.open_run:
                 proc.open_run = None
             self._deliver(message)
 
@@ -232,7 +232,7 @@ class ControlClient:
         run_id = proc.open_run
         self._deliver(
             c.Event(
-                "control_lost",
+                c.EventKind.CONTROL_LOST,
                 last_tick + 1,
                 time.time(),
                 "system",
@@ -244,7 +244,7 @@ class ControlClient:
             driver = proc.driver_info or self.ready_info.get("driver", {})  # as the dead process last sent them
             self._deliver(
                 c.Event(
-                    "run_ended",
+                    c.EventKind.RUN_ENDED,
                     last_tick + 1,
                     time.time(),
                     "system",
@@ -278,7 +278,7 @@ class ControlClient:
         self.restarts += 1
         self._deliver(
             c.Event(
-                "control_restarted",
+                c.EventKind.CONTROL_RESTARTED,
                 last_tick + 1,
                 time.time(),
                 "system",

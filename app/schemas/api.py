@@ -24,7 +24,7 @@ from app.schemas.motion import Angle, Finite, LiftHoldReturnSpec, Payload, Paylo
 from pamcore.controllers.gains import SWITCHES
 from pamcore.controllers.registry import gains_schema
 
-ControllerName = Literal["pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy"]
+ControllerName = Literal["pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy", "cascade"]
 Role = Literal["viewer", "operator", "admin"]
 RunStatus = Literal["pending", "running", "completed", "stopped", "aborted", "failed"]
 AuditOutcome = Literal["applied", "refused", "invalid", "denied", "throttled", "error"]

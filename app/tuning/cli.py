@@ -20,6 +20,9 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
+# pamcore.controllers.CONTROLLERS, written out so that the parser imports no kernel (a test keeps them equal)
+CONTROLLER_CHOICES = ("pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy", "cascade")
+
 
 def _number(text: str) -> float:
     try:
@@ -62,7 +65,7 @@ def _payloads(text: str) -> list[float]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--kind", choices=("grid", "optuna", "robust"), default="grid")
-    p.add_argument("--controller", choices=("pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy"), required=True)
+    p.add_argument("--controller", choices=CONTROLLER_CHOICES, required=True)
     p.add_argument("--gain", type=_axis, action="append", required=True, metavar="NAME=LOW:HIGH[:POINTS[:log]]")
     p.add_argument("--fixed", type=_fixed, action="append", metavar="NAME=VALUE", help="a gain held fixed")
     p.add_argument("--payloads", type=_payloads, default=[23.0], metavar="KG[,KG...]")

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pamcore.controllers import cascade
 from pamcore.controllers import gains as gain_types
 from pamcore.controllers import kernel as k
 from pamcore.plant import PlantParams
@@ -57,6 +58,7 @@ class Controller:
         self.state = np.zeros(k.S_SIZE)
         self._terms = np.zeros(k.T_SIZE)
         self._last_error = 0.0
+        self._last: tuple[Reference, Measurement, float] | None = None
 
     def reset(self) -> None:
         self.state[:] = 0.0
@@ -80,8 +82,10 @@ class Controller:
         )
         self._last_error = reference.theta - measurement.theta
         tm = self._terms
+        u = float(tm[k.T_U])
+        self._last = (reference, measurement, u)
         return Command(
-            u=float(tm[k.T_U]),
+            u=u,
             feedforward=float(tm[k.T_FEEDFORWARD]),
             feedback=float(tm[k.T_FEEDBACK]),
             p_term=float(tm[k.T_P]),
@@ -102,10 +106,21 @@ class Controller:
             self.state[k.S_INTEGRAL] -= (new_kp - old_kp) * self._last_error
         self.gains = gains
         self.gain_vector = gain_types.pack(gains)
+        if self.kind == k.CASCADE and self._last is not None and self.state[cascade.S_CASCADE_PRIMED]:
+            # the torque integral takes up what the new outer gains change; the payload estimate stays
+            reference, measurement, u = self._last
+            self._align_cascade(u, reference, measurement, float(self.state[k.S_ERROR_RATE]))
 
     def align(self, u_previous: float, reference: Reference, measurement: Measurement) -> None:
         """Bumpless start mid-run: set the memory so the first output continues u_previous."""
         self.reset()
+        if self.kind == k.CASCADE:
+            self.state[k.S_PREVIOUS_ERROR] = reference.theta - measurement.theta
+            self.state[k.S_PREVIOUS_ANGLE] = measurement.theta
+            self.state[k.S_PRIMED] = 1.0
+            self._last_error = reference.theta - measurement.theta
+            self._align_cascade(u_previous, reference, measurement, 0.0)
+            return
         u_ff = 0.0
         if k.uses_feedforward(self.kind):
             u_ff, _ = k.feedforward(
@@ -127,6 +142,17 @@ class Controller:
             limit = self.gain_vector[k.G_INTEGRAL_LIMIT]
             self.state[k.S_INTEGRAL] = float(np.clip(feedback - self.gain_vector[k.G_KP] * error, -limit, limit))
         self._last_error = error
+
+    def _align_cascade(self, u: float, reference: Reference, measurement: Measurement, error_rate: float) -> None:
+        cascade.align(
+            self.gain_vector,
+            self.state,
+            self.model_vector,
+            u,
+            (reference.theta, reference.omega, reference.alpha),
+            (measurement.theta, measurement.pressure_gauge, measurement.payload_kg),
+            error_rate,
+        )
 
     def describe_gains(self) -> dict[str, float]:
         return {f.name: float(getattr(self.gains, f.name)) for f in dataclasses.fields(self.gains)}

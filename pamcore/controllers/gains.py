@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from pamcore.controllers import cascade
 from pamcore.controllers import kernel as k
 from pamcore.params import ParameterError, bounded, check_bounds, describe
 
@@ -93,7 +94,24 @@ class FeedforwardFuzzyGains(FuzzyGains):
     h: float = _h(0.7)
 
 
-Gains = PIDGains | FuzzyGains | FeedforwardGains | FeedforwardPIDGains | FeedforwardFuzzyGains
+@dataclass(frozen=True, kw_only=True)
+class CascadeGains(_Checked):
+    """Beyond the paper (docs/model.md §9): an outer computed-torque angle loop with a payload estimate over
+    an inner loop on the measured pressure. One set for 0-45 kg: the outer loop acts on acceleration, which
+    the model's inertia and gravity turn into torque for the payload at hand."""
+
+    bandwidth_hz: float = bounded(1.6, "Hz", 0.05, 10.0, "natural frequency of the outer angle loop")
+    damping: float = bounded(1.0, "-", 0.1, 5.0, "damping ratio of the outer angle loop")
+    integral_hz: float = bounded(0.3, "Hz", 0.0, 5.0, "corner of the outer loop's torque integral; 0: none")
+    pressure_gain: float = bounded(30.0, "1/s", 0.0, 200.0, "inner loop: P_dot = k (P_d - P) on top of the model's")
+    adaptation: float = bounded(200.0, "kg/(rad s)", 0.0, 2000.0, "payload estimate rate: dm/dt = k e sin(theta_d)")
+    pressure_cutoff_hz: float = bounded(50.0, "Hz", 0.1, 500.0, "low-pass of the measured pressure")
+    inertia_floor: float = bounded(2.0, "kg m^2", 0.0, 30.0, "least inertia the outer loop's feedback acts on")
+    output_cutoff_hz: float = bounded(40.0, "Hz", 0.1, 500.0, "low-pass of the valve command")
+    rate_cutoff_hz: float = bounded(10.0, "Hz", 0.1, 500.0, "low-pass of the error rate")
+
+
+Gains = PIDGains | FuzzyGains | FeedforwardGains | FeedforwardPIDGains | FeedforwardFuzzyGains | CascadeGains
 GainChanges = Mapping[str, float | None]  # None: off, for a gain that can be off
 
 _SLOTS = {
@@ -109,6 +127,13 @@ _SLOTS = {
     "output_cutoff_hz": k.G_OUTPUT_CUTOFF,
     "rate_cutoff_hz": k.G_RATE_CUTOFF,
     "max_union": k.G_DEFUZZIFICATION,
+    "bandwidth_hz": cascade.G_BANDWIDTH,
+    "damping": cascade.G_DAMPING,
+    "integral_hz": cascade.G_INTEGRAL,
+    "pressure_gain": cascade.G_PRESSURE,
+    "adaptation": cascade.G_ADAPTATION,
+    "pressure_cutoff_hz": cascade.G_PRESSURE_CUTOFF,
+    "inertia_floor": cascade.G_INERTIA_FLOOR,
 }
 
 
@@ -130,6 +155,7 @@ def pack(gains: Gains) -> np.ndarray:
     vector[k.G_G1] = vector[k.G_G2] = 1.0
     vector[k.G_OUTPUT_CUTOFF] = 5.0
     vector[k.G_RATE_CUTOFF] = 10.0
+    vector[cascade.G_PRESSURE_CUTOFF] = 50.0
     for f in dataclasses.fields(gains):
         vector[_SLOTS[f.name]] = float(getattr(gains, f.name))
     return vector

@@ -13,6 +13,7 @@ from numba import njit
 
 from pamcore import layout as ix
 from pamcore.arm import joint_geometry, required_torque
+from pamcore.controllers import cascade
 from pamcore.muscle import muscle_state
 from pamcore.plant import pressure_for_group_torque
 from pamcore.pointer import Borrowed, data_pointer
@@ -24,6 +25,7 @@ FUZZY = 1
 FEEDFORWARD = 2
 FEEDFORWARD_PID = 3
 FEEDFORWARD_FUZZY = 4
+CASCADE = 5  # beyond the paper: pamcore/controllers/cascade.py
 
 # gain vector slots
 G_KP = 0
@@ -38,7 +40,7 @@ G_KM = 8
 G_OUTPUT_CUTOFF = 9  # Hz, feedback output low-pass
 G_RATE_CUTOFF = 10  # Hz, error-rate low-pass
 G_DEFUZZIFICATION = 11  # 0: sum of clipped areas (Passino & Yurkovich), 1: max-union centroid
-G_SIZE = 12
+G_SIZE = cascade.G_END  # the cascade's slots follow
 
 # state vector slots
 S_INTEGRAL = 0  # volts
@@ -48,7 +50,7 @@ S_MEASUREMENT_RATE = 3
 S_PREVIOUS_ERROR = 4
 S_PREVIOUS_ANGLE = 5
 S_PRIMED = 6
-S_SIZE = 8
+S_SIZE = cascade.S_END  # the cascade's slots follow from 8
 
 # terms written for telemetry
 T_U = 0
@@ -60,6 +62,9 @@ T_D = 5
 T_PRESSURE_DESIRED = 6  # gauge Pa
 T_ERROR_RATE = 7
 T_SIZE = 8
+
+if (cascade.G_OUTPUT_CUTOFF, cascade.G_RATE_CUTOFF, cascade.S_OUTPUT) != (G_OUTPUT_CUTOFF, G_RATE_CUTOFF, S_OUTPUT):
+    raise ImportError("pamcore.controllers.cascade shares slots the kernel has moved")
 
 DEFUZZ_SUM_OF_AREAS = 0
 DEFUZZ_MAX_UNION = 1
@@ -269,6 +274,12 @@ def _update(
     s[S_MEASUREMENT_RATE] += rate_gain * ((theta - s[S_PREVIOUS_ANGLE]) * inv_dt - s[S_MEASUREMENT_RATE])
     s[S_PREVIOUS_ERROR] = error
     s[S_PREVIOUS_ANGLE] = theta
+
+    if kind == CASCADE:
+        terms[T_ERROR_RATE] = s[S_ERROR_RATE]
+        return cascade.command(
+            g, s, model, dt, theta_d, omega_d, alpha_d, pressure_gauge, payload_kg, error, s[S_ERROR_RATE], terms
+        )
 
     u_ff = 0.0
     p_desired = math.nan

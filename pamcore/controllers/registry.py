@@ -1,4 +1,4 @@
-"""The controllers by name: pid, fuzzy, ff, ff+pid, ff+fuzzy."""
+"""The controllers by name: the paper's pid, fuzzy, ff, ff+pid, ff+fuzzy, and beyond it cascade."""
 
 from __future__ import annotations
 
@@ -40,6 +40,12 @@ class FeedforwardFuzzyController(Controller):
     gains_type = g.FeedforwardFuzzyGains
 
 
+class CascadeController(Controller):
+    name = "cascade"
+    kind = k.CASCADE
+    gains_type = g.CascadeGains
+
+
 CONTROLLERS: dict[str, type[Controller]] = {
     cls.name: cls
     for cls in (
@@ -48,6 +54,7 @@ CONTROLLERS: dict[str, type[Controller]] = {
         FeedforwardController,
         FeedforwardPIDController,
         FeedforwardFuzzyController,
+        CascadeController,
     )
 }
 

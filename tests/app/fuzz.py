@@ -25,7 +25,7 @@ from schemathesis.core.failures import FailureGroup
 STATEFUL_RULES = r"^/api/(runs|trajectory/preview|tuning|tuning/schedules)$"
 VALID_ALSO_REFUSED_WITH = ["2xx", "3xx", "401", "403", "404", "409", "422", "429", "5xx"]
 CHECKED_BY_THE_SCHEMA_ONLY = ("/api/runs", "/api/trajectory/preview")
-CONTROLLERS = {"pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy"}  # the tags of the bodies' unions, in an error's loc
+CONTROLLERS = {"pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy", "cascade"}  # the bodies' union tags, in an error's loc
 
 
 def _beyond_the_schema(error: dict[str, Any]) -> bool:

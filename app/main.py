@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import compile_path
 
+from app.api import models as models_routes
 from app.api import routes, view3d, ws
 from app.api import tuning as tuning_routes
 from app.api.deps import Services
@@ -253,6 +254,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.include_router(ws.router)
     app.include_router(view3d.router)
     app.include_router(tuning_routes.router, dependencies=[Depends(known_query_only)], responses=errors(422))
+    app.include_router(models_routes.router, dependencies=[Depends(known_query_only)], responses=errors(422))
 
     @app.exception_handler(RequestValidationError)
     async def _unprocessable(_request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -13,11 +13,13 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from app.services.mcap_export import EVENTS_TOPIC, SIGNAL_GROUPS
+from app.services.mcap_export import EVENTS_TOPIC, SIGNAL_GROUPS, STATE_NAME, state_name
 from tests.app.conftest import Server
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"  # the MCAP spec's magic, at the start and at the end of a file
-RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
+# the paper's 5-s lift under FF + PID rings around its ramp at up to 57 deg/s (issue 23): admission refuses
+# it (docs/admission.md); an 8-s lift and return stay within the 30-deg/s limit
+RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return", "lift_s": 8, "return_s": 8}}
 
 
 def _completed_run(server: Server) -> tuple[object, int]:
@@ -70,7 +72,9 @@ def test_a_25_s_run_as_mcap_and_csv(server: Server, tmp_path: Path):
         got = per_topic[topic]
         assert len(got) == n, topic
         assert [m["tick"] for m in got] == reference["tick"]
-        for field in ("t_s", *fields):
+        if STATE_NAME in fields:  # derived, not a column of the JSON export: the name of each state
+            assert [m[STATE_NAME] for m in got] == [state_name(v) for v in reference["state"]]
+        for field in ("t_s", *(f for f in fields if f != STATE_NAME)):
             for i, (value, expected) in enumerate(zip((m[field] for m in got), reference[field], strict=True)):
                 if expected is None:
                     assert value is None, (topic, field, i)

@@ -24,7 +24,6 @@ from sqlalchemy.orm import Session, sessionmaker
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import compile_path
 
-from app.api import models as models_routes
 from app.api import routes, view3d, ws
 from app.api import tuning as tuning_routes
 from app.api.deps import Services
@@ -254,7 +253,6 @@ def create_app(settings: Settings) -> FastAPI:
     app.include_router(ws.router)
     app.include_router(view3d.router)
     app.include_router(tuning_routes.router, dependencies=[Depends(known_query_only)], responses=errors(422))
-    app.include_router(models_routes.router, dependencies=[Depends(known_query_only)], responses=errors(422))
 
     @app.exception_handler(RequestValidationError)
     async def _unprocessable(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -297,7 +295,10 @@ def create_app(settings: Settings) -> FastAPI:
     @app.exception_handler(Invalid)
     async def _invalid(_request: Request, exc: Invalid) -> JSONResponse:
         loc = ["body", *exc.field.split(".")]
-        return JSONResponse({"detail": [{"loc": loc, "msg": exc.reason, "type": "value_error"}]}, status_code=422)
+        error: dict[str, Any] = {"loc": loc, "msg": exc.reason, "type": "value_error"}
+        if exc.ctx is not None:
+            error["ctx"] = exc.ctx
+        return JSONResponse({"detail": [error]}, status_code=422)
 
     @app.exception_handler(DBAPIError)
     async def _database_unavailable(_request: Request, exc: DBAPIError) -> JSONResponse:

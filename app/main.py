@@ -314,7 +314,10 @@ def create_app(settings: Settings) -> FastAPI:
     @app.exception_handler(Invalid)
     async def _invalid(_request: Request, exc: Invalid) -> JSONResponse:
         loc = ["body", *exc.field.split(".")]
-        return JSONResponse({"detail": [{"loc": loc, "msg": exc.reason, "type": "value_error"}]}, status_code=422)
+        error: dict[str, Any] = {"loc": loc, "msg": exc.reason, "type": "value_error"}
+        if exc.ctx is not None:
+            error["ctx"] = exc.ctx
+        return JSONResponse({"detail": [error]}, status_code=422)
 
     @app.exception_handler(DBAPIError)
     async def _database_unavailable(_request: Request, exc: DBAPIError) -> JSONResponse:

@@ -15,7 +15,7 @@ from app.schemas import api as s
 from app.schemas.api import errors
 from app.schemas.motion import PAYLOAD_MAX_KG
 from app.services.audit import AuditQuery, audit_log
-from app.services.runs import RunQuery, preview
+from app.services.runs import RunQuery
 from app.services.users import SignInThrottled
 
 RunIdPath = Annotated[int, Path(ge=1, le=s.MAX_ID)]
@@ -128,8 +128,8 @@ def compare_runs(svc: ServicesDep, _user: Viewer, ids: Annotated[s.RunIds, Query
 
 
 @router.post("/trajectory/preview", responses=errors(401, 413, 422))
-def preview_trajectory(_user: Viewer, body: s.PreviewIn) -> s.PreviewOut:
-    return s.PreviewOut(**preview(body.trajectory, body.rate_hz))
+def preview_trajectory(svc: ServicesDep, _user: Viewer, body: s.PreviewIn) -> s.PreviewOut:
+    return s.PreviewOut(**svc.runs.preview(body))
 
 
 @router.get("/runs/{run_id}", responses=READ_ONE)

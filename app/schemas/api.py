@@ -449,6 +449,10 @@ class StatusOut(Out):
 class PreviewIn(_In):
     trajectory: TrajectorySpec
     rate_hz: Annotated[float, Field(ge=1.0, le=100, allow_inf_nan=False)] = 20.0  # samples per second
+    # with a controller: the admission's prediction of the run (app/services/admission.py, docs/admission.md)
+    controller: ControllerName | None = Field(None, description="predict the run with this controller")
+    gains: GainValues = Field(default_factory=dict, description="the run's gains (the controller's defaults else)")
+    payload_kg: Payload | None = Field(None, description="the run's payload (a planned trajectory's own by default)")
 
 
 class PreviewOut(Out):
@@ -458,6 +462,8 @@ class PreviewOut(Out):
     phases: list[dict[str, Any]]
     duration_s: float
     peak_rate_deg_s: float
+    prediction: dict[str, Any] | None = Field(None, description="the admission's prediction, with a controller")
+    plan: dict[str, Any] | None = Field(None, description="a planned trajectory's moves: durations, rates, limits")
 
 
 class CompareRun(Out):

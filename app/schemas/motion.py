@@ -7,8 +7,11 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, model_validator
 
+from pamcore import planning
 from pamcore import trajectory as tr
 from pamcore.motion import MotionLimitError, MotionLimits, check_motion
+from pamcore.params import ParameterError
+from pamcore.plant import nominal_model
 
 JOINT_MIN_DEG = 0.0
 JOINT_MAX_DEG = 100.0
@@ -116,7 +119,57 @@ class WaypointsSpec(_Spec):
         )
 
 
-TrajectorySpec = Annotated[LiftHoldReturnSpec | StepsSpec | WaypointsSpec, Field(discriminator="kind")]
+MAX_ACCEL_DEG_S2 = round(math.degrees(RIG_LIMITS.max_accel_rad_s2), 9)  # 60, not 59.99999999999999
+PLANNED_MAX_RATE_DEG_S = round(MAX_RATE_DEG_S, 9)
+
+
+class PlannedSpec(_Spec):
+    """Rest -> hold -> rest for a payload, each move the shortest within the rate, acceleration and jerk
+    limits and the rate the valve and supply deliver at that payload (pamcore/planning.py)."""
+
+    kind: Literal["planned"] = "planned"
+    rest_angle_deg: Angle = 10.0
+    hold_angle_deg: Angle = 80.0
+    payload_kg: Payload = Field(description="the payload the moves are planned for: the run's payload_kg")
+    rest_s: Duration = 5.0
+    hold_s: Duration = 5.0
+    final_rest_s: Duration = 5.0
+    max_rate_deg_s: Annotated[float, Field(gt=0.0, le=PLANNED_MAX_RATE_DEG_S, allow_inf_nan=False)] = Field(
+        PLANNED_MAX_RATE_DEG_S, description="at most this rate (the rig's limit by default); lower for a gentler motion"
+    )
+    max_accel_deg_s2: Annotated[float, Field(gt=0.0, le=MAX_ACCEL_DEG_S2, allow_inf_nan=False)] = MAX_ACCEL_DEG_S2
+    max_jerk_deg_s3: Annotated[float, Field(gt=0.0, le=planning.JERK_LIMIT_DEG_S3, allow_inf_nan=False)] = (
+        planning.JERK_LIMIT_DEG_S3
+    )
+
+    @model_validator(mode="after")
+    def _feasible(self) -> PlannedSpec:
+        try:
+            _check_rate(self.to_pamcore())
+        except ParameterError as exc:
+            raise ValueError(f"{exc.field}: {exc.reason}") from None
+        return self
+
+    def plan(self) -> planning.Plan:
+        # the controllers' model, not the simulated rig's: a stored plan rebuilds the same reference
+        return planning.plan_lift_hold_return(
+            nominal_model(),
+            rest_rad=math.radians(self.rest_angle_deg),
+            hold_rad=math.radians(self.hold_angle_deg),
+            payload_kg=self.payload_kg,
+            rate_rad_s=math.radians(self.max_rate_deg_s),
+            accel_rad_s2=math.radians(self.max_accel_deg_s2),
+            jerk_rad_s3=math.radians(self.max_jerk_deg_s3),
+            rest_s=self.rest_s,
+            hold_s=self.hold_s,
+            final_rest_s=self.final_rest_s,
+        )
+
+    def to_pamcore(self) -> tr.Trajectory:
+        return self.plan().trajectory
+
+
+TrajectorySpec = Annotated[LiftHoldReturnSpec | StepsSpec | WaypointsSpec | PlannedSpec, Field(discriminator="kind")]
 
 
 class PayloadChangeSpec(_Spec):

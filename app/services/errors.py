@@ -12,7 +12,8 @@ class Conflict(RuntimeError):
 class Invalid(ValueError):
     """A value the schema could not check was refused (422), with the field it concerns."""
 
-    def __init__(self, field: str, reason: str) -> None:
+    def __init__(self, field: str, reason: str, ctx: dict[str, object] | None = None) -> None:
         super().__init__(f"{field}: {reason}")
         self.field = field
         self.reason = reason
+        self.ctx = ctx  # figures behind the refusal (an admission's prediction), in the 422's "ctx"

@@ -23,18 +23,19 @@ from app.control.shared.ring import INDEX, TelemetryRing
 from app.control.shared.safety import State
 from app.control.web.client import ControlUnavailable
 from app.db import models as m
-from app.schemas.api import RunCreate
-from app.schemas.motion import LiftHoldReturnSpec, TrajectorySpec, trajectory_from_record
+from app.schemas.api import PreviewIn, RunCreate
+from app.schemas.motion import LiftHoldReturnSpec, trajectory_from_record
 from app.schemas.telemetry import UNITS
+from app.services.admission import Admission, admit
 from app.services.control import ControlService, check_gains, check_holdable
 from app.services.errors import Invalid, NotFound
 from app.services.mcap_export import mcap_pieces
 from app.services.presence import PresenceWatch
+from app.services.preview import preview, preview_run
 from app.services.recorder import RECORDED, chunk, load_samples, run_metrics
 from app.services.schedules import ScheduleService
 from pamcore.gain_schedule import GainSchedule
 from pamcore.metrics import W_NU, W_OMEGA, combined_score
-from pamcore.motion import peak_rates, sampled_peak_rate
 
 log = logging.getLogger("pamlab.runs")
 
@@ -60,6 +61,22 @@ class RunService:
         self._lock = threading.Lock()
         self.presence: PresenceWatch | None = None
         self.schedules: ScheduleService | None = None
+        self._admission: Admission | None = None
+
+    @property
+    def admission(self) -> Admission:
+        """Simulation of a run before it starts, on the active plant model (app/services/admission.py)."""
+        if self._admission is None:
+            self._admission = Admission.for_loop(self.control.client.config, self.dt)
+        return self._admission
+
+    @admission.setter
+    def admission(self, admission: Admission) -> None:
+        self._admission = admission
+
+    def preview(self, body: PreviewIn) -> dict[str, Any]:
+        """The editor's preview, with the admission's prediction of the run when a controller is named."""
+        return preview_run(self.admission, body)
 
     def create(self, user: Principal, spec: RunCreate) -> dict[str, Any]:
         request = spec.model_dump(mode="json")
@@ -72,6 +89,8 @@ class RunService:
         trajectory = spec.trajectory.to_pamcore()
         try:
             schedule, schedule_named = self._schedule(spec)
+            # the model's say on how the arm will move, before anything is stored or sent
+            admit(self.admission, spec, schedule)
         except Invalid as exc:
             self.control.audit_invalid(user, "start_run", request, exc)
             raise
@@ -499,21 +518,6 @@ def _json_pieces(run_id: int, every: int, names: list[str], rows: np.ndarray) ->
 
 def _finite_list(values: np.ndarray) -> list[float | None]:
     return [None if not math.isfinite(v) else float(v) for v in values]
-
-
-def preview(spec: TrajectorySpec, rate_hz: float) -> dict[str, Any]:
-    """The reference a trajectory spec makes, sampled for the editor's plot."""
-    trajectory = spec.to_pamcore()
-    t = np.arange(0.0, trajectory.duration_s + 1e-9, 1.0 / rate_hz)
-    pos, vel, _ = trajectory.sample(t)
-    return {
-        "t_s": t.tolist(),
-        "angle_deg": np.degrees(pos).tolist(),
-        "rate_deg_s": np.degrees(vel).tolist(),
-        "phases": [{"name": p.name, "start_s": p.start_s, "end_s": p.end_s} for p in trajectory.phases],
-        "duration_s": trajectory.duration_s,
-        "peak_rate_deg_s": math.degrees(max(peak_rates(trajectory)[0], sampled_peak_rate(trajectory, 1.0 / rate_hz))),
-    }
 
 
 def lift_start_s(trajectory_record: dict[str, Any]) -> float:

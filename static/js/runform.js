@@ -28,9 +28,15 @@ export async function updatePreview() {
   $$(".kind", form).forEach((el) => { el.hidden = !el.classList.contains(`kind-${form.kind.value}`); });
   $(".shape", form).hidden = form.kind.value === "steps";
   try {
-    const p = await api("/api/trajectory/preview", { method: "POST", body: { trajectory: trajectorySpec(form) } });
+    // with the run's controller, gains and payload: the admission's prediction of the run (docs/admission.md)
+    const chosen = currentRunGains();
+    const body = { trajectory: trajectorySpec(form), controller: form.controller.value, payload_kg: Number(form.payload_kg.value) };
+    if (!chosen.schedule) body.gains = chosen.gains;
+    const p = await api("/api/trajectory/preview", { method: "POST", body });
     previewPhases = p.phases.map((ph) => ({ name: ph.name, start: ph.start_s, end: ph.end_s }));
-    const title = `θd preview · ${p.duration_s} s · peak ${fmt(p.peak_rate_deg_s, 1)} °/s`;
+    const pr = p.prediction;
+    const predicted = pr ? ` · predicted ${fmt(pr.peak_speed_deg_s, 0)} °/s, RMS ${fmt(pr.rms_error_deg, 1)}°` : "";
+    const title = `θd preview · ${fmt(p.duration_s, 1)} s · peak ${fmt(p.peak_rate_deg_s, 1)} °/s${predicted}`;
     if (!previewPlot) {
       previewPlot = makePlot($("#preview"), {
         title, yLabel: "θd [°]", range: span(0, 100), key: "preview", height: 190, series: [["θd", "#2360b8"]],
@@ -39,7 +45,7 @@ export async function updatePreview() {
     }
     previewPlot.setData([p.t_s, p.angle_deg]);
     previewPlot.root.querySelector(".u-title").textContent = title;
-    $("#run-error").textContent = "";
+    $("#run-error").textContent = pr && !pr.admitted ? `would be refused: ${pr.reason}` : "";
   } catch (err) {
     $("#run-error").textContent = err.message;
   }

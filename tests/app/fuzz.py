@@ -28,9 +28,15 @@ CHECKED_BY_THE_SCHEMA_ONLY = ("/api/runs", "/api/trajectory/preview")
 CONTROLLERS = {"pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy", "cascade"}  # the bodies' union tags, in an error's loc
 
 
-def _beyond_the_schema(error: dict[str, Any]) -> bool:
+def _beyond_the_schema(error: dict[str, Any], path: str = "/api/runs") -> bool:
     loc = [part for part in error.get("loc", []) if part not in CONTROLLERS][1:]  # past "body" and the tag
     field = loc[0] if loc else None
+    if path == "/api/trajectory/preview" and (
+        field == "gains" or (field == "payload_kg" and "needs its payload" in error.get("msg", ""))
+    ):
+        # the preview's prediction takes any controller's gains in one map (its schema cannot say whose)
+        # and needs the run's payload with a controller (app/services/preview.py)
+        return True
     return field in ("trajectory", "schedule") or (field == "payload_kg" and "supply can hold" in error.get("msg", ""))
 
 
@@ -43,7 +49,8 @@ def refused_only_where_the_schema_cannot_say(
     if case.operation.path not in CHECKED_BY_THE_SCHEMA_ONLY:
         return
     errors = response.json().get("detail", [])
-    wrong = [e for e in errors if not _beyond_the_schema(e)] if isinstance(errors, list) else [errors]
+    path = case.operation.path
+    wrong = [e for e in errors if not _beyond_the_schema(e, path)] if isinstance(errors, list) else [errors]
     if wrong:
         raise AssertionError(f"valid data refused with 422 for what the schema says is valid: {wrong[:3]}")
 

@@ -16,7 +16,9 @@ import pytest
 from tests.app.conftest import Server, start_server, stop_server
 from tests.support.wait import wait_for
 
-RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
+# the paper's 5-s lift under FF + PID rings around its ramp at up to 57 deg/s (issue 23): admission refuses
+# it (docs/admission.md); an 8-s lift and return stay within the 30-deg/s limit
+RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return", "lift_s": 8, "return_s": 8}}
 
 
 @pytest.fixture

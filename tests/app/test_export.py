@@ -17,7 +17,9 @@ from app.services.mcap_export import EVENTS_TOPIC, SIGNAL_GROUPS
 from tests.app.conftest import Server
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"  # the MCAP spec's magic, at the start and at the end of a file
-RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return"}}
+# the paper's 5-s lift under FF + PID rings around its ramp at up to 57 deg/s (issue 23): admission refuses
+# it (docs/admission.md); an 8-s lift and return stay within the 30-deg/s limit
+RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return", "lift_s": 8, "return_s": 8}}
 
 
 def _completed_run(server: Server) -> tuple[object, int]:

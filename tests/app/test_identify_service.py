@@ -20,9 +20,11 @@ TRAJECTORY = {
     "rest_angle_deg": 10.0,
     "hold_angle_deg": 60.0,
     "rest_s": 0.5,
-    "lift_s": 2.0,
+    # 50 deg in 2 s moved the arm at up to 90 deg/s under FF + PID: admission refuses that (issue 23,
+    # docs/admission.md); in 5 s the hidden plant's arm peaks at 27 deg/s
+    "lift_s": 5.0,
     "hold_s": 1.0,
-    "return_s": 2.0,
+    "return_s": 5.0,
     "final_rest_s": 0.5,
 }
 # paper-sim with six parameters moved 10-40 % and the dead time two ticks longer

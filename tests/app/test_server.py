@@ -12,7 +12,13 @@ import websockets
 
 from tests.app.conftest import Server, stop_server
 
-RUN = {"payload_kg": 23, "controller": "ff+fuzzy", "trajectory": {"kind": "lift-hold-return"}}
+# the paper's 5-s lift under FF + fuzzy at 23 kg peaks at 37 deg/s measured (issue 23): admission refuses it
+# (docs/admission.md); a 7-s lift and return stay within the 30-deg/s limit
+RUN = {
+    "payload_kg": 23,
+    "controller": "ff+fuzzy",
+    "trajectory": {"kind": "lift-hold-return", "lift_s": 7, "return_s": 7},
+}
 
 
 def telemetry_url(server: Server, token: str, rate_hz: float = 50) -> str:

@@ -24,8 +24,6 @@ from sqlalchemy.orm import Session, sessionmaker
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import compile_path
 
-from app.api import foxglove as foxglove_routes
-from app.api import metrics as metrics_routes
 from app.api import routes, view3d, ws
 from app.api import tuning as tuning_routes
 from app.api.deps import Services
@@ -38,7 +36,6 @@ from app.control.shared.ring import TelemetryRing
 from app.control.shared.safety import Limits, State, Trip
 from app.control.web.client import ControlClient, ControlUnavailable
 from app.db.engine import make_engine, migrate, session_factory
-from app.foxglove_live import FoxgloveLive
 from app.json_safe import json_safe
 from app.middleware import AuditGuard, BodyLimit, LastResort, SecurityHeaders
 from app.pages import PanelMount, known_query_only, serve_docs
@@ -49,7 +46,6 @@ from app.services.control import ControlService
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.health import DatabaseProbe, Health
 from app.services.hub import TelemetryHub
-from app.services.metrics import ServiceMetrics
 from app.services.presence import PresenceWatch
 from app.services.recorder import Recorder
 from app.services.runs import RunService, discard_ring, note_ring, previous_ring
@@ -175,14 +171,6 @@ def create_app(settings: Settings) -> FastAPI:
         client.on_new_ring(follow_ring)
         pump.add_sink(recorder.on_rows)
         pump.add_sink(hub.on_rows)
-        app.state.metrics = metrics = ServiceMetrics(control, hub, recorder, audit_log, sessions)
-        client.add_listener(metrics.on_message)
-        pump.add_sink(metrics.on_rows)
-        live = FoxgloveLive(settings.foxglove_port, dt) if settings.foxglove_port else None
-        if live is not None:  # started with the 3D view below; fed from the pump thread, off the event loop
-            client.add_listener(live.on_message)
-            pump.add_sink(live.on_rows)
-            metrics.foxglove_clients = lambda: live.relays
         # tuning: its own job thread and Dask cluster (started in the background), never the control process
         tuning = TuningService(sessions, settings.database_url, hub.broadcast, audit=audit_log)
         tuning.start()
@@ -198,9 +186,6 @@ def create_app(settings: Settings) -> FastAPI:
             # too, whose heartbeat watch this GIL-holding compile could otherwise starve
             _say("loading the compiled kernels (compiled here if their cache is cold: scripts/setup.sh does it)")
             await asyncio.to_thread(runs.warm_up)
-            if live is not None:
-                await asyncio.to_thread(live.start)  # loopback only: clients reach it through /ws/foxglove
-                app.state.foxglove = live
             if settings.viser_port:
                 # loopback only: browsers reach it through /view3d/, signed in
                 view = ArmView(view3d.LOOPBACK, settings.viser_port, lambda: pump.latest)
@@ -237,8 +222,6 @@ def create_app(settings: Settings) -> FastAPI:
         finally:
             if view is not None:
                 view.stop()
-            if live is not None:
-                live.stop()
             await asyncio.to_thread(client.stop)
             # stopped through its safe exit after serving: the next start need not hold (a start that failed
             # after an unclean end must not clear it: the one after it still holds)
@@ -269,8 +252,6 @@ def create_app(settings: Settings) -> FastAPI:
     app.include_router(routes.router, dependencies=[Depends(known_query_only)])
     app.include_router(ws.router)
     app.include_router(view3d.router)
-    app.include_router(foxglove_routes.router)
-    app.include_router(metrics_routes.router)
     app.include_router(tuning_routes.router, dependencies=[Depends(known_query_only)], responses=errors(422))
 
     @app.exception_handler(RequestValidationError)

@@ -16,12 +16,6 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)
     viser_port: int = Field(8080, ge=0, le=65535, description="0: no 3D view")
-    foxglove_port: int = Field(
-        0, ge=0, le=65535, description="0: no Foxglove live; else its server's loopback port (app/foxglove_live.py)"
-    )
-    metrics_token: str | None = Field(
-        None, min_length=16, description="bearer token for GET /metrics, taken from loopback only"
-    )
     database_url: str = "sqlite:///pamlab.db"
     admin_password: str | None = None
     secret_key: str | None = Field(

@@ -1,4 +1,5 @@
-"""Runs: start, list, read, export, and the bookkeeping of runs a crash interrupted."""
+"""Runs: start (admitted by simulation), list, read, export. The bookkeeping of runs a crash interrupted is in
+app/services/run_recovery.py, the search filters and the comparison in app/services/run_queries.py."""
 
 from __future__ import annotations
 
@@ -9,7 +10,6 @@ import logging
 import math
 import threading
 from collections.abc import Iterator
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
@@ -19,12 +19,10 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.auth import Principal
 from app.control.shared import commands as c
-from app.control.shared.ring import INDEX, TelemetryRing
-from app.control.shared.safety import State
 from app.control.web.client import ControlUnavailable
 from app.db import models as m
 from app.schemas.api import PreviewIn, RunCreate
-from app.schemas.motion import LiftHoldReturnSpec, trajectory_from_record
+from app.schemas.motion import LiftHoldReturnSpec
 from app.schemas.telemetry import UNITS
 from app.services.admission import Admission, admit
 from app.services.control import ControlService, check_gains, check_holdable
@@ -32,24 +30,35 @@ from app.services.errors import Invalid, NotFound
 from app.services.mcap_export import mcap_pieces
 from app.services.presence import PresenceWatch
 from app.services.preview import preview, preview_run
-from app.services.recorder import RECORDED, chunk, load_samples, run_metrics
+from app.services.recorder import RECORDED, load_samples
+from app.services.run_queries import RunQuery, compare_runs, finite_list, lift_start_s, run_filters
+from app.services.run_recovery import (
+    ORPHAN_REASON,
+    _state_changes,
+    discard_ring,
+    mark_interrupted,
+    note_ring,
+    previous_ring,
+)
 from app.services.schedules import ScheduleService
 from pamcore.gain_schedule import GainSchedule
-from pamcore.metrics import W_NU, W_OMEGA, combined_score
+
+# what was imported from here before the split by job (app/wiring.py, app/precompile.py, tests)
+__all__ = [
+    "ORPHAN_REASON",
+    "RunQuery",
+    "RunService",
+    "_state_changes",
+    "discard_ring",
+    "iso_utc",
+    "lift_start_s",
+    "load_samples",
+    "note_ring",
+    "preview",
+    "previous_ring",
+]
 
 log = logging.getLogger("pamlab.runs")
-
-
-@dataclass(frozen=True)
-class RunQuery:
-    controller: str | None = None
-    status: str | None = None
-    payload_min_kg: float | None = None
-    payload_max_kg: float | None = None
-    since: datetime | None = None
-    until: datetime | None = None
-    limit: int = 50
-    offset: int = 0
 
 
 class RunService:
@@ -207,19 +216,7 @@ class RunService:
         check_holdable(highest, spec.payload_kg)
 
     def search(self, query: RunQuery) -> dict[str, Any]:
-        filters = []
-        if query.controller:
-            filters.append(m.Run.controller == query.controller)
-        if query.status:
-            filters.append(m.Run.status == query.status)
-        if query.payload_min_kg is not None:
-            filters.append(m.Run.payload_kg >= query.payload_min_kg)
-        if query.payload_max_kg is not None:
-            filters.append(m.Run.payload_kg <= query.payload_max_kg)
-        if query.since is not None:
-            filters.append(m.Run.created_at >= query.since)
-        if query.until is not None:
-            filters.append(m.Run.created_at <= query.until)
+        filters = run_filters(query)
         with self.sessions() as session:
             total = session.scalar(select(func.count()).select_from(m.Run).where(*filters)) or 0
             runs = session.scalars(
@@ -320,154 +317,15 @@ class RunService:
         self._check_holdable(RunCreate(payload_kg=10.0, controller="ff+fuzzy"))
         preview(LiftHoldReturnSpec(), 20.0)
 
+    def mark_interrupted(self, salvaged: np.ndarray | None = None) -> list[int]:
+        """Runs left pending or running by a process that died: aborted, keeping what was recorded
+        (app/services/run_recovery.py)."""
+        return mark_interrupted(self.sessions, self.dt, salvaged)
+
     def compare(self, run_ids: list[int], every: int = 20) -> dict[str, Any]:
         """Runs overlaid on the start of their lift, with J of eq 18 over this selection."""
         runs = [self.get(run_id, with_events=False) for run_id in run_ids]
-        scored = [r for r in runs if r["metrics"] and r["metrics"].get("nu") and r["metrics"].get("omega")]
-        j_by_id: dict[int, float] = {}
-        if scored:
-            nu = np.array([r["metrics"]["nu"] for r in scored])
-            omega = np.array([r["metrics"]["omega"] for r in scored])
-            j_by_id = {r["id"]: float(j) for r, j in zip(scored, combined_score(nu, omega), strict=True)}
-        out = []
-        for run in runs:
-            names, rows = self.telemetry(run["id"], every)
-            col = {name: i for i, name in enumerate(names)}
-            shift = lift_start_s(run["trajectory"])
-            metrics = run["metrics"] or {}
-            out.append(
-                {
-                    "id": run["id"],
-                    "controller": run["controller"],
-                    "payload_kg": run["payload_kg"],
-                    "t_s": (rows[:, col["t_s"]] - shift).tolist(),
-                    "angle_deg": _finite_list(rows[:, col["angle_deg"]]),
-                    "angle_desired_deg": _finite_list(rows[:, col["angle_desired_deg"]]),
-                    "nu": metrics.get("nu"),
-                    "omega": metrics.get("omega"),
-                    "j": j_by_id.get(run["id"]),
-                }
-            )
-        return {"runs": out, "weights": {"nu": W_NU, "omega": W_OMEGA}}
-
-    def mark_interrupted(self, salvaged: np.ndarray | None = None) -> list[int]:
-        """Runs left pending or running by a process that died: aborted, keeping what was recorded.
-
-        `salvaged` are the rows the previous control process's ring still held (it outlives a killed web
-        process for a few seconds): the samples that had not been flushed yet are stored from them.
-        """
-        with self.sessions.begin() as session:
-            runs = session.scalars(select(m.Run).where(m.Run.status.in_(("pending", "running")))).all()
-            for run in runs:
-                samples = load_samples(session, run.id)
-                recovered = self._recover(session, run.id, samples, salvaged)
-                last_stored = int(samples[-1, 0]) if len(samples) else -1
-                for transition in _state_changes(salvaged, run.id, last_stored):
-                    session.add(transition)
-                if recovered:
-                    samples = load_samples(session, run.id)
-                run.status = "aborted"
-                run.status_reason = "the service stopped while the run was in progress"
-                run.ended_at = datetime.now(UTC)
-                run.sample_count = len(samples)
-                run.end_tick = int(samples[-1, 0]) if len(samples) else None
-                run.metrics = run_metrics(run, samples, self.dt)
-                session.add(
-                    m.Event(
-                        run_id=run.id,
-                        kind="aborted",
-                        actor="system",
-                        data={"samples_kept": len(samples), "recovered_from_ring": recovered},
-                    )
-                )
-            return [r.id for r in runs]
-
-    @staticmethod
-    def _recover(session: Session, run_id: int, stored: np.ndarray, salvaged: np.ndarray | None) -> int:
-        if salvaged is None or not len(salvaged):
-            return 0
-        last = int(stored[-1, 0]) if len(stored) else -1
-        rows = salvaged[(salvaged[:, INDEX["run_id"]] == run_id) & (salvaged[:, INDEX["tick"]] > last)]
-        if len(rows):
-            session.add(chunk(run_id, rows))
-        return len(rows)
-
-
-ORPHAN_REASON = (
-    "the orphaned control process held the arm: its web process was gone "
-    "(recovered from its telemetry ring by the next start)"
-)
-
-
-def _state_changes(salvaged: np.ndarray | None, run_id: int, after_tick: int) -> list[m.Event]:
-    """The state changes the previous control process made after `after_tick` while `run_id` was its run
-    (or the last run it had), read from its ring: the events it sent died with its web process."""
-    if salvaged is None or len(salvaged) < 2:
-        return []
-    rows = salvaged[np.argsort(salvaged[:, INDEX["tick"]], kind="stable")]
-    ids = rows[:, INDEX["run_id"]]
-    # each row's run: its own, or the last one before it (a run ends as the loop holds)
-    owner = np.maximum.accumulate(np.where(ids > 0, np.arange(len(ids)), -1))
-    owner_run = np.where(owner >= 0, ids[np.maximum(owner, 0)], 0)
-    state, tick = rows[:, INDEX["state"]], rows[:, INDEX["tick"]]
-    changed = np.nonzero(state[1:] != state[:-1])[0] + 1
-    return [
-        m.Event(
-            run_id=run_id,
-            at=datetime.fromtimestamp(float(rows[k, INDEX["wall"]]), UTC),
-            tick=int(tick[k]),
-            kind="state",
-            actor="control",
-            data={
-                "old": State(int(state[k - 1])).name,
-                "new": State(int(state[k])).name,
-                "reason": ORPHAN_REASON,
-                "recovered_from_ring": True,
-            },
-        )
-        for k in changed
-        if tick[k] > after_tick and owner_run[k - 1] == run_id
-    ]
-
-
-def note_ring(sessions: sessionmaker[Session], current: str) -> None:
-    """The ring a restarted control process writes to, for the recovery after a web-process crash."""
-    with sessions.begin() as session:
-        state = session.get(m.ServiceState, "telemetry_ring")
-        if state is None:
-            session.add(m.ServiceState(name="telemetry_ring", value=current))
-        else:
-            state.value = current
-
-
-def previous_ring(sessions: sessionmaker[Session], current: str) -> np.ndarray | None:
-    """Rows still held by the ring of the service's previous start, and note this start's ring."""
-    with sessions.begin() as session:
-        state = session.get(m.ServiceState, "telemetry_ring")
-        previous = state.value if state is not None else None
-        if state is None:
-            session.add(m.ServiceState(name="telemetry_ring", value=current))
-        else:
-            state.value = current
-    if previous is None:
-        return None
-    try:
-        ring = TelemetryRing(previous)
-    except FileNotFoundError:
-        return None  # its control process has exited and taken the ring with it
-    try:
-        return ring.history()
-    finally:
-        ring.close()
-
-
-def discard_ring(name: str) -> None:
-    """The previous start's ring, once read and its control process gone (an orphan leaves it behind)."""
-    try:
-        ring = TelemetryRing(name)
-    except FileNotFoundError:
-        return
-    ring.close(unlink=True)
+        return compare_runs(runs, lambda run_id: self.telemetry(run_id, every))
 
 
 EXPORT_PIECE_ROWS = 5000
@@ -510,17 +368,7 @@ def _json_pieces(run_id: int, every: int, names: list[str], rows: np.ndarray) ->
         yield ("" if i == 0 else ", ") + json.dumps(name) + ": ["
         column = rows[:, i] if rows.size else np.empty(0)
         for start in range(0, len(column), EXPORT_PIECE_ROWS):
-            piece = json.dumps(_finite_list(column[start : start + EXPORT_PIECE_ROWS]), allow_nan=False)[1:-1]
+            piece = json.dumps(finite_list(column[start : start + EXPORT_PIECE_ROWS]), allow_nan=False)[1:-1]
             yield ("" if start == 0 else ", ") + piece
         yield "]"
     yield "}}"
-
-
-def _finite_list(values: np.ndarray) -> list[float | None]:
-    return [None if not math.isfinite(v) else float(v) for v in values]
-
-
-def lift_start_s(trajectory_record: dict[str, Any]) -> float:
-    """Where runs are aligned for comparison: the start of the lift, or the start of the run."""
-    phases = trajectory_from_record(trajectory_record).phases
-    return next((p.start_s for p in phases if p.name == "lift"), 0.0)

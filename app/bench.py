@@ -61,7 +61,7 @@ def integrate_profile_scipy(
     sample_dt: float = 1e-3,
 ) -> np.ndarray:
     """The same profile with solve_ivp, restarted at each segment so the held command is exact."""
-    state = np.asarray(x0, dtype=float)
+    state = np.asarray(x0[:3], dtype=float)  # theta, omega, pressure (a plant state may carry memory after)
     samples = [np.array([state[0]])]
     per_segment = int(round(PROFILE_SEGMENT_S / sample_dt))
     for u in volts:

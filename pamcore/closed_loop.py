@@ -17,8 +17,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from pamcore import hysteresis
 from pamcore.controllers import kernel as k
-from pamcore.plant import PlantParams, extension_weight, rk4_step
+from pamcore.plant import PlantParams, extension_weight, memory_step
 from pamcore.sensing import delayed_command, sense
 from pamcore.statics import hold_pressure
 from pamcore.trajectory import Trajectory
@@ -27,8 +28,9 @@ from pamcore.trajectory import Trajectory
 X_THETA = 0  # rad
 X_OMEGA = 1  # rad/s
 X_PRESSURE = 2  # Pa, absolute
-X_SIZE = 3
-PLANT_FIELDS = ("theta", "omega", "pressure_abs")
+X_MEMORY = 3  # the hysteresis memory's element deflections (pamcore.hysteresis), 0 at rest with no history
+X_SIZE = X_MEMORY + hysteresis.MEMORY_SIZE
+PLANT_FIELDS = ("theta", "omega", "pressure_abs", *(f"hysteresis_{i}" for i in range(hysteresis.MEMORY_SIZE)))
 # columns of a noise realisation: unit normals of the angle and the pressure sensor
 NOISE_ANGLE = 0
 NOISE_PRESSURE = 1
@@ -88,9 +90,10 @@ def sense_plant(x: np.ndarray, noise_angle: float, noise_pressure: float, sensor
 
 @njit(cache=True, error_model="numpy")
 def plant_step(x: np.ndarray, u_valve: float, payload_kg: float, dt: float, plant: np.ndarray) -> None:
-    """Advance plant state x in place by one RK4 step with u_valve [V] at the orifice, held over it."""
-    x[X_THETA], x[X_OMEGA], x[X_PRESSURE] = rk4_step(
-        x[X_THETA], x[X_OMEGA], x[X_PRESSURE], u_valve, payload_kg, dt, plant
+    """Advance plant state x in place by one RK4 step with u_valve [V] at the orifice, held over it (and
+    its hysteresis memory with it, where the plant has one: pamcore.plant.memory_step)."""
+    x[X_THETA], x[X_OMEGA], x[X_PRESSURE] = memory_step(
+        x[X_THETA], x[X_OMEGA], x[X_PRESSURE], u_valve, payload_kg, dt, plant, x[X_MEMORY:]
     )
 
 

@@ -7,11 +7,9 @@ shortening), -1 the extension branch (eq 7, after lengthening); the plant's exte
 Element i of n is a spring in series with a slider that slips once the spring is stretched by r_i:
 its normalised deflection z_i = E_{r_i}[x] / r_i stays in [-1, 1], with r_i = (travel / 2) i / n and
 weight 1/n, so after a reversal from either branch h reaches the other one after `travel` metres of
-contraction. The state is the n deflections and the input at which they were last brought up to date;
-an update is exact for any input step (the input is taken as monotone between samples), so the output
-does not depend on the rate or the sampling, only on the path's reversal points.
-
-Memory layout: memory[0] the last input x [m]; memory[1 + i] the deflection z_i of element i.
+contraction. The state (the memory) is the deflections, memory[i] of element i, all 0 in the virgin
+state; it moves by the input's increments, exactly for any step (the input is taken as monotone between
+samples), so the output depends on neither the rate nor the sampling, only on the path's reversal points.
 """
 
 from __future__ import annotations
@@ -20,39 +18,27 @@ import numpy as np
 from numba import njit
 
 MAX_ELEMENTS = 8
-MEMORY_SIZE = 1 + MAX_ELEMENTS
-LAST_INPUT = 0
+MEMORY_SIZE = MAX_ELEMENTS
 
 
-def new_memory(x: float, branch: float = 0.0) -> np.ndarray:
-    """Memory at input x [m] with every element at deflection `branch` (0: the virgin state, where the
-    force is the mean of the two branches as the velocity blend has it at rest; +1 / -1: fully on the
-    contraction / extension branch)."""
-    memory = np.empty(MEMORY_SIZE)
-    reset(memory, x, branch)
-    return memory
+def new_memory(branch: float = 0.0) -> np.ndarray:
+    """Memory with every element at deflection `branch`: 0 the virgin state, where the force is the mean
+    of the two branches as the velocity blend has it at rest; +1 / -1 fully on the contraction /
+    extension branch."""
+    return np.full(MEMORY_SIZE, float(branch))
 
 
 @njit(cache=True, error_model="numpy")
-def reset(memory: np.ndarray, x: float, branch: float) -> None:
-    memory[LAST_INPUT] = x
-    for i in range(MAX_ELEMENTS):
-        memory[1 + i] = branch
-
-
-@njit(cache=True, error_model="numpy")
-def advance(memory: np.ndarray, x: float, elements: int, travel: float) -> None:
-    """Bring the elements from the last input to x [m] (the stop operator: each deflection moves with
-    the input and is clipped at its element's slip, exactly, whatever the size of the step)."""
-    dx = x - memory[LAST_INPUT]
-    memory[LAST_INPUT] = x
+def move(memory: np.ndarray, dx: float, elements: int, travel: float) -> None:
+    """The elements after the input moved by dx [m] (the stop operator: each deflection moves with the
+    input and is clipped at its element's slip, exactly, whatever the size of the step)."""
     if dx == 0.0:
         return
     # r_i = travel i / (2 n): dz_i = dx / r_i = dx (2 n / travel) / i
     scaled = dx * 2.0 * elements / travel
     for i in range(elements):
-        z = memory[1 + i] + scaled / (i + 1)
-        memory[1 + i] = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
+        z = memory[i] + scaled / (i + 1)
+        memory[i] = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
 
 
 @njit(cache=True, error_model="numpy")
@@ -60,7 +46,7 @@ def branch(memory: np.ndarray, elements: int) -> float:
     """h in [-1, 1]: +1 on the contraction branch, -1 on the extension branch."""
     total = 0.0
     for i in range(elements):
-        total += memory[1 + i]
+        total += memory[i]
     return total / elements
 
 
@@ -71,10 +57,12 @@ def extension_weight(memory: np.ndarray, elements: int) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def trace(x: np.ndarray, memory: np.ndarray, elements: int, travel: float, out: np.ndarray) -> None:
-    """out[k] = h after the input has moved to x[k], starting from `memory` (which is left at the end)."""
+def trace(x: np.ndarray, x_before: float, memory: np.ndarray, elements: int, travel: float, out: np.ndarray) -> None:
+    """out[k] = h after the input has moved on to x[k], from x_before and `memory` (left as at the end)."""
+    last = x_before
     for k in range(x.shape[0]):
-        advance(memory, x[k], elements, travel)
+        move(memory, x[k] - last, elements, travel)
+        last = x[k]
         out[k] = branch(memory, elements)
 
 

@@ -72,4 +72,7 @@ INV_HYSTERESIS_RATE = DERIVED_START + 10
 INV_COULOMB_RATE = DERIVED_START + 11
 SIN_BETA = DERIVED_START + 12
 COS_BETA = DERIVED_START + 13
-SIZE = DERIVED_START + 14
+# hysteresis with memory (pamcore.hysteresis): element count, and the travel between branches [m] (0: off)
+HYST_ELEMENTS = DERIVED_START + 14
+HYST_TRAVEL = DERIVED_START + 15
+SIZE = DERIVED_START + 16

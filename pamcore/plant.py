@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numba import njit
 
+from pamcore import hysteresis
 from pamcore import layout as ix
 from pamcore.arm import (
     ArmParams,
@@ -25,12 +26,14 @@ from pamcore.arm import (
     stop_torque,
     total_inertia,
 )
+from pamcore.chamber import pressure_rate
 from pamcore.muscle import MuscleParams, blended_force, muscle_state, pressure_from_terms
-from pamcore.params import bounded, check_bounds
+from pamcore.params import ParameterError, bounded, check_bounds
 from pamcore.pointer import data_pointer
 from pamcore.valve import ValveParams, flows_through, valve_openings
 
 LOW_PRESSURE_THRESHOLD_PA = 0.275e6  # the paper's "model is poor below 40 psi"
+MIN_TRAVEL_M = 1e-6  # a shorter travel between the branches than this is a switch, which the blend already is
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -49,6 +52,12 @@ class PlantParams:
     low_pressure_deficit_pa: float = bounded(0.0, "Pa", 0.0, 2e5, "p_lo of the low-pressure force deficit")
     low_pressure_threshold_pa: float = bounded(LOW_PRESSURE_THRESHOLD_PA, "Pa", 1e4, 1e6, "deficit ends here")
     hysteresis_rate_rad_s: float = bounded(0.02, "rad/s", 1e-4, 1.0, "blend of eq 4 into eq 7 by velocity")
+    hysteresis_travel_m: float = bounded(
+        0.0, "m", 0.0, 0.05, "memory model: contraction from one branch to the other (0: off, the velocity blend)"
+    )
+    hysteresis_elements: int = bounded(
+        4, "-", 1, hysteresis.MAX_ELEMENTS, "memory model: Maxwell-slip elements (a whole number)"
+    )
     valve_delay_s: float = bounded(0.006, "s", 0.0, 0.1, "transport delay valve to muscle")
     angle_quantum_deg: float = bounded(0.15, "deg", 0.0, 5.0, "angle sensor resolution")
     angle_noise_deg: float = bounded(0.1, "deg", 0.0, 5.0, "angle sensor noise, 1 sigma")
@@ -56,6 +65,16 @@ class PlantParams:
 
     def __post_init__(self) -> None:
         check_bounds(self)
+        elements = self.hysteresis_elements
+        if isinstance(elements, bool) or not isinstance(elements, int):
+            raise ParameterError("hysteresis_elements", f"must be a whole number, got {elements!r}")
+        if 0.0 < self.hysteresis_travel_m < MIN_TRAVEL_M:
+            raise ParameterError("hysteresis_travel_m", f"must be 0 (off) or at least {MIN_TRAVEL_M} m")
+
+    @property
+    def has_memory(self) -> bool:
+        """Whether the muscles' hysteresis has memory (docs/model.md §2.4) rather than the velocity blend."""
+        return self.hysteresis_travel_m > 0.0
 
     def pack(self) -> np.ndarray:
         """The flat vector the compiled kernels read (see pamcore.layout)."""
@@ -72,6 +91,8 @@ class PlantParams:
         p[ix.HYSTERESIS_RATE] = self.hysteresis_rate_rad_s
         p[ix.INV_P_LOW_THRESHOLD] = 1.0 / self.low_pressure_threshold_pa
         p[ix.INV_HYSTERESIS_RATE] = 1.0 / self.hysteresis_rate_rad_s
+        p[ix.HYST_ELEMENTS] = self.hysteresis_elements
+        p[ix.HYST_TRAVEL] = self.hysteresis_travel_m
         p[ix.I_Z] *= self.inertia_scale
         p[ix.VISCOUS_B] *= self.friction_scale
         p[ix.COULOMB_TAU] *= self.friction_scale
@@ -83,12 +104,12 @@ class PlantParams:
 
 
 def nominal_model() -> PlantParams:
-    """The controller's internal model: physics.md §2 as tabulated."""
+    """The controller's internal model: docs/model.md §2 as tabulated."""
     return PlantParams()
 
 
 def default_plant() -> PlantParams:
-    """The default simulated plant: the model with the deliberate mismatch of physics.md §2.1 (`paper-sim`)."""
+    """The default simulated plant: the model with the deliberate mismatch of docs/model.md §2.1 (`paper-sim`)."""
     return replace(
         nominal_model(),
         muscle_force_scale=0.95,
@@ -100,12 +121,18 @@ def default_plant() -> PlantParams:
 
 def rig_like_plant() -> PlantParams:
     """`paper-sim` with the larger low-pressure force deficit the paper blames for its experimental
-    differences (physics.md §2.3: p_lo = 150 kPa below the same 0.275 MPa)."""
+    differences (docs/model.md §2.3: p_lo = 150 kPa below the same 0.275 MPa)."""
     return replace(default_plant(), low_pressure_deficit_pa=150e3)
 
 
-# physics.md §2.3: the simulation figures (5-7) run on paper-sim, the experimental ones (10-16) on rig-like
-PLANT_PRESETS = {"paper-sim": default_plant, "rig-like": rig_like_plant}
+def hysteretic_plant() -> PlantParams:
+    """`paper-sim` with muscle hysteresis that has memory (docs/model.md §2.4): 4 Maxwell-slip elements, 4 mm
+    of contraction (1 % of L0) from one force branch to the other, so the arm at rest keeps the branch it came on."""
+    return replace(default_plant(), hysteresis_travel_m=4e-3, hysteresis_elements=4)
+
+
+# docs/model.md §2.3: the simulation figures (5-7) run on paper-sim, the experimental ones (10-16) on rig-like
+PLANT_PRESETS = {"paper-sim": default_plant, "rig-like": rig_like_plant, "hysteretic": hysteretic_plant}
 DEFAULT_PRESET = "paper-sim"
 
 
@@ -118,7 +145,7 @@ def plant_preset(name: str) -> PlantParams:
 
 @njit(cache=True, error_model="numpy")
 def effective_pressure(p_gauge: float, p: np.ndarray) -> float:
-    """Gauge pressure the braid acts with, after the plant's low-pressure deficit (physics.md §2.1)."""
+    """Gauge pressure the braid acts with, after the plant's low-pressure deficit (docs/model.md §2.1)."""
     deficit = p[ix.P_LOW_DEFICIT]
     threshold = p[ix.P_LOW_THRESHOLD]
     if deficit > 0.0 and p_gauge < threshold:
@@ -201,12 +228,14 @@ def _derivative(
     payload_kg: float,
     inv_inertia: float,
     p: np.ndarray,
+    held_extending: float,
 ) -> tuple[float, float, float]:
     """Right-hand side with the crank direction at theta (arm.crank_direction), the valve's openings and
-    1 / (I_z + m l^2) of the step already worked out."""
+    1 / (I_z + m l^2) of the step already worked out. `held_extending` is the hysteresis memory's weight
+    of eq 7 over the step, or negative for the velocity blend."""
     dl, moment_arm, sin_theta = kinematics_from_direction(direction[0], direction[1], p)
     ideal, bracket, elastic, volume, dv_dl = muscle_state(dl, p)
-    extending = extension_weight(omega, p)
+    extending = extension_weight(omega, p) if held_extending < 0.0 else held_extending
     torque = group_torque(pressure - p[ix.P_ATM], extending, moment_arm, ideal, bracket, elastic, p)
     net = (
         torque - gravity_torque_at(sin_theta, payload_kg, p) - friction_torque(omega, p) + stop_torque(theta, omega, p)
@@ -215,13 +244,7 @@ def _derivative(
     # dL/dtheta = -r_perp: the muscle shortens as the joint flexes
     volume_rate = -dv_dl * moment_arm * omega
     inflow, outflow = flows_through(fill_cda, vent_cda, pressure, p)
-    inv_volume = 1.0 / volume
-    rt = p[ix.GAS_R] * p[ix.TEMPERATURE]
-    dp = (
-        rt * inv_volume * (p[ix.ALPHA_IN] * inflow - p[ix.ALPHA_OUT] * outflow)
-        - p[ix.ALPHA_VOLUME] * pressure * volume_rate * inv_volume
-    )
-    return omega, alpha, dp
+    return omega, alpha, pressure_rate(pressure, inflow, outflow, 1.0 / volume, volume_rate, p)
 
 
 @njit(cache=True, error_model="numpy")
@@ -231,32 +254,81 @@ def derivative(
     """Right-hand side of the plant ODE for a held valve command u [V]."""
     fill_cda, vent_cda = valve_openings(u, p)
     j = 1.0 / total_inertia(payload_kg, p)
-    return _derivative(theta, omega, pressure, crank_direction(theta, p), fill_cda, vent_cda, payload_kg, j, p)
+    return _derivative(theta, omega, pressure, crank_direction(theta, p), fill_cda, vent_cda, payload_kg, j, p, -1.0)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def rk4_step(
     theta: float, omega: float, pressure: float, u: float, payload_kg: float, dt: float, p: np.ndarray
 ) -> tuple[float, float, float]:
-    """One classical Runge-Kutta step of length dt [s]. The command and the payload are held over the
-    step, so the valve's openings (its area table) and the inertia are worked out once, not at each of
-    the four stages; the crank direction is one sincos, rotated to the other stages' angles."""
+    """One classical Runge-Kutta step of length dt [s] of the plant without hysteresis memory (the velocity
+    blend). The command and the payload are held over the step, so the valve's openings (its area table)
+    and the inertia are worked out once, not at each of the four stages; the crank direction is one
+    sincos, rotated to the other stages' angles."""
+    return _rk4(theta, omega, pressure, u, payload_kg, dt, p, -1.0)
+
+
+@njit(cache=True, error_model="numpy")
+def memory_step(
+    theta: float,
+    omega: float,
+    pressure: float,
+    u: float,
+    payload_kg: float,
+    dt: float,
+    p: np.ndarray,
+    memory: np.ndarray,
+) -> tuple[float, float, float]:
+    """One step of the plant whatever its hysteresis: rk4_step exactly when the plant has no memory
+    (`memory` untouched), else rk4_step with the memory's weight of eq 7 held over the step (as the
+    command is), and the memory then moved by the step's contraction (pamcore.hysteresis; all zeros,
+    the virgin state, is an arm with no history: the branches' mean, as the blend has it at rest)."""
+    travel = p[ix.HYST_TRAVEL]
+    if travel <= 0.0:
+        return rk4_step(theta, omega, pressure, u, payload_kg, dt, p)
+    elements = int(p[ix.HYST_ELEMENTS])
+    weight = hysteresis.extension_weight(memory, elements)
+    before = joint_geometry(theta, p)[0]
+    theta, omega, pressure = _rk4(theta, omega, pressure, u, payload_kg, dt, p, weight)
+    hysteresis.move(memory, joint_geometry(theta, p)[0] - before, elements, travel)
+    return theta, omega, pressure
+
+
+@njit(cache=True, error_model="numpy")
+def memory_extension_weight(omega: float, p: np.ndarray, memory: np.ndarray) -> float:
+    """The weight of eq 7 the plant's force has now: from the memory, or without one from the speed."""
+    if p[ix.HYST_TRAVEL] <= 0.0:
+        return extension_weight(omega, p)
+    return hysteresis.extension_weight(memory, int(p[ix.HYST_ELEMENTS]))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rk4(
+    theta: float,
+    omega: float,
+    pressure: float,
+    u: float,
+    payload_kg: float,
+    dt: float,
+    p: np.ndarray,
+    held_extending: float,
+) -> tuple[float, float, float]:
     raw = data_pointer(p)  # the step's many inlined calls take it uncounted (pamcore.pointer)
     fo, vo = valve_openings(u, raw)
     m = payload_kg
     j = 1.0 / total_inertia(payload_kg, raw)
     s0, c0 = crank_direction(theta, raw)
-    k1 = _derivative(theta, omega, pressure, (s0, c0), fo, vo, m, j, raw)
+    k1 = _derivative(theta, omega, pressure, (s0, c0), fo, vo, m, j, raw, held_extending)
     h = 0.5 * dt
     t2 = theta + h * k1[0]
     d2 = crank_direction_near(t2, theta, s0, c0, raw)
-    k2 = _derivative(t2, omega + h * k1[1], pressure + h * k1[2], d2, fo, vo, m, j, raw)
+    k2 = _derivative(t2, omega + h * k1[1], pressure + h * k1[2], d2, fo, vo, m, j, raw, held_extending)
     t3 = theta + h * k2[0]
     d3 = crank_direction_near(t3, theta, s0, c0, raw)
-    k3 = _derivative(t3, omega + h * k2[1], pressure + h * k2[2], d3, fo, vo, m, j, raw)
+    k3 = _derivative(t3, omega + h * k2[1], pressure + h * k2[2], d3, fo, vo, m, j, raw, held_extending)
     t4 = theta + dt * k3[0]
     d4 = crank_direction_near(t4, theta, s0, c0, raw)
-    k4 = _derivative(t4, omega + dt * k3[1], pressure + dt * k3[2], d4, fo, vo, m, j, raw)
+    k4 = _derivative(t4, omega + dt * k3[1], pressure + dt * k3[2], d4, fo, vo, m, j, raw, held_extending)
     w = dt / 6.0
     return (
         theta + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),

@@ -27,8 +27,8 @@ def _number(path: str, value: Any) -> float:
 
 
 def _value(path: str, field: dataclasses.Field[Any], value: Any) -> Any:
-    """The override as the field's type: a number, a whole number (muscle count), or a tuple of numbers
-    (the valve's area table); its bounds are the dataclass's own check."""
+    """The override as the field's type: a number, a whole number (muscle count, hysteresis elements), or a
+    tuple of numbers (the valve's area table); its bounds are the dataclass's own check."""
     default = field.default
     if isinstance(default, tuple):
         if not isinstance(value, list | tuple):
@@ -37,7 +37,7 @@ def _value(path: str, field: dataclasses.Field[Any], value: Any) -> Any:
         if not all(math.isfinite(v) for v in numbers):
             raise ParameterError(path, "must be finite")
         return numbers
-    if isinstance(default, int) and not isinstance(default, bool) and "bounds" not in field.metadata:
+    if isinstance(default, int) and not isinstance(default, bool):  # muscle count, hysteresis elements
         if isinstance(value, bool) or not isinstance(value, int):
             raise ParameterError(path, f"must be a whole number, got {value!r}")
         return value

@@ -17,9 +17,10 @@ TRAVEL = 4e-3  # m of contraction from one branch to the other
 
 
 def _trace(x: np.ndarray, elements: int = 4, travel: float = TRAVEL, memory: np.ndarray | None = None) -> np.ndarray:
-    memory = h.new_memory(float(x[0])) if memory is None else memory
+    """h along the input path x (from x[0]), from the virgin state or the memory given."""
+    memory = h.new_memory() if memory is None else memory
     out = np.empty(x.size)
-    h.trace(np.asarray(x, dtype=float), memory, elements, travel, out)
+    h.trace(np.asarray(x, dtype=float), float(x[0]), memory, elements, travel, out)
     return out
 
 
@@ -49,7 +50,7 @@ def test_a_periodic_input_closes_its_loop_after_the_first_period(elements):
 def test_a_minor_loop_returns_to_the_state_it_left(elements):
     # return-point memory: down to 3 mm, a minor loop up to 4 mm and back, and the state at 3 mm is as
     # before the loop, element by element
-    memory = h.new_memory(0.0)
+    memory = h.new_memory()
     _trace(_path([0.0, 8e-3, 3e-3]), elements, memory=memory)
     before = memory.copy()
     _trace(_path([3e-3, 4e-3, 3.2e-3, 3.9e-3, 3e-3]), elements, memory=memory)
@@ -63,7 +64,7 @@ def test_a_larger_excursion_wipes_out_the_smaller_ones(seed):
     rng = np.random.default_rng(seed)
     x0, top = 2e-3, 2e-3 + rng.uniform(1e-3, 8e-3)
     for sign in (1.0, -1.0):
-        start = h.new_memory(x0)
+        start = h.new_memory()
         _trace(_path([x0, x0 - sign * 1.5e-3, x0]), memory=start)  # some history first
         wiggles = x0 + sign * rng.uniform(0.0, 1.0, 12) * (top - x0)
         end = x0 + sign * (top - x0)
@@ -75,9 +76,9 @@ def test_a_larger_excursion_wipes_out_the_smaller_ones(seed):
 
 def test_an_excursion_past_the_travel_erases_all_memory():
     for history in ([0.0, 3e-3, 1e-3, 2.5e-3], [0.0, -2e-3, 1e-3], [0.0]):
-        memory = h.new_memory(0.0)
+        memory = h.new_memory()
         _trace(_path([*history, 20e-3]), memory=memory)
-        assert memory[1:5] == pytest.approx(np.ones(4))  # the 4 elements in use
+        assert memory[:4] == pytest.approx(np.ones(4))  # the 4 elements in use
         _trace(_path([20e-3, 20e-3 - TRAVEL]), memory=memory)
         assert h.branch(memory, 4) == pytest.approx(-1.0, abs=1e-12)
 
@@ -114,10 +115,10 @@ def test_the_velocity_blend_is_the_limit_of_one_element_with_vanishing_travel():
     for travel, width in ((1e-3, 1e-2), (1e-5, 1e-3), (1e-8, 1e-4)):
         q = p.copy()
         q[ix.INV_HYSTERESIS_RATE] = 1.0 / width
-        memory = h.new_memory(float(dl[0]), 1.0)  # it starts contracting, at full speed
+        memory = h.new_memory(1.0)  # it starts contracting, at full speed
         weight = np.empty(t.size)
         for k in range(t.size):
-            h.advance(memory, dl[k], 1, travel)
+            h.move(memory, dl[k] - dl[k - 1] if k else 0.0, 1, travel)
             weight[k] = h.extension_weight(memory, 1)
         blend = np.array([blend_weight(w, q) for w in omega])
         gaps.append(np.max(np.abs(weight[moving] - blend[moving])))
@@ -169,8 +170,8 @@ def test_the_output_is_continuous_in_the_input():
     assert np.all(np.abs(np.diff(out)) <= bound * np.abs(np.diff(x)) + 1e-12)
     assert np.all(np.abs(out) <= 1.0)
     # no jump at a reversal: a 1-um step back moves the output by at most the bound times 1 um
-    memory = h.new_memory(0.0)
+    memory = h.new_memory()
     _trace(_path([0.0, 10e-3]), memory=memory)
     before = h.branch(memory, 4)
-    h.advance(memory, 10e-3 - 1e-6, 4, TRAVEL)
+    h.move(memory, -1e-6, 4, TRAVEL)
     assert abs(h.branch(memory, 4) - before) <= bound * 1e-6 + 1e-12

@@ -15,7 +15,7 @@ from pamcore.valve import valve_flows
 def test_equilibrium_state_does_not_move(plant):
     p = Plant(plant)
     x0 = initial_state(plant, math.radians(60), 23.0)
-    _, alpha, dp = p.derivative(PlantState(*x0), 0.0, 23.0)
+    _, alpha, dp = p.derivative(PlantState(*x0[:3]), 0.0, 23.0)
     assert abs(alpha) < 1e-6
     assert dp == 0.0
 
@@ -48,7 +48,7 @@ def test_air_mass_balance_while_venting(model):
     packed = p.packed
     rt = model.valve.gas_constant * model.valve.temperature_k
     x0 = initial_state(iso, math.radians(50), 11.0)
-    state = PlantState(*x0)
+    state = PlantState(*x0[:3])
 
     def mass(s: PlantState) -> float:
         return s.pressure_abs * air_volume(joint_geometry(s.theta, packed)[0], packed) / rt
@@ -106,7 +106,8 @@ def test_inverse_of_the_low_pressure_deficit_matches_a_root_finder(name):
 def test_presets_differ_only_in_the_low_pressure_deficit():
     from pamcore.plant import PLANT_PRESETS, plant_preset
 
-    assert sorted(PLANT_PRESETS) == ["paper-sim", "rig-like"]
+    # the third, hysteretic, differs in its hysteresis (tests/pamcore/test_plant_hysteresis.py)
+    assert sorted(PLANT_PRESETS) == ["hysteretic", "paper-sim", "rig-like"]
     paper, rig = plant_preset("paper-sim"), plant_preset("rig-like")
     assert paper.low_pressure_deficit_pa == 90e3 and rig.low_pressure_deficit_pa == 150e3
     assert dataclasses.replace(rig, low_pressure_deficit_pa=90e3) == paper
@@ -132,7 +133,7 @@ def test_the_compiled_step_is_textbook_rk4_on_the_right_hand_side(plant):
     # derivative() (libm at every stage) must give the same trajectory to round-off.
     p = plant.pack()
     dt, payload = 1e-3, 23.0
-    a = b = tuple(initial_state(plant, math.radians(20.0), payload))
+    a = b = tuple(initial_state(plant, math.radians(20.0), payload)[:3])
     for i in range(3000):
         u = 1.2 * math.sin(i * 2e-3) + 0.3  # fills and vents, the arm swings through 20-60 deg
         a = rk4_step(*a, u, payload, dt, p)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pamcore.controllers import Measurement, Reference, make_controller
-from pamcore.rig import SimulatedRig
+from pamcore.rig import STATE_SIZE, SimulatedRig
 from pamcore.sim import simulate
 from pamcore.trajectory import lift_hold_return
 
@@ -68,7 +68,7 @@ def test_a_restored_arm_goes_on_exactly_as_the_one_that_stored_it(plant):
         rig.apply(0.8 * math.sin(k / 50))
     for _ in range(200):
         rig.apply(0.0)  # the delay line holds only zeros now
-    state = np.empty(8)
+    state = np.empty(STATE_SIZE)
     rig.store(state)
     twin = SimulatedRig(plant, theta=math.radians(10), payload_kg=0.0, dt=1e-3, seed=3)
     twin.restore(state)
@@ -88,10 +88,16 @@ def test_a_restored_arm_goes_on_exactly_as_the_one_that_stored_it(plant):
 
 def test_restore_refuses_what_is_not_an_arm_state(plant):
     rig = SimulatedRig(plant, theta=0.2, payload_kg=0.0, dt=1e-3)
+    good = np.empty(STATE_SIZE)
+    rig.store(good)
+    rig.restore(good)
+    nan_pressure, negative_payload = good.copy(), good.copy()
+    nan_pressure[2] = np.nan
+    negative_payload[STATE_SIZE - 5] = -1.0  # the payload, first of the five payload fields
     with pytest.raises(ValueError):
-        rig.restore(np.array([0.2, 0.0, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        rig.restore(nan_pressure)
     with pytest.raises(ValueError):
-        rig.restore(np.array([0.2, 0.0, 2e5, -1.0, 0.0, 0.0, 0.0, 0.0]))
+        rig.restore(negative_payload)
     with pytest.raises(ValueError):
         rig.restore(np.zeros(5))
     assert rig.theta == 0.2

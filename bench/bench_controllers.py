@@ -1,0 +1,69 @@
+"""Every controller at its default gains x the paper's payloads, side by side: RMS error, omega and the
+hold's peak-to-peak, on the default lift-hold-return (docs/model.md §2.2 and §9).
+
+    python bench/bench_controllers.py [--plant paper-sim|rig-like] [--seed 0] [--json]
+
+Scored as `pamlab simulate` scores a run: RMS and omega on the measured angle (omega on its 5-Hz
+zero-phase low-pass); the hold's peak-to-peak over its last 3 s on the true angle (the sensor alone reads
+0.15-deg steps and 0.1 deg of noise). Figures, not timings: it may run on a loaded machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from pamcore.controllers import CONTROLLERS, make_controller
+from pamcore.metrics import CURVATURE_CUTOFF_HZ, score_batch
+from pamcore.plant import PLANT_PRESETS, plant_preset
+from pamcore.sim import simulate_batch
+from pamcore.trajectory import lift_hold_return
+
+PAYLOADS_KG = (0.0, 11.0, 23.0, 34.0, 45.0)
+HOLD_WINDOW_S = 3.0
+
+
+def table(plant_name: str, seed: int = 0) -> dict[str, dict[str, list[float]]]:
+    trajectory = lift_hold_return()
+    plant = plant_preset(plant_name)
+    end = int(round(trajectory.phase("hold").end_s / 1e-3))
+    start = end - int(round(HOLD_WINDOW_S / 1e-3))
+    out: dict[str, dict[str, list[float]]] = {}
+    for name in CONTROLLERS:
+        controller = make_controller(name)
+        runs = simulate_batch(controller, [controller.gains], list(PAYLOADS_KG), trajectory, plant=plant, seed=seed)
+        scores = score_batch(runs.t, runs.theta_desired, runs.theta_measured, trajectory.phases, CURVATURE_CUTOFF_HZ)
+        out[name] = {
+            "rms_error_deg": [float(v) for v in scores.rms_error_deg],
+            "omega": [float(v) for v in scores.omega],
+            "hold_peak_to_peak_deg": [float(v) for v in np.degrees(np.ptp(runs.theta[:, start:end], axis=1))],
+        }
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plant", choices=sorted(PLANT_PRESETS), default="paper-sim")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    result = table(args.plant, args.seed)
+    if args.json:
+        print(json.dumps({"plant": args.plant, "payloads_kg": PAYLOADS_KG, "controllers": result}, indent=2))
+        return
+    print(f"plant {args.plant}, default gains, lift-hold-return 10-80-10 deg, seed {args.seed}")
+    for label, key, fmt in (
+        ("RMS error [deg]", "rms_error_deg", "{:7.2f}"),
+        ("omega", "omega", "{:7.2f}"),
+        (f"hold peak-to-peak, last {HOLD_WINDOW_S:g} s [deg]", "hold_peak_to_peak_deg", "{:7.2f}"),
+    ):
+        print(f"\n{label}")
+        print(f"{'kg':>10}" + "".join(f"{m:7.0f}" for m in PAYLOADS_KG))
+        for name, figures in result.items():
+            print(f"{name:>10}" + "".join(fmt.format(v) for v in figures[key]))
+
+
+if __name__ == "__main__":
+    main()

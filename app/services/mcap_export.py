@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from app.control.shared.safety import State
+
 PROFILE = ""  # no ROS profile: plain JSON messages
 LIBRARY = "pamlab"
 MESSAGES_PER_PIECE = 2000  # rows between two pieces handed to the response stream
@@ -30,9 +32,20 @@ SIGNAL_GROUPS: dict[str, tuple[str, tuple[str, ...]]] = {
         "pamlab.Valve",
         ("u_v", "u_feedforward_v", "u_feedback_v", "p_term_v", "i_term_v", "d_term_v"),
     ),
-    "/pamlab/payload": ("pamlab.Payload", ("payload_kg",)),
-    "/pamlab/loop": ("pamlab.Loop", ("state", "seq", "period_error_ms", "exec_time_ms")),
+    "/pamlab/payload": (
+        "pamlab.Payload",
+        (
+            "payload_kg",
+            "payload_model_kg",
+            "payload_estimate_kg",
+            "payload_estimate_sigma_kg",
+            "payload_estimate_confidence",
+        ),
+    ),
+    "/pamlab/loop": ("pamlab.Loop", ("state", "state_name", "seq", "period_error_ms", "exec_time_ms")),
 }
+# the state's name beside its number (a bare 2 means nothing in a plot's legend), derived from `state`
+STATE_NAME = "state_name"
 EVENTS_TOPIC = "/pamlab/events"
 CLOCK_FIELDS = ("t_s", "tick")  # in every signal message
 INTEGER_FIELDS = frozenset(("tick", "state", "seq"))
@@ -67,7 +80,10 @@ def signal_schema(name: str, fields: tuple[str, ...]) -> dict[str, Any]:
         "tick": {"type": "integer", "description": "control-loop tick"},
     }
     for field in fields:
-        properties[field] = {"type": ["integer"] if field in INTEGER_FIELDS else ["number", "null"]}
+        if field == STATE_NAME:
+            properties[field] = {"type": "string", "enum": [s.name for s in State]}
+        else:
+            properties[field] = {"type": ["integer"] if field in INTEGER_FIELDS else ["number", "null"]}
     return {"title": name, "type": "object", "properties": properties, "required": list(properties)}
 
 
@@ -85,7 +101,17 @@ EVENT_SCHEMA: dict[str, Any] = {
 }
 
 
-def _value(field: str, v: float) -> float | int | None:
+def state_name(v: float) -> str:
+    """A recorded state number as its name (State); a number no state has stays a number, as text."""
+    try:
+        return State(int(v)).name
+    except ValueError:
+        return str(int(v))
+
+
+def _value(field: str, v: float) -> float | int | str | None:
+    if field == STATE_NAME:
+        return state_name(v)
     if not math.isfinite(v):
         return None
     return int(v) if field in INTEGER_FIELDS else float(v)
@@ -123,7 +149,8 @@ def mcap_pieces(
             schema_name, "jsonschema", json.dumps(signal_schema(schema_name, fields)).encode()
         )
         channel_id = writer.register_channel(topic, "json", schema_id, metadata)
-        channels.append((channel_id, [(f, col[f]) for f in (*CLOCK_FIELDS, *fields)]))
+        source = {STATE_NAME: "state"}
+        channels.append((channel_id, [(f, col[source.get(f, f)]) for f in (*CLOCK_FIELDS, *fields)]))
     event_schema = writer.register_schema("pamlab.Event", "jsonschema", json.dumps(EVENT_SCHEMA).encode())
     events_channel = writer.register_channel(EVENTS_TOPIC, "json", event_schema, metadata)
     writer.add_metadata("pamlab.run", {k: json.dumps(run.get(k), default=str) for k in ("id", "controller", "gains")})

@@ -49,6 +49,7 @@ export function applyRole() {
   const operate = canOperate();
   $("#who").textContent = pamlab.user ? `${pamlab.user.username} (${role})` : "";
   $("#readonly").hidden = !pamlab.user || operate;
+  $("[data-testid=tab-users]").hidden = role !== "admin" || !pamlab.user;
   $$("[data-needs=operator], #gains input, #gains button, #sim-form input, #run-gains-source").forEach((el) => {
     const key = el.dataset.testid;
     const states = STATES_FOR[key];

@@ -18,28 +18,37 @@ export async function estop() {
 }
 $("#stop").addEventListener("click", estop);
 
-export const NOT_FIELDS = ["button", "checkbox", "radio", "submit", "reset", "image", "file", "color"];
-export function isField(el) {
+// inputs that take no typed text: Space operates them (a checkbox ticks), Esc has no edit to cancel
+const NOT_TEXT = ["button", "checkbox", "radio", "submit", "reset", "image", "file", "color", "range"];
+export function isTextEntry(el) {
   if (!el) return false;
-  if (el.tagName === "INPUT") return !NOT_FIELDS.includes(el.type);
-  return el.tagName === "SELECT" || el.tagName === "TEXTAREA" || el.isContentEditable;
+  if (el.tagName === "INPUT") return !NOT_TEXT.includes(el.type);
+  return el.tagName === "TEXTAREA" || el.isContentEditable;
 }
-// Esc in a field cancels the edit (back to the value it had on focus); anywhere else it trips the e-stop,
-// as Space does outside a field. A second Esc after the cancel stops.
-document.addEventListener("focusin", (ev) => { if (isField(ev.target)) ev.target.dataset.before = ev.target.value; });
-document.addEventListener("keydown", (ev) => {
+// what Space operates by itself: there Space keeps its job and is not STOP
+const SPACE_ROLES = ["button", "checkbox", "switch", "radio", "tab", "option", "menuitem", "link"];
+export function spaceOperates(el) {
+  if (!el || el === document.body || el === document.documentElement) return false;
+  if (["BUTTON", "SELECT", "INPUT", "TEXTAREA", "SUMMARY"].includes(el.tagName) || el.isContentEditable) return true;
+  if (el.tagName === "A" && el.hasAttribute("href")) return true;
+  return SPACE_ROLES.includes(el.getAttribute("role"));
+}
+// Esc trips the e-stop from anywhere (a focused dropdown, button or checkbox too), except in a text field
+// with an edit in progress: there it cancels the edit (back to the value it had on focus), and the next Esc
+// stops. Space trips it where Space operates nothing else (the page, a table, a plot). Both are caught in
+// the capture phase, before any control can keep the key to itself.
+document.addEventListener("focusin", (ev) => { if (isTextEntry(ev.target)) ev.target.dataset.before = ev.target.value; });
+window.addEventListener("keydown", (ev) => {
   const el = document.activeElement;
   if (ev.key === "Escape") {
     ev.preventDefault();
-    if (isField(el)) cancelEdit(el);
+    if (isTextEntry(el) && el.dataset.before !== undefined && el.value !== el.dataset.before) cancelEdit(el);
     else estop();
-  } else if (ev.key === " " && !isField(el)) {
+  } else if (ev.key === " " && !spaceOperates(el)) {
     ev.preventDefault();
     estop();
   }
-});
-// a focused button would take the Space's keyup as a click: Space is STOP here, nothing else
-document.addEventListener("keyup", (ev) => { if (ev.key === " " && !isField(document.activeElement)) ev.preventDefault(); });
+}, true);
 
 export function cancelEdit(el) {
   if (el.dataset.before !== undefined) el.value = el.dataset.before;

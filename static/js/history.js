@@ -150,6 +150,10 @@ export async function openRun(id) {
   draw("valve", "#run-plot-valve", {
     title: "valve command", yLabel: "u [V]", range: symmetric(5.2), series: [["u", "#111"], ["u feedforward", "#2a7"], ["u feedback", "#a2a"]],
   }, [c.t_s, c.u_v, c.u_feedforward_v, c.u_feedback_v]);
+  const err = c.angle_deg.map((a, i) => (a === null || c.angle_desired_deg[i] === null ? null : c.angle_desired_deg[i] - a));
+  draw("error", "#run-plot-error", {
+    title: "tracking error", yLabel: "θd − θ [°]", range: symmetric(2), series: [["θd − θ", "#c8101e"]],
+  }, [c.t_s, err]);
   const m = run.metrics || {};
   const keys = ["nu", "omega", "rms_error_deg", "max_error_deg", "lag_s", "overshoot_deg", "undershoot_deg", "settling_time_s", "steady_state_error_deg"];
   const rows = [["whole run", m], ...Object.entries(m.phases || {}).map(([name, s]) => [name.replace("_", " "), s])];
@@ -168,6 +172,7 @@ export async function download(format) {
   a.click();
   URL.revokeObjectURL(url);
 }
+$("#export-json").addEventListener("click", () => download("json"));
 $("#export-csv").addEventListener("click", () => download("csv"));
 $("#export-mcap").addEventListener("click", () => download("mcap"));
 

@@ -1,9 +1,9 @@
-// The live plots and readouts: a 30-s window of the telemetry, drawn from animation frames.
+// The live telemetry kept for the plots: a 30-s window of samples, the run on it, and its refill from the
+// run's record after a reload. Drawn by liveplots.js.
 import { api } from "./api.js";
-import { makePlot, span, symmetric } from "./plots.js";
-import { WINDOW_S, pamlab } from "./state.js";
-import { showRunClock } from "./telemetry.js";
-import { $, fmt } from "./util.js";
+import { eventLabel } from "./history.js";
+import { addLiveEvent } from "./telemetry.js";
+import { LATCHED, MARKED_EVENTS, WINDOW_S, pamlab } from "./state.js";
 
 // ticks to the control clock of the samples (t), from the latest sample
 export let lastSample = null;
@@ -35,26 +35,6 @@ export function liveSource(emptyWhenNoReference) {
 
 export const sinceLift = (liftS) => (_u, ticks) => ticks.map((v) => (liftS === null || liftS === undefined ? "" : (v - liftS).toFixed(0)));
 
-export function makeLivePlots() {
-  const common = (extra) => ({ key: "live", source: liveSource(false), ...extra });
-  pamlab.plots.angle = makePlot($("#plot-angle"), common({
-    title: "angle", yLabel: "θ [°]", range: span(0, 100),
-    series: [["θd desired", "#222", [6, 4]], ["θ measured", "#2360b8"]],
-    topAxis: { label: "since the lift [s]", values: (u, ticks) => sinceLift(liveOrigin().run?.liftS ?? null)(u, ticks) },
-  }));
-  pamlab.plots.pressure = makePlot($("#plot-pressure"), common({
-    title: "pressure", yLabel: "p [kPa]", range: span(0, 850), series: [["pd desired", "#222", [6, 4], 0], ["p measured", "#c50", undefined, 0]],
-  }));
-  pamlab.plots.valve = makePlot($("#plot-valve"), common({
-    title: "valve command", yLabel: "u [V]", range: symmetric(5.2),
-    series: [["u", "#111"], ["u feedforward", "#2a7"], ["u feedback", "#a2a"]],
-  }));
-  pamlab.plots.error = makePlot($("#plot-error"), {
-    key: "live", source: liveSource(true), title: "tracking error", yLabel: "θd − θ [°]", range: symmetric(2),
-    series: [["θd − θ", "#c8101e"]],
-  });
-}
-
 export function addSample(s) {
   pamlab.samplesSeen += 1;
   if (lastSample && s.tick > lastSample.tick) pamlab.dt = (s.t - lastSample.t) / (s.tick - lastSample.tick);
@@ -73,7 +53,10 @@ export function trackRun(s) {
   const run = pamlab.run;
   if (s.run_id > 0 && (!run || run.id !== s.run_id)) {
     pamlab.run = { id: s.run_id, startT: s.t, endT: null, phases: [], liftS: null };
-    loadRunPhases(pamlab.run);
+    // the first sample this page sees is of a run under way (a reload, a panel opened mid-run): the plots
+    // and the events refill from what the run recorded, instead of starting empty
+    const joined = live.t.length <= 1;
+    loadRunPhases(pamlab.run, joined ? s : null);
   } else if (run && run.endT === null && s.run_id !== run.id) {
     run.endT = s.t;
   }
@@ -84,71 +67,46 @@ export async function phasesOf(trajectory) {
   return p.phases;
 }
 
-export async function loadRunPhases(run) {
+export async function loadRunPhases(run, joinedAt = null) {
   try {
     const record = await api(`/api/runs/${run.id}`);
+    if (joinedAt) await refill(run, record, joinedAt);
     run.phases = await phasesOf(record.trajectory);
     const lift = run.phases.find((p) => p.name === "lift");
     run.liftS = lift ? lift.start_s : null;
   } catch { /* the plots go on without phases */ }
 }
 
-export let lastDraw = 0;
-// Readouts and plots are redrawn from animation frames, never per message: in a browser without a GPU each
-// change of the page costs a layout and a raster, and at the telemetry's 50 Hz the readouts alone took
-// about 40 % of a core (headless Chromium, measured), beside the control loop on the same two cores.
-export const READOUT_MS = 100;
-export const PLOT_MS = 66;
-export let lastReadout = 0;
-export let readoutSample = null;
-export let drawnSamples = 0;
-export function showReadouts() {
-  const last = lastSample;
-  if (!last || last === readoutSample) return;
-  readoutSample = last;
-  $("#angle").textContent = fmt(last.angle_deg, 1);
-  $("#pressure").textContent = fmt(last.pressure_kpa, 0);
-  $("#payload").textContent = fmt(last.payload_kg, 1);
-  $("#payload-estimate").textContent =
-    last.payload_estimate_kg === null ? "—" : `${fmt(last.payload_estimate_kg, 1)} ± ${fmt(last.payload_estimate_sigma_kg, 1)}`;
-  showRunClock(last);
+const REFILL_EVERY = 20; // 1-kHz samples to one kept: the live telemetry's 50 Hz
+
+// The run's recorded samples before the first live one, on the live clock (by tick), and its events.
+async function refill(run, record, first) {
+  const tel = await api(`/api/runs/${run.id}/telemetry?every=${REFILL_EVERY}`);
+  const c = tel.columns;
+  if (!c.tick || !c.tick.length) return;
+  const dt = pamlab.dt;
+  const at = (tick) => first.t + (tick - first.tick) * dt;
+  run.startT = at(c.tick[0]) - c.t_s[0]; // the exact start, from the record's own clock
+  const latest = live.t.length ? live.t[live.t.length - 1] : first.t;
+  const keep = [];
+  for (let i = 0; i < c.tick.length; i++) {
+    const t = at(c.tick[i]);
+    if (c.tick[i] < first.tick && t >= latest - WINDOW_S) keep.push(i);
+  }
+  const col = (name) => keep.map((i) => c[name]?.[i] ?? null);
+  const angle = col("angle_deg"), angleD = col("angle_desired_deg");
+  const before = {
+    t: keep.map((i) => at(c.tick[i])), angle, angleD, p: col("pressure_kpa"), pD: col("pressure_desired_kpa"),
+    u: col("u_v"), uff: col("u_feedforward_v"), ufb: col("u_feedback_v"),
+    err: angle.map((a, k) => (a === null || angleD[k] === null ? null : angleD[k] - a)),
+  };
+  for (const k in live) live[k].unshift(...before[k]);
+  pamlab.refilled = keep.length;
+  // the run's events before the first live one, on the same clocks (their ticks), oldest first
+  const events = (record.events || []).filter((e) => Number.isFinite(e.tick) && e.tick < first.tick);
+  for (const e of events) addLiveEvent({ ...e, wall: first.wall + (e.tick - first.tick) * dt });
+  const marks = events.filter((e) => MARKED_EVENTS.includes(e.kind) || (e.kind === "state" && LATCHED.includes(e.data?.new)))
+    .map((e) => ({ t: at(e.tick), kind: e.kind, label: eventLabel(e) }));
+  pamlab.marks.unshift(...marks.filter((m) => m.t >= latest - WINDOW_S));
 }
 
-export function redraw(now) {
-  if (pamlab.connected && now - lastReadout >= READOUT_MS) {
-    lastReadout = now;
-    showReadouts();
-  }
-  // about 15 frames a second, and only when samples came: enough to read, and it leaves the cores to the loop
-  const fresh = pamlab.samplesSeen !== drawnSamples;
-  if (fresh && now - lastDraw >= PLOT_MS && !pamlab.paused && pamlab.plots.angle && live.t.length) {
-    lastDraw = now;
-    drawnSamples = pamlab.samplesSeen;
-    const { t0, run } = liveOrigin();
-    const xs = live.t.map((t) => t - t0);
-    const plots = pamlab.plots;
-    plots.angle.setData([xs, live.angleD, live.angle]);
-    plots.pressure.setData([xs, live.pD, live.p]);
-    plots.valve.setData([xs, live.u, live.uff, live.ufb]);
-    plots.error.setData([xs, live.err]);
-    const label = run ? `t since the start of run ${run.id} [s]` : "t before now [s]";
-    const liftLabel = run && run.liftS !== null ? "since the lift [s]" : "";
-    for (const p of Object.values(plots)) {
-      // the cursor away from the plots: the legends show the latest values
-      if (!(p.cursor.left >= 0)) p.setLegend({ idx: xs.length - 1 });
-      const top = p.axes[2];
-      if (p.axes[0].label !== label || (top && top.label !== liftLabel)) {
-        p.axes[0].label = label;
-        if (top) top.label = liftLabel;
-        p.redraw(false, true);
-      }
-    }
-    $("#live-axis").textContent = run ? `run ${run.id}, time since its start (shaded: its phases)` : "last 30 s";
-  }
-  requestAnimationFrame(redraw);
-}
-
-$("#pause").addEventListener("click", () => {
-  pamlab.paused = !pamlab.paused;
-  $("#pause").textContent = pamlab.paused ? "Resume" : "Pause";
-});

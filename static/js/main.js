@@ -4,11 +4,12 @@ import { applyRole, showSignIn } from "./auth.js";
 import { latchedCause, showBanner, showRigPayload } from "./banner.js";
 import { loadPresets, renderGains } from "./gains.js";
 import { loadRuns } from "./history.js";
-import { makeLivePlots, redraw } from "./live.js";
+import { makeLivePlots, redraw } from "./liveplots.js";
 import { loadSchedules, updatePreview } from "./runform.js";
 import { pamlab } from "./state.js";
 import { connect, showDriver, showHealth, showState } from "./telemetry.js";
 import { $, $$, fmt } from "./util.js";
+import { loadUsers } from "./users.js";
 import { showView3d } from "./view3d.js";
 import "./estop.js"; // STOP's button and keys: nothing to import, it must only run
 
@@ -43,16 +44,16 @@ $$("#tabs button[data-view]").forEach((b) => b.addEventListener("click", () => {
   $$("#tabs button[data-view]").forEach((x) => x.classList.toggle("active", x === b));
   $$(".view").forEach((v) => { if (v.id !== "signin") v.hidden = v.id !== b.dataset.view; });
   if (b.dataset.view === "history") loadRuns();
+  if (b.dataset.view === "users") loadUsers();
   if (b.dataset.view === "control") loadSchedules(); // one may have been stored meanwhile (Tuning, another panel)
 }));
 
-export let started = false;
+let started = false;
 export async function start() {
   $("#signin").hidden = true;
   $("#tabs").hidden = false;
   $$("#tabs button[data-view]").forEach((x) => x.classList.toggle("active", x.dataset.view === "control"));
-  $("#control").hidden = false;
-  $("#history").hidden = true;
+  $$(".view").forEach((v) => { v.hidden = v.id !== "control"; });
   applyRole();
   try {
     const list = await api("/api/controllers");

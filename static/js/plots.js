@@ -56,14 +56,19 @@ export function runOverlay(source) {
 export const span = (lo, hi) => (_u, min, max) => [Math.min(lo, min ?? lo), Math.max(hi, max ?? hi)];
 export const symmetric = (least) => (_u, min, max) => { const m = Math.max(least, Math.abs(min ?? 0), Math.abs(max ?? 0)); return [-m, m]; };
 
-export function makePlot(el, { title, yLabel, series, range, key, source, height = PLOT_HEIGHT, xLabel = "t [s]", topAxis }) {
-  const axes = [{ label: xLabel, labelSize: 20 }, { label: yLabel, labelSize: 20, size: 54 }];
+// compact: a trace of the live grid. No title row, no legend and no x label of its own (the grid has one time
+// axis label and one cursor readout, onCursor); its name inside the plot; its height is its box's (CSS).
+export function makePlot(el, { title, yLabel, series, range, key, source, height = PLOT_HEIGHT, xLabel = "t [s]", topAxis, compact = false, onCursor }) {
+  const axes = compact ? [{ size: 28 }, { label: yLabel, labelSize: 16, size: 50 }]
+    : [{ label: xLabel, labelSize: 20 }, { label: yLabel, labelSize: 20, size: 54 }];
+  const boxHeight = () => (compact ? Math.max(140, el.clientHeight) : height);
+  if (compact) height = boxHeight();
   if (topAxis) {
     axes.push({ scale: "x", side: 0, label: topAxis.label, labelSize: 18, size: TOP_AXIS_PX, values: topAxis.values, grid: { show: false } });
     height += TOP_AXIS_PX;
   }
   const opts = {
-    title,
+    title: compact ? undefined : title,
     width: el.clientWidth || 600,
     height,
     scales: { x: { time: false }, y: { range } },
@@ -76,10 +81,19 @@ export function makePlot(el, { title, yLabel, series, range, key, source, height
       })),
     ],
     cursor: { sync: { key, setSeries: true }, drag: { x: true, y: false } },
-    legend: { live: true },
+    legend: { show: !compact, live: true },
     plugins: [runOverlay(source)],
+    hooks: onCursor ? { setCursor: [(u) => onCursor(u)] } : {},
   };
   const plot = new uPlot(opts, [[], ...series.map(() => [])], el);
-  new ResizeObserver(() => { if (el.clientWidth) plot.setSize({ width: el.clientWidth, height }); }).observe(el);
+  if (compact) {
+    const name = document.createElement("span");
+    name.className = "plot-title";
+    name.textContent = title;
+    el.appendChild(name);
+  }
+  new ResizeObserver(() => {
+    if (el.clientWidth) plot.setSize({ width: el.clientWidth, height: compact ? boxHeight() : height });
+  }).observe(el);
   return plot;
 }

@@ -8,6 +8,9 @@ export const pamlab = {
   connected: false,
   reconnects: 0,
   samplesSeen: 0,
+  samplesDropped: 0, // samples skipped because the page was behind the arm (liveplots.js LATE_S)
+  framesDropped: 0, // plot frames not drawn for the same reason
+  refilled: 0, // samples refilled from the run's record after a reload
   controllers: {},
   presets: [],
   schedules: [], // the newest version of every stored gain schedule (GET /api/tuning/schedules)

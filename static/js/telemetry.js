@@ -5,6 +5,7 @@ import { showBanner } from "./banner.js";
 import { showApplied } from "./gains.js";
 import { eventKind, eventLabel } from "./history.js";
 import { addSample, controlTime } from "./live.js";
+import { LATE_S, showAge } from "./liveplots.js";
 import { LATCHED, MARKED_EVENTS, pamlab } from "./state.js";
 import { $, clock, esc, fmt } from "./util.js";
 
@@ -46,6 +47,7 @@ export function setLink(up) {
   const el = $("#link");
   el.className = `link ${up ? "link-up" : "link-down"}`;
   el.textContent = up ? (pamlab.reconnects ? "live (reconnected)" : "live") : "connection lost — reconnecting…";
+  if (up) showAge();
   if (up) pamlab.reconnects = 0;
 }
 
@@ -53,7 +55,14 @@ export function onMessage(msg) {
   if (msg.type === "hello") {
     pamlab.sessionId = msg.session_id;
   } else if (msg.type === "telemetry") {
-    for (const s of msg.samples) addSample(s);
+    // behind the arm (the page did not keep up with its messages): the newest sample only, the rest dropped
+    const newest = msg.samples[msg.samples.length - 1];
+    if (Number.isFinite(newest.wall) && Date.now() / 1000 - newest.wall > LATE_S) {
+      pamlab.samplesDropped += msg.samples.length - 1;
+      addSample(newest);
+    } else {
+      for (const s of msg.samples) addSample(s);
+    }
     showState(msg.samples[msg.samples.length - 1].state); // at once; the readouts follow in the next frame
   } else if (msg.type === "health") {
     showHealth(msg.loop);

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from app.services.mcap_export import EVENTS_TOPIC, SIGNAL_GROUPS
+from app.services.mcap_export import EVENTS_TOPIC, SIGNAL_GROUPS, STATE_NAME, state_name
 from tests.app.conftest import Server
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"  # the MCAP spec's magic, at the start and at the end of a file
@@ -72,7 +72,9 @@ def test_a_25_s_run_as_mcap_and_csv(server: Server, tmp_path: Path):
         got = per_topic[topic]
         assert len(got) == n, topic
         assert [m["tick"] for m in got] == reference["tick"]
-        for field in ("t_s", *fields):
+        if STATE_NAME in fields:  # derived, not a column of the JSON export: the name of each state
+            assert [m[STATE_NAME] for m in got] == [state_name(v) for v in reference["state"]]
+        for field in ("t_s", *(f for f in fields if f != STATE_NAME)):
             for i, (value, expected) in enumerate(zip((m[field] for m in got), reference[field], strict=True)):
                 if expected is None:
                     assert value is None, (topic, field, i)

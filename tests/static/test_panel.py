@@ -88,6 +88,7 @@ def sign_in(browser: Browser, server: Server, user: str, size: tuple[int, int] =
     # Playwright's wait_for_function polls by compiling its predicate in the page, which the panel's CSP
     # (no eval) refuses; the CSP itself is tested in test_page_security.py, on a page that keeps it
     page = browser.new_page(viewport={"width": size[0], "height": size[1]}, bypass_csp=True)
+    page.set_default_navigation_timeout(90_000)  # a loaded 2-core machine: the page's modules take a while
     OPEN_PAGES.append(page)
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
@@ -210,7 +211,7 @@ def test_stop_and_state_are_on_screen_at_every_width(browser: Browser, panel_ser
 
     check_view("control")
     header = page.locator("#bar").bounding_box()
-    assert header is not None and header["height"] <= (64 if size == PHONE else 80), header
+    assert header is not None and header["height"] <= 80, header  # every readout in it, at every width
     heights = page.evaluate("Object.values(pamlab.plots).map((p) => p.bbox.height / devicePixelRatio)")
     assert min(heights) >= 160, heights  # px of data in each live plot
     if size == DESKTOP:
@@ -324,7 +325,7 @@ def test_hold_banner_says_what_happened_and_what_next(browser: Browser, panel_se
     page.wait_for_function("Number(document.querySelector('[data-testid=angle]').textContent) > 45", timeout=15_000)
     kinds = page.evaluate("pamlab.marks.map((m) => m.kind)")
     assert "gain_change" in kinds and "payload_change" in kinds, kinds
-    assert "since the start of run" in page.evaluate("pamlab.plots.angle.axes[0].label")
+    expect(page.get_by_test_id("live-axis")).to_contain_text("since the start of run")  # the grid's one time axis
     assert page.evaluate("pamlab.run.liftS") == pytest.approx(1.0)
     expect(page.get_by_test_id("run-clock")).to_contain_text(f"run {run_id}")
     page.screenshot(path=str(SHOTS / "panel-running.png"))

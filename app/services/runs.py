@@ -27,7 +27,7 @@ from app.schemas.telemetry import UNITS
 from app.services.admission import Admission, admit
 from app.services.control import ControlService, check_gains, check_holdable
 from app.services.errors import Invalid, NotFound
-from app.services.mcap_export import mcap_pieces
+from app.services.mcap_export import mcap_pieces, state_name
 from app.services.presence import PresenceWatch
 from app.services.preview import preview, preview_run
 from app.services.recorder import RECORDED, load_samples
@@ -335,7 +335,10 @@ def _csv_pieces(names: list[str], rows: np.ndarray) -> Iterator[str]:
     """CSV with the wall time twice: as ISO 8601 UTC (what a spreadsheet or Grafana reads as a time) and as
     Unix seconds to the microsecond; `t_s` is the seconds from the run's start."""
     wall = names.index("wall_s") if "wall_s" in names else -1
+    state = names.index("state") if "state" in names else -1
     header = list(names)
+    if state >= 0:
+        header.insert(state + 1, "state_name")  # beside the number: IDLE, HOLD, ... (mcap_export.state_name)
     if wall >= 0:
         header.insert(wall, "time_utc")
     buffer = io.StringIO()
@@ -349,6 +352,8 @@ def _csv_pieces(names: list[str], rows: np.ndarray) -> Iterator[str]:
             cells = [
                 "" if not math.isfinite(v) else (f"{v:.6f}" if k == wall else f"{v:.10g}") for k, v in enumerate(row)
             ]
+            if state >= 0:
+                cells.insert(state + 1, state_name(float(row[state])))
             if wall >= 0:
                 cells.insert(wall, iso_utc(float(row[wall])))
             writer.writerow(cells)

@@ -17,7 +17,7 @@ def compile_kernels() -> dict[str, float]:
     """Run what each process warms up at its start (the same calls, so the same specialisations are
     cached); seconds taken by each."""
     from app.control.proc.process import warm_up as control_warm_up
-    from app.main import loop_config
+    from app.wiring import loop_config
     from app.schemas.api import RunCreate
     from app.schemas.motion import LiftHoldReturnSpec
     from app.services.control import check_holdable

@@ -62,14 +62,22 @@ log = logging.getLogger("pamlab.runs")
 
 
 class RunService:
-    def __init__(self, sessions: sessionmaker[Session], control: ControlService, dt: float) -> None:
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        control: ControlService,
+        dt: float,
+        *,
+        presence: PresenceWatch | None = None,
+        schedules: ScheduleService | None = None,
+    ) -> None:
         self.sessions = sessions
         self.control = control
         self.dt = dt
         self._unconfirmed: dict[int, int] = {}  # envelope id of a start not acknowledged in time -> run id
         self._lock = threading.Lock()
-        self.presence: PresenceWatch | None = None
-        self.schedules: ScheduleService | None = None
+        self.presence = presence  # holds a panel-started run whose panel is gone (app/wiring.py builds it)
+        self.schedules = schedules
         self._admission: Admission | None = None
 
     @property

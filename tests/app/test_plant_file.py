@@ -85,7 +85,7 @@ def test_the_emulator_runs_the_overridden_plant(tmp_path):
 
 
 def test_the_service_simulator_takes_the_file_and_a_bad_one_stops_the_settings(tmp_path, monkeypatch):
-    from app.main import loop_config
+    from app.wiring import loop_config
 
     path = _file(tmp_path, '{"inertia_scale": 1.4, "muscle": {"rubber_modulus_pa": 2e6}}')
     monkeypatch.setenv("PAMLAB_SIM_PLANT_FILE", str(path))

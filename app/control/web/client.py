@@ -2,7 +2,7 @@
 
 It spawns the process, sends commands and waits for their acknowledgements, and hands every event to
 the listeners (the recorder, the WebSocket hub, the control service). The heartbeat it carries is
-beaten by the web process's event loop (see app.main), so a wedged API stops it.
+beaten by the web process's event loop (app/wiring.py), so a wedged API stops it.
 
 The control process's death is its concern too: a watcher thread sees it at once (the process's
 sentinel), fails every command in flight, tells the listeners (a "control_lost" event, with the last

@@ -17,13 +17,13 @@ def compile_kernels() -> dict[str, float]:
     """Run what each process warms up at its start (the same calls, so the same specialisations are
     cached); seconds taken by each."""
     from app.control.proc.process import warm_up as control_warm_up
-    from app.wiring import loop_config
     from app.schemas.api import RunCreate
     from app.schemas.motion import LiftHoldReturnSpec
     from app.services.control import check_holdable
     from app.services.runs import preview
     from app.settings import Settings
     from app.tuning.nodes import warm_up as tuning_warm_up
+    from app.wiring import loop_config
 
     settings = Settings()
     taken = {}

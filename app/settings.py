@@ -16,6 +16,12 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)
     viser_port: int = Field(8080, ge=0, le=65535, description="0: no 3D view")
+    foxglove_port: int = Field(
+        0, ge=0, le=65535, description="0: no Foxglove live; else its server's loopback port (app/foxglove_live.py)"
+    )
+    metrics_token: str | None = Field(
+        None, min_length=16, description="bearer token for GET /metrics, taken from loopback only"
+    )
     database_url: str = "sqlite:///pamlab.db"
     admin_password: str | None = None
     secret_key: str | None = Field(
@@ -46,7 +52,9 @@ class Settings(BaseSettings):
     )
     allowed_origins: list[str] = Field(default_factory=list, description="extra Origins allowed on the WebSocket")
     telemetry_flush_s: float = Field(0.1, gt=0.0, le=5.0)
-    sim_plant: Literal["paper-sim", "rig-like"] = Field("paper-sim", description="plant preset of the simulated rig")
+    sim_plant: Literal["paper-sim", "rig-like", "hysteretic"] = Field(
+        "paper-sim", description="plant preset of the simulated rig (pamcore.plant.PLANT_PRESETS)"
+    )
     sim_plant_file: Path | None = Field(
         None, description="JSON overrides on sim_plant (docs/identification.md); checked when read"
     )

@@ -19,6 +19,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import compile_path
 
+from app.api import foxglove as foxglove_routes
+from app.api import metrics as metrics_routes
 from app.api import routes, view3d, ws
 from app.api import tuning as tuning_routes
 from app.api.deps import Services
@@ -58,6 +60,8 @@ def create_app(settings: Settings) -> FastAPI:
     app.include_router(routes.router, dependencies=[Depends(known_query_only)])
     app.include_router(ws.router)
     app.include_router(view3d.router)
+    app.include_router(foxglove_routes.router)
+    app.include_router(metrics_routes.router)
     app.include_router(tuning_routes.router, dependencies=[Depends(known_query_only)], responses=errors(422))
 
     @app.exception_handler(RequestValidationError)

@@ -28,11 +28,13 @@ from app.control.shared.ring import TelemetryRing
 from app.control.shared.safety import Limits, State, Trip
 from app.control.web.client import ControlClient, ControlUnavailable
 from app.db.engine import make_engine, migrate, session_factory
+from app.foxglove_live import FoxgloveLive
 from app.services import takeover
 from app.services.audit import AuditLog
 from app.services.control import ControlService
 from app.services.health import DatabaseProbe, Health
 from app.services.hub import TelemetryHub
+from app.services.metrics import ServiceMetrics
 from app.services.presence import PresenceWatch
 from app.services.recorder import Recorder
 from app.services.runs import RunService, discard_ring, note_ring, previous_ring
@@ -96,6 +98,8 @@ class Wired:
     presence: PresenceWatch
     runs: RunService
     recorder: Recorder
+    metrics: ServiceMetrics
+    live: FoxgloveLive | None
 
     def services(self) -> Services:
         """What the routes reach (app/api/deps.py)."""
@@ -139,9 +143,11 @@ def build(settings: Settings, loop: asyncio.AbstractEventLoop) -> Wired:
     presence = PresenceWatch(settings.presence_timeout_s, control.current_run, control.hold)
     runs = RunService(sessions, control, dt, presence=presence, schedules=tuning.schedules)
     recorder = Recorder(sessions, dt, settings.telemetry_flush_s)
+    metrics = ServiceMetrics(control, hub, recorder, audit_log, sessions)
+    live = FoxgloveLive(settings.foxglove_port, dt) if settings.foxglove_port else None
     return Wired(
         settings, engine, sessions, users, generated, previous, client, pump, audit_log, control, hub, tuning,
-        presence, runs, recorder,
+        presence, runs, recorder, metrics, live,
     )  # fmt: skip
 
 
@@ -177,6 +183,13 @@ def connect(w: Wired) -> None:
     client.on_new_ring(follow_ring)
     pump.add_sink(w.recorder.on_rows)
     pump.add_sink(w.hub.on_rows)
+    client.add_listener(w.metrics.on_message)
+    pump.add_sink(w.metrics.on_rows)
+    live = w.live
+    if live is not None:  # started with the 3D view; fed from the pump thread, off the event loop
+        client.add_listener(live.on_message)
+        pump.add_sink(live.on_rows)
+        w.metrics.foxglove_clients = lambda: live.relays
 
 
 async def _beat(client: ControlClient) -> None:
@@ -208,11 +221,12 @@ async def serving(app: FastAPI, settings: Settings) -> AsyncIterator[None]:
     w = build(settings, asyncio.get_running_loop())
     take_over(w)
     connect(w)
+    app.state.metrics = w.metrics
     app.state.tuning = w.tuning
     w.tuning.start()
     w.recorder.start()
     w.pump.start()
-    client = w.client
+    client, live = w.client, w.live
     view: ArmView | None = None
     served = False  # a start that failed leaves the previous end's note as it was
     background: list[asyncio.Task[None]] = [asyncio.create_task(_beat(client))]
@@ -221,6 +235,9 @@ async def serving(app: FastAPI, settings: Settings) -> AsyncIterator[None]:
         # too, whose heartbeat watch this GIL-holding compile could otherwise starve
         _say("loading the compiled kernels (compiled here if their cache is cold: scripts/setup.sh does it)")
         await asyncio.to_thread(w.runs.warm_up)
+        if live is not None:
+            await asyncio.to_thread(live.start)  # loopback only: clients reach it through /ws/foxglove
+            app.state.foxglove = live
         if settings.viser_port:
             # loopback only: browsers reach it through /view3d/, signed in
             pump = w.pump
@@ -248,6 +265,8 @@ async def serving(app: FastAPI, settings: Settings) -> AsyncIterator[None]:
     finally:
         if view is not None:
             view.stop()
+        if live is not None:
+            live.stop()
         await asyncio.to_thread(client.stop)
         # stopped through its safe exit after serving: the next start need not hold (a start that failed
         # after an unclean end must not clear it: the one after it still holds)

@@ -74,6 +74,10 @@ class TelemetryHub:
     def count(self) -> int:
         return len(self._subscribers)
 
+    def queues(self) -> list[tuple[int, int]]:
+        """Each client's backlog now and the messages it has had dropped, for GET /metrics."""
+        return [(sub.queue.qsize(), sub.dropped) for sub in list(self._subscribers)]
+
     # pump thread
     def on_rows(self, rows: np.ndarray) -> None:
         if not self._subscribers:

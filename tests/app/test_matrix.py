@@ -56,6 +56,8 @@ NEEDS: dict[tuple[str, str], str] = {
     ("GET", "/view3d/{path:path}"): COOKIE,
     ("WS", "/ws/telemetry"): "viewer",  # tests/app/test_server.py
     ("WS", "/view3d"): COOKIE,
+    ("WS", "/ws/foxglove"): "viewer",  # tests/app/test_foxglove_live.py
+    ("GET", "/metrics"): "admin",  # or the metrics token from loopback: tests/app/test_metrics.py
     ("POST", "/api/tuning"): "operator",
     ("GET", "/api/tuning"): "viewer",
     ("GET", "/api/tuning/cluster"): "viewer",

@@ -49,6 +49,7 @@ S_PRESSURE_FF = 10  # Pa gauge, last tick's feedforward pressure
 S_PRESSURE_FF_RATE = 11  # Pa/s, its low-passed derivative
 S_PRESSURE = 12  # Pa gauge, low-passed measured pressure
 S_CASCADE_PRIMED = 13
+S_TOLD = 14  # kg, the payload the controller was told last tick
 S_END = 16
 
 # an estimate is kept within what the arm could ever hold (pamcore.statics: 59 kg at 90 deg on the supply)
@@ -113,6 +114,11 @@ def command(
     if s[S_CASCADE_PRIMED] == 0.0:
         # from rest, or after a reset: hold the pressure found (a closed valve), as every controller starts
         _prime(g, s, model, 0.0, theta_d, omega_d, alpha_d, pressure_gauge, payload_kg, error, 0.0)
+    if payload_kg != s[S_TOLD]:
+        # a newly told payload (an online estimate fed to the model) moves the prior, not the estimate: the
+        # estimate has already taken up what the told payload lacked, and counting it twice would jump
+        s[S_PAYLOAD_DELTA] -= payload_kg - s[S_TOLD]
+        s[S_TOLD] = payload_kg
     m = _payload(payload_kg, s)
     tau_ff, tau_pd = _outer(g, model, theta_d, omega_d, alpha_d, error, error_rate, m)
     tau = tau_pd + s[S_TORQUE_INTEGRAL]
@@ -194,6 +200,7 @@ def _prime(
     s[S_PRESSURE_FF_RATE] = 0.0
     s[S_PRESSURE] = pressure_gauge
     s[S_OUTPUT] = u_previous
+    s[S_TOLD] = payload_kg
     s[S_CASCADE_PRIMED] = 1.0
 
 

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from pamcore.controllers import Measurement, Reference, make_controller
+from pamcore.controllers import Measurement, Reference, cascade, make_controller
 from pamcore.controllers.gains import CascadeGains
 from pamcore.metrics import CURVATURE_CUTOFF_HZ, score, score_batch
 from pamcore.params import ParameterError
@@ -92,6 +92,17 @@ def test_a_live_gain_change_does_not_jump_the_output():
     c.set_gains(CascadeGains(bandwidth_hz=3.0, damping=0.7))
     after = c.update(0.5, DT, ref, Measurement(math.radians(59.5), 3.0e5, 23.0))
     assert abs(after.u - before.u) < 0.05
+
+
+def test_a_newly_told_payload_moves_the_prior_not_the_command():
+    c = make_controller("cascade")
+    ref = Reference(math.radians(60.0))
+    for i in range(500):
+        before = c.update(i * DT, DT, ref, Measurement(math.radians(59.5), 3.0e5, 10.0))
+    estimate = c.state[cascade.S_PAYLOAD_DELTA] + 10.0
+    after = c.update(0.5, DT, ref, Measurement(math.radians(59.5), 3.0e5, 30.0))
+    assert abs(after.u - before.u) < 0.05
+    assert c.state[cascade.S_PAYLOAD_DELTA] + 30.0 == pytest.approx(estimate, abs=0.01)
 
 
 def test_a_start_from_rest_holds_the_pressure_it_finds():

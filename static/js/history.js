@@ -3,6 +3,7 @@ import { api, note } from "./api.js";
 import { phasesOf, sinceLift } from "./live.js";
 import { makePlot, span, symmetric } from "./plots.js";
 import { LATCHED, MARKED_EVENTS, pamlab } from "./state.js";
+import { showTwin } from "./twin.js";
 import { $, $$, METRICS, esc, fmt, gainText, metricHead } from "./util.js";
 
 // ---------------------------------------------------------------- history
@@ -120,7 +121,8 @@ export async function openRun(id) {
   $("#overlay-page").hidden = true;
   $("#run-page").dataset.id = id;
   $("#run-title").textContent = `Run ${run.id} · ${run.controller} · ${run.payload_kg} kg · ${run.status}` +
-    (run.status_reason ? ` (${run.status_reason})` : "") + ` · ${run.sample_count} samples`;
+    (run.status_reason ? ` (${run.status_reason})` : "") + ` · ${run.sample_count} samples` +
+    (run.source_run_id ? ` · a simulated replay of run ${run.source_run_id}` : "");
   $("#run-options").textContent = runOptions(run);
   const used = runGainsUsed(run);
   const schema = pamlab.controllers[run.controller]?.gains || {};
@@ -154,6 +156,7 @@ export async function openRun(id) {
   draw("error", "#run-plot-error", {
     title: "tracking error", yLabel: "θd − θ [°]", range: symmetric(2), series: [["θd − θ", "#c8101e"]],
   }, [c.t_s, err]);
+  showTwin(run, phases);
   const m = run.metrics || {};
   const keys = ["nu", "omega", "rms_error_deg", "max_error_deg", "lag_s", "overshoot_deg", "undershoot_deg", "settling_time_s", "steady_state_error_deg"];
   const rows = [["whole run", m], ...Object.entries(m.phases || {}).map(([name, s]) => [name.replace("_", " "), s])];

@@ -390,9 +390,14 @@ def test_four_traces_on_one_screen_and_refilled_after_a_reload(browser: Browser,
         assert form is not None and plots[3]["y"] < form["y"], (plots, form)  # type: ignore[index]
     page.screenshot(path=str(SHOTS / f"control-room-{size[0]}x{size[1]}.png"))
     expect(page.get_by_test_id("live-readout")).to_contain_text("θd − θ")
-    # after a reload the plots and events start from the run's record, not empty
-    status = _admin(room).get("/api/status").json()
-    assert status["current_run"] and status["state"] == "RUNNING", status  # (a loaded machine may trip it)
+    # after a reload the plots and events start from the run's record, not empty. The run is started from
+    # the API: a panel-started one holds when its panel's WebSocket is gone for 2 s, as a reload may take
+    _idle(room)
+    run = {"payload_kg": 23, "controller": "ff+pid", "position_rate_deg_s": 5}
+    run["trajectory"] = {"kind": "lift-hold-return", "hold_s": 30}
+    assert _admin(room).post("/api/runs", json=run).status_code == 201
+    expect(page.get_by_test_id("state")).to_have_text(RUNNING, timeout=10_000)
+    page.wait_for_timeout(3000)
     page.reload()
     expose(page)
     expect(page.get_by_test_id("link")).to_contain_text("live", timeout=15_000)
@@ -400,8 +405,6 @@ def test_four_traces_on_one_screen_and_refilled_after_a_reload(browser: Browser,
     span_s = page.evaluate("live.t[live.t.length - 1] - live.t[0]")
     assert span_s >= 2.5, span_s
     expect(page.get_by_test_id("live-events")).to_contain_text("run started", timeout=5_000)
-    page.click("[data-testid=run-stop]")
-    expect(page.get_by_test_id("state")).to_have_text("HOLD", timeout=5_000)
     _idle(room)
     no_page_errors(page)
 
@@ -426,4 +429,19 @@ def test_the_run_page_exports_json_and_plots_the_error(
     assert data["run_id"] == runs[0]["id"] and "state" in data["columns"] and "payload_model_kg" in data["columns"]
     overflow = page.evaluate("document.documentElement.scrollWidth - window.innerWidth")
     assert overflow <= 0, overflow
+    no_page_errors(page)
+
+
+def test_the_run_page_overlays_the_models_replay(browser: Browser, room: Server):
+    _idle(room)
+    items = _admin(room).get("/api/runs?limit=20").json()["items"]
+    runs = [r for r in items if r["status"] not in ("pending", "running")]
+    assert runs, "the tests above record several runs"
+    page = sign_in(browser, room, "olga", LAPTOP)
+    page.click("#tabs button[data-view=history]")
+    page.locator(f"#runs tbody tr[data-id='{runs[0]['id']}']").click()
+    expect(page.get_by_test_id("run-twin-note")).to_contain_text("RMS", timeout=60_000)
+    expect(page.get_by_test_id("run-plot-twin").locator(".uplot")).to_be_visible()
+    series = page.evaluate("pamlab.runPlots.twin.series.map((s) => s.label)")
+    assert series[1:] == ["θ recorded", "θ twin"], series
     no_page_errors(page)

@@ -92,7 +92,7 @@ def test_at_rest_the_force_depends_on_the_branch_the_muscle_came_on():
         after_lift = memory_step(x0[0], 0.0, x0[2], 0.0, 23.0, 1e-3, p, lifted)[1]
         after_lowering = memory_step(x0[0], 0.0, x0[2], 0.0, 23.0, 1e-3, p, lowered)[1]
         if plant.has_memory:
-            # the acceleration of half the band between the branches (5.8 N m at 60 deg, 23 kg; the
+            # the acceleration of half the band between the branches (5.9 N m at 60 deg, 23 kg; the
             # friction the first millisecond's speed meets takes a few per cent off it)
             dl, arm = joint_geometry(x0[0], p)
             ideal, bracket, elastic, _, _ = muscle_state(dl, p)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.report import beyond, model_vs_rig
 from app.report.claims import NO, PARTLY, SEEDS, UNTESTABLE, YES, Claim, claims, evaluate
 from app.report.claims.fig05 import basin_rise
 from app.report.figures import all_figures, gain_text
@@ -196,14 +197,36 @@ def write_report(
     study: Study | None = None,
     rows: list[Claim] | None = None,
     seeds: tuple[int, ...] = SEEDS,
+    extras: bool | None = None,
 ) -> Path:
     """Run the study at every seed (or take a study and its rows) and write report.md, the PNGs and
-    report.json into out."""
+    report.json into out. extras (by default: when the study is run here) adds the "beyond the paper"
+    and "model vs rig" sections."""
     out.mkdir(parents=True, exist_ok=True)
+    extras = study is None if extras is None else extras
     if study is None:
         study, rows = evaluate(seeds, quick, sim_plant, rig_plant)
     elif rows is None:
         rows = claims(study)
+    run_seeds = tuple(rows[0].seeds) if rows and rows[0].seeds else (study.seed,)
+    extra_lines: list[str] = []
+    extra_data: dict[str, object] = {}
+    if extras:
+        b, targets = beyond.evaluate(run_seeds, (study.sim_plant, study.rig_plant))
+        changes = model_vs_rig.compare(rows, study.seed, quick)
+        extra_lines = [
+            *beyond.section(b, targets),
+            *model_vs_rig.section(changes, len(rows), study.seed, study.rig_plant),
+        ]
+        extra_data = {
+            "beyond_the_paper": beyond.as_json(b, targets),
+            "model_vs_rig": {
+                "plant": model_vs_rig.ALTERNATIVE,
+                "instead_of": study.rig_plant,
+                "seed": study.seed,
+                "changed": [vars(ch) for ch in changes],
+            },
+        }
     counts = Counter(c.verdict for c in rows)
     figures = all_figures(study, out)
     lines = _intro(study, rows, model_link(out))
@@ -227,6 +250,7 @@ def write_report(
         under = [c for c in rows if _FIGURE_OF_CLAIM[c.key.split(".")[0]] == key]
         lines += [f"- {c.key}: **{c.verdict}**: {c.measured}" + (f" ({c.why})" if c.why else "") for c in under]
         lines += [""]
+    lines += extra_lines
     for plant in dict.fromkeys((study.sim_plant, study.rig_plant)):
         lines += [f"## Every run on {plant}", "", *_runs_table(study, plant), ""]
     lines += ["## Statics of the parameter set", "", *_statics_lines(), ""]
@@ -264,6 +288,7 @@ def write_report(
             "rms_error_deg": [r.metrics.overall.rms_error_deg for r in study.km_runs],
             "final_rest_error_deg": [r.metrics.phases["final_rest"].steady_state_error_deg for r in study.km_runs],
         },
+        **extra_data,
     }
     (out / "report.json").write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))
     return report

@@ -134,6 +134,12 @@ def pid_grid(plant: str, k_p: np.ndarray, k_i: np.ndarray, payload_kg: float = 2
     return grid_sweep(plant, "pid", sets, k_p, k_i, "k_p", "k_i", payload_kg, seed)
 
 
+def fuzzy_g2_grid(plant: str, g1: np.ndarray, g2: np.ndarray, seed: int = 0, h: float = 0.7) -> Grid:
+    """Fuzzy alone at 23 kg over g1 x g2 (h fixed): the g2 trend of the paper's §5.1.2."""
+    sets: list[Gains] = [FuzzyGains(g1=float(a), g2=float(b), h=h) for a in g1 for b in g2]
+    return grid_sweep(plant, "fuzzy", sets, g1, g2, "g1", "g2", 23.0, seed)
+
+
 @dataclass(frozen=True)
 class Stability:
     """Peak-to-peak angle over two windows of a long hold: an oscillation that grows shows late > early."""
@@ -318,6 +324,7 @@ class Study:
     pid: dict[str, Grid] = field(default_factory=dict)  # 23 kg, per plant
     fig9_pid: dict[tuple[str, float], Grid] = field(default_factory=dict)  # (plant, payload)
     fig9_fuzzy: dict[tuple[str, float], Grid] = field(default_factory=dict)
+    fig9_g2: dict[str, Grid] = field(default_factory=dict)  # per plant: fuzzy at 23 kg, g1 x g2 at h 0.7
     open_loop: list[OpenLoop] = field(default_factory=list)
     hold_variants: dict[str, float] = field(default_factory=dict)  # check_grid only: hold_cycle_variants
     high_supply: Run | None = None  # Fig 6's ff + fuzzy at 45 kg with HIGH_SUPPLY_GAUGE_PA
@@ -357,6 +364,7 @@ class Study:
             for payload in EXPERIMENT_PAYLOADS:
                 self.fig9_pid[plant, payload] = pid_grid(plant, k_p, k_i, payload, self.seed)
                 self.fig9_fuzzy[plant, payload] = fuzzy_grid(plant, g1, h, payload, self.seed, g2=FIG14_FUZZY["g2"])
+            self.fig9_g2[plant] = fuzzy_g2_grid(plant, g1, _axis(0.1, 1.0, 0.15), self.seed)
         self.pid = {plant: self.fig9_pid[plant, 23.0] for plant in (sim, rig)}
         self.km_values = _axis(0.0, 2.0, 0.25 if self.quick else 0.1)
         self.km_runs = [self.get(rig, "ff+fuzzy", 23.0, {**FIG14_FUZZY, "k_m": float(k)}) for k in self.km_values]

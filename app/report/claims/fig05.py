@@ -89,27 +89,21 @@ def fig5_flat_basin(s: Study) -> Claim:
     )
 
 
-def _structure(g: Grid) -> tuple[bool, str]:
-    """Fig 5's structure on another map: ν and ω optima two or more of its grid steps apart, J at neither."""
+@register
+def sec41_similar_maps(s: Study) -> Claim:
+    g = s.fig9_pid[s.sim_plant, 23.0]
     nu, om, j = g.best("nu"), g.best("omega"), g.best("j")
     sx, sy = g.steps
     apart = abs(nu[0] - om[0]) >= 2 * sx - 1e-9 or abs(nu[1] - om[1]) >= 2 * sy - 1e-9
-    return apart and j not in (nu, om), f"ν {nu}, ω {om}, J {j}"
-
-
-@register
-def sec41_similar_maps(s: Study) -> Claim:
-    pid_ok, pid_text = _structure(s.fig9_pid[s.sim_plant, 23.0])
-    fz_ok, fz_text = _structure(s.fig9_fuzzy[s.sim_plant, 23.0])
     return _claim(
         "sec4_1.similar_maps",
         "§4.1",
         s.sim_plant,
         '§4.1.2: "surface contour plots of the performance metrics from fuzzy gain tuning simulations (similar '
         'results were also obtained for the PID controller)"',
-        "23 kg: yes if on the PID map (k_P × k_I) and on the fuzzy map at g2 = 0.3 (g1 × h) the ν and ω optima lie "
-        "two or more grid steps apart and the J optimum is at neither, as on Fig 5; partly if on one",
-        f"PID: {pid_text}; fuzzy g2 0.3: {fz_text}",
-        grade(pid_ok and fz_ok, pid_ok or fz_ok),
-        "on that map J lands on one metric's optimum or the two optima coincide.",
+        "the PID map (k_P × k_I, 23 kg) shows Fig 5's result: yes if its ν and ω optima lie two or more grid steps "
+        "apart and its J optimum is at neither; partly if only the optima lie apart",
+        f"PID: ν {nu}, ω {om}, J {j}",
+        grade(apart and j not in (nu, om), apart),
+        "on the PID map J lands on one metric's optimum or the two optima coincide.",
     )

@@ -8,7 +8,6 @@ from scipy.stats import spearmanr
 from app.report.claims._base import (
     Claim,
     _claim,
-    _fmt_list,
     grade,
     register,
 )
@@ -171,23 +170,38 @@ def fig9_sim_predicts_gains(s: Study) -> Claim:
     )
 
 
+def _profile(g: Grid, along: str) -> np.ndarray:
+    """J along one gain of a map: at each value of it, the best J over the other gain."""
+    return g.j.min(axis=1) if along == g.x_name else g.j.min(axis=0)
+
+
+def trend_agreement(sim: Grid, rig: Grid, along: str) -> float:
+    """Spearman ρ between the two plants' J profiles along one gain (0 where a profile is flat)."""
+    rho = float(spearmanr(_profile(sim, along), _profile(rig, along)).statistic)
+    return rho if np.isfinite(rho) else 0.0
+
+
 @register
 def fig9_trends(s: Study) -> Claim:
-    rhos = []
-    for grids in (s.fig9_pid, s.fig9_fuzzy):
-        for payload in EXPERIMENT_PAYLOADS:
-            a, b = grids[s.sim_plant, payload].j.ravel(), grids[s.rig_plant, payload].j.ravel()
-            ok = np.isfinite(a) & np.isfinite(b)
-            rhos.append(float(spearmanr(a[ok], b[ok]).statistic))
+    gh = s.fig9_fuzzy[s.sim_plant, 23.0], s.fig9_fuzzy[s.rig_plant, 23.0]
+    g2 = s.fig9_g2[s.sim_plant], s.fig9_g2[s.rig_plant]
+    rho = {
+        "g1 (g1 × h)": trend_agreement(*gh, "g1"),
+        "h": trend_agreement(*gh, "h"),
+        "g1 (g1 × g2)": trend_agreement(*g2, "g1"),
+        "g2": trend_agreement(*g2, "g2"),
+    }
+    h_better, g2_better = rho["h"] > rho["g1 (g1 × h)"], rho["g2"] > rho["g1 (g1 × g2)"]
     return _claim(
         "fig09.trends",
         "Fig 9",
         f"{s.sim_plant} vs {s.rig_plant}",
-        '§5.1.2: "Both g_2 and h follow experimental trends better"',
-        "Spearman ρ between the two plants' J maps, PID and fuzzy at 11, 23, 34 kg: yes if every ρ ≥ 0.8; "
-        "partly if every ρ ≥ 0.5. The two plants differ only in p_lo: a high ρ says the deficit does not reorder "
-        "the map, not that the model matches the rig",
-        "ρ PID " + _fmt_list(rhos[:3], "") + "; fuzzy " + _fmt_list(rhos[3:], ""),
-        grade(min(rhos) >= 0.8, min(rhos) >= 0.5),
-        "the low-pressure deficit reorders the gains that start the lift from rest.",
+        '§5.1.2: "Both g_2 and h follow experimental trends better" (than g1, of the fuzzy gains)',
+        "fuzzy alone at 23 kg; a gain's trend is J at each of its values, best over the other gain; its agreement is "
+        "Spearman ρ between the two plants' trends: on the g1 × h map (g2 0.3) and the g1 × g2 map (h 0.7), yes if "
+        "h's ρ exceeds g1's and g2's ρ exceeds g1's; partly if one does. The two plants differ only in p_lo: this "
+        "tests whether the deficit disturbs g1's trend more, not the model against the rig",
+        "ρ " + ", ".join(f"{k} {v:.2f}" for k, v in rho.items()),
+        grade(h_better and g2_better, h_better or g2_better),
+        "g1's trend agrees between the two plants as well as or better than the other gain's.",
     )

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from app.report import model_vs_rig
 from app.report.claims import (
     NO,
     PARTLY,
@@ -17,6 +18,8 @@ from app.report.claims import (
     fig14_optimum,
     over_seeds,
 )
+from app.report.claims.fig05 import sec41_similar_maps
+from app.report.claims.fig08_09 import fig9_trends
 from app.report.claims.fig16_sec6 import sec6_stable
 from app.report.figures import run_caption
 from app.report.reproduce import write_report
@@ -261,3 +264,64 @@ def test_pid_hold_limit_cycle_is_the_integral_not_the_dead_band_or_the_damping()
     assert v["as modelled"] > 10.0
     assert v["dead band 0.01 V (from 0.1 V)"] > 10.0 and v["damping b 40 (from 20)"] > 10.0
     assert v["k_I 0 (from 2.5)"] < 3.0 and v["k_P 5 (from 1.4)"] < 3.0
+
+
+def test_sec41_similar_maps_tests_the_pid_map_alone_and_can_say_no(study):
+    g = study.fig9_pid[SIM, 23.0]
+    assert "PID" in sec41_similar_maps(study).measured and "fuzzy" not in sec41_similar_maps(study).measured
+    # ν made to share ω's optimum: Fig 5's separate optima are gone from the PID map
+    i, k = np.unravel_index(int(np.argmin(g.omega)), g.omega.shape)
+    nu = np.ones_like(g.nu)
+    nu[i, k] = 0.0
+    same = {**study.fig9_pid, (SIM, 23.0): dataclasses.replace(g, nu=nu)}
+    assert sec41_similar_maps(dataclasses.replace(study, fig9_pid=same)).verdict == NO
+    # the fuzzy maps no longer enter it
+    other = {k: dataclasses.replace(v, nu=np.zeros_like(v.nu)) for k, v in study.fig9_fuzzy.items()}
+    assert sec41_similar_maps(dataclasses.replace(study, fig9_fuzzy=other)).verdict == rows_verdict(study)
+
+
+def rows_verdict(study):
+    return sec41_similar_maps(study).verdict
+
+
+def _rig_maps(study, flip_axis):
+    """The rig plant's fuzzy maps replaced by the simulation's, reversed along one gain."""
+    gh, g2 = study.fig9_fuzzy[SIM, 23.0], study.fig9_g2[SIM]
+    fuzzy = {**study.fig9_fuzzy, (RIG, 23.0): dataclasses.replace(gh, j=np.flip(gh.j, axis=flip_axis))}
+    return dataclasses.replace(
+        study,
+        fig9_fuzzy=fuzzy,
+        fig9_g2={**study.fig9_g2, RIG: dataclasses.replace(g2, j=np.flip(g2.j, axis=flip_axis))},
+    )
+
+
+def test_fig9_trends_compares_g2_and_h_with_g1_and_can_say_no_or_yes(study):
+    c = fig9_trends(study)
+    assert "g2" in c.measured and "h" in c.measured and "PID" not in c.measured
+    # the rig's maps as the simulation's with h (and g2) reversed: g1's trend agrees exactly, theirs do not
+    assert fig9_trends(_rig_maps(study, 1)).verdict == NO
+    # with g1 reversed instead, h and g2 agree exactly and g1 does not
+    assert fig9_trends(_rig_maps(study, 0)).verdict == YES
+
+
+def test_model_vs_rig_lists_exactly_the_rows_whose_verdict_changes(study, rows):
+    first = list(rows.values())
+    merged = over_seeds((0,), [first])
+    assert model_vs_rig.changed(merged, first, 0) == []
+    flipped = [
+        dataclasses.replace(c, verdict=NO if c.verdict != NO else YES) if c.key == "fig10.start_delay" else c
+        for c in first
+    ]
+    ch = model_vs_rig.changed(merged, flipped, 0)
+    assert [x.key for x in ch] == ["fig10.start_delay"] and ch[0].reference == rows["fig10.start_delay"].verdict
+    with pytest.raises(ValueError):
+        model_vs_rig.changed(merged, first[:-1], 0)
+
+
+def test_model_vs_rig_on_the_hysteretic_plant(rows):
+    merged = over_seeds((0,), [list(rows.values())])
+    changes = model_vs_rig.compare(merged, 0, quick=True)
+    for ch in changes:
+        assert ch.reference != ch.alternative and ch.key in rows
+    text = "\n".join(model_vs_rig.section(changes, len(merged), 0, RIG))
+    assert f"{len(changes)} of {len(merged)} rows change verdict" in text

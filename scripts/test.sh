@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # Sets up pamlab and its test tools, starts a throwaway PostgreSQL (unless PAMLAB_TEST_POSTGRES_URL is
-# given), then runs the linters and the whole test suite against SQLite and PostgreSQL.
-# PAMLAB_TEST_LOAD=N runs N busy-looping CPU hogs beside the tests (a loaded rig PC); arguments go to
-# pytest, e.g. `PAMLAB_TEST_LOAD=2 bash scripts/test.sh -m timing`.
+# given), then runs the linters and the whole test suite against SQLite and PostgreSQL, in two tiers:
+# every test not marked `timing` spread over PAMLAB_TEST_WORKERS pytest-xdist workers (default 2: the
+# server tests spend much of their time waiting on their processes), then the `timing` tests one at a
+# time beside PAMLAB_TEST_LOAD busy-looping CPU hogs (default 0; CI gives 2, a loaded rig PC).
+# Arguments go to pytest instead of the tiers (one run, beside the hogs), e.g.
+# `bash scripts/test.sh -m "not server and not browser"` for the fast tier.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -30,18 +33,33 @@ if [ -z "${PAMLAB_TEST_POSTGRES_URL:-}" ]; then
   eval "$(bash scripts/postgres.sh start "$pgdir")"
 fi
 export PAMLAB_TEST_POSTGRES_URL
-for _ in $(seq 1 "${PAMLAB_TEST_LOAD:-0}"); do
-  (while :; do :; done) &
-  hogs+=("$!")
-done
-if [ "${#hogs[@]}" -gt 0 ]; then echo "running beside ${#hogs[@]} CPU hogs" >&2; fi
+start_hogs() {
+  for _ in $(seq 1 "${PAMLAB_TEST_LOAD:-0}"); do
+    (while :; do :; done) &
+    hogs+=("$!")
+  done
+  if [ "${#hogs[@]}" -gt 0 ]; then echo "running beside ${#hogs[@]} CPU hogs" >&2; fi
+}
+run_pytest() {
+  local status
+  set +e
+  .venv/bin/python -m pytest -p no:cacheprovider "$@"
+  status=$?
+  set -e
+  if [ "$status" -eq 5 ]; then
+    echo "pytest collected no tests" >&2
+    return 1
+  fi
+  return "$status"
+}
 
-set +e
-.venv/bin/python -m pytest -p no:cacheprovider "$@"
-status=$?
-set -e
-if [ "$status" -eq 5 ]; then
-  echo "pytest collected no tests" >&2
-  exit 1
+if [ "$#" -gt 0 ]; then
+  start_hogs
+  run_pytest "$@"
+  exit
 fi
-exit "$status"
+tier_status=0
+run_pytest -m "not timing" -n "${PAMLAB_TEST_WORKERS:-2}" --durations=25 || tier_status=$?
+start_hogs
+run_pytest -m timing --durations=10 || tier_status=$?
+exit "$tier_status"

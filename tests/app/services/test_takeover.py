@@ -60,9 +60,16 @@ def test_a_start_beside_a_live_service_on_the_same_database_is_refused(sessions:
 
 def test_an_orphan_that_ignores_sigterm_is_killed() -> None:
     stubborn = subprocess.Popen(
-        [sys.executable, "-c", "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(60)"]
+        [
+            sys.executable,
+            "-c",
+            "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); print('ready', flush=True); "
+            "time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
     )
-    time.sleep(0.3)  # let it install its handler (a test of the fallback, not of timing)
+    assert stubborn.stdout is not None and stubborn.stdout.readline().strip() == "ready"  # SIGTERM now ignored
     try:
         started = time.monotonic()
         assert takeover.stop_orphan(stubborn.pid) or stubborn.poll() is not None

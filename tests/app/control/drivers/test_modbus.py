@@ -129,6 +129,7 @@ def test_device_watchdog_centres_the_valve_within_50_ms_and_only_the_clear_comma
         driver.close()
 
 
+@pytest.mark.timing  # 5 ms of added latency against the read deadline: a starved emulator answers late anyway
 def test_added_latency_makes_reads_stale_and_the_link_recovers_when_it_goes(emulator):
     driver = open_driver(emulator)
     try:

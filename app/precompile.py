@@ -19,8 +19,9 @@ def compile_kernels() -> dict[str, float]:
     from app.control.proc.process import warm_up as control_warm_up
     from app.schemas.api import RunCreate
     from app.schemas.motion import LiftHoldReturnSpec
+    from app.services.admission import Admission
     from app.services.control import check_holdable
-    from app.services.runs import preview
+    from app.services.runs import WARM_UP_TRAJECTORY, preview
     from app.settings import Settings
     from app.tuning.nodes import warm_up as tuning_warm_up
     from app.wiring import loop_config
@@ -28,10 +29,13 @@ def compile_kernels() -> dict[str, float]:
     settings = Settings()
     taken = {}
     began = time.monotonic()
-    # the web process's (RunService.warm_up): the holding check and a trajectory preview
+    # the web process's (RunService.warm_up): the holding check, a trajectory preview, an admission
     run = RunCreate(payload_kg=10.0, controller="ff+fuzzy")
     check_holdable(run.trajectory.to_pamcore().angle_range()[1], run.payload_kg)
     preview(LiftHoldReturnSpec(), 20.0)
+    served = loop_config(settings)
+    admission = Admission.for_loop(served, 1.0 / served.rate_hz)
+    admission.predict("ff+fuzzy", {}, WARM_UP_TRAJECTORY.to_pamcore(), 10.0)  # its closed-loop kernel
     taken["web"] = time.monotonic() - began
     began = time.monotonic()
     config = loop_config(settings)

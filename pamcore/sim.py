@@ -51,7 +51,9 @@ CHANNELS = (
 ) = range(len(CHANNELS))
 
 
-@njit(cache=True, error_model="numpy")
+# nogil: the service's admission (app/services/admission.py) runs one of these in a request's thread, and
+# the web process's event loop (its heartbeat to the control loop) must not wait for it
+@njit(cache=True, nogil=True, error_model="numpy")
 def _run(
     plant: np.ndarray,
     model: np.ndarray,

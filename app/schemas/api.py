@@ -453,6 +453,9 @@ class PreviewIn(_In):
     controller: ControllerName | None = Field(None, description="predict the run with this controller")
     gains: GainValues = Field(default_factory=dict, description="the run's gains (the controller's defaults else)")
     payload_kg: Payload | None = Field(None, description="the run's payload (a planned trajectory's own by default)")
+    fastest_rate: bool = Field(
+        False, description="a planned trajectory with a controller: also search the fastest admitted max_rate_deg_s"
+    )
 
 
 class PreviewOut(Out):

@@ -13,7 +13,11 @@ from app.schemas.motion import PlannedSpec, TrajectorySpec
 from app.services.admission import Admission
 from app.services.control import check_gains
 from app.services.errors import Invalid
+from pamcore.controllers.gains import GainChanges
 from pamcore.motion import peak_rates, sampled_peak_rate
+
+RATE_FLOOR_DEG_S = 2.0  # slower than this a planned lift is not worth proposing
+RATE_STEP_DEG_S = 0.5
 
 
 def preview(spec: TrajectorySpec, rate_hz: float) -> dict[str, Any]:
@@ -64,4 +68,33 @@ def preview_run(admission: Admission | None, body: PreviewIn) -> dict[str, Any]:
         raise Invalid("payload_kg", "a prediction of the run needs its payload")
     prediction = admission.predict(body.controller, body.gains, body.trajectory.to_pamcore(), payload)
     out["prediction"] = prediction.as_dict()
+    if isinstance(body.trajectory, PlannedSpec) and body.fastest_rate:  # about eight simulations: on request
+        out["plan"]["fastest_admitted_rate_deg_s"] = fastest_admitted_rate(
+            admission, body.trajectory, body.controller, body.gains, payload
+        )
     return out
+
+
+def fastest_admitted_rate(
+    admission: Admission, spec: PlannedSpec, controller: str, gains: GainChanges, payload_kg: float
+) -> float | None:
+    """The highest max_rate_deg_s (to RATE_STEP_DEG_S, up to the spec's own) at which the plan is admitted
+    for this controller, gains and payload; None when not even RATE_FLOOR_DEG_S is. Bisection: the
+    predicted peak speed rises with the planned rate, but not strictly, so the answer is one admitted rate
+    with a refused one within a step above it, not the proof that none above is admitted."""
+
+    def admitted(rate: float) -> bool:
+        plan = spec.model_copy(update={"max_rate_deg_s": rate}).to_pamcore()
+        return admission.predict(controller, gains, plan, payload_kg).admitted
+
+    low, high = RATE_FLOOR_DEG_S, spec.max_rate_deg_s
+    if admitted(high):
+        return high
+    if not admitted(low):
+        return None
+    while high - low > RATE_STEP_DEG_S:
+        middle = round((low + high) / 2.0 / RATE_STEP_DEG_S) * RATE_STEP_DEG_S
+        if middle in (low, high):
+            break
+        low, high = (middle, high) if admitted(middle) else (low, middle)
+    return low

@@ -59,6 +59,7 @@ __all__ = [
 ]
 
 log = logging.getLogger("pamlab.runs")
+WARM_UP_TRAJECTORY = LiftHoldReturnSpec(rest_s=0.2, lift_s=3.0, hold_s=0.2, return_s=3.0, final_rest_s=0.2)
 
 
 class RunService:
@@ -324,6 +325,8 @@ class RunService:
         telemetry would stall too)."""
         self._check_holdable(RunCreate(payload_kg=10.0, controller="ff+fuzzy"))
         preview(LiftHoldReturnSpec(), 20.0)
+        # and the admission's closed-loop kernel, or the first run's start compiles it (a minute, loaded)
+        self.admission.predict("ff+fuzzy", {}, WARM_UP_TRAJECTORY.to_pamcore(), 10.0)
 
     def mark_interrupted(self, salvaged: np.ndarray | None = None) -> list[int]:
         """Runs left pending or running by a process that died: aborted, keeping what was recorded

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from app.schemas.api import RunCreate
+from app.schemas.api import PreviewIn, RunCreate
 from app.schemas.motion import PAYLOAD_MAX_KG, LiftHoldReturnSpec, PlannedSpec, StepsSpec, WaypointsSpec
 from app.services.admission import SPEED_MARGIN_DEG_S, Admission, admit, window_speed
 from app.services.control import check_holdable
 from app.services.errors import Invalid
+from app.services.preview import preview_run
 from pamcore.controllers import make_controller
 from pamcore.plant import plant_preset
 from pamcore.sim import simulate
@@ -171,3 +172,51 @@ def test_a_planned_run_must_be_planned_for_its_payload(admission: Admission) -> 
     with pytest.raises(Invalid) as refused:
         admit(admission, run, None)
     assert refused.value.field == "trajectory.payload_kg"
+
+
+def test_the_preview_finds_the_fastest_admitted_plan(admission: Admission) -> None:
+    body = PreviewIn(trajectory=PlannedSpec(payload_kg=23.0), controller="ff+pid", payload_kg=23.0, fastest_rate=True)
+    out = preview_run(admission, body)
+    assert not out["prediction"]["admitted"]  # the plan at 30 deg/s rings far above the limit
+    fastest = out["plan"]["fastest_admitted_rate_deg_s"]
+    assert fastest is not None and 5.0 < fastest < 30.0
+
+    def admitted(rate: float) -> bool:
+        plan = PlannedSpec(payload_kg=23.0, max_rate_deg_s=rate).to_pamcore()
+        return admission.predict("ff+pid", {}, plan, 23.0).admitted
+
+    assert admitted(fastest) and not admitted(fastest + 0.5)
+
+
+@pytest.mark.timing
+def test_an_admission_leaves_the_rest_of_the_web_process_running() -> None:
+    """The simulation runs in a request's thread: the event loop (which beats the control loop's heartbeat
+    every 20 ms) must not wait for it, so the kernel lets go of the GIL (pamcore/sim.py, nogil)."""
+    import threading
+    import time
+
+    admission = Admission(plant_preset("paper-sim"), "paper-sim", DT)
+    steps = [{"time_s": 10.0 * k + 1.0, "angle_deg": 20.0 + 5.0 * k} for k in range(11)]
+    spec = StepsSpec(initial_angle_deg=10.0, steps=steps, duration_s=120.0, ramp_s=2.0)  # type: ignore[arg-type]
+    trajectory = spec.to_pamcore()
+    admission.predict("ff+pid", {}, trajectory, 23.0)  # compiled
+    gaps: list[float] = []
+    done = threading.Event()
+
+    def beat() -> None:
+        last = time.perf_counter()
+        while not done.is_set():
+            time.sleep(0.002)
+            now = time.perf_counter()
+            gaps.append(now - last)
+            last = now
+
+    beater = threading.Thread(target=beat)
+    beater.start()
+    started = time.perf_counter()
+    admission.predict("ff+pid", {}, trajectory, 23.0)
+    took = time.perf_counter() - started
+    done.set()
+    beater.join()
+    assert took > 0.1  # long enough that holding the GIL would show
+    assert max(gaps) < 0.5 * took, (max(gaps), took)

@@ -21,6 +21,7 @@ from starlette.routing import compile_path
 
 from app.api import foxglove as foxglove_routes
 from app.api import metrics as metrics_routes
+from app.api import models as models_routes
 from app.api import routes, view3d, ws
 from app.api import tuning as tuning_routes
 from app.api.deps import Services
@@ -63,6 +64,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.include_router(foxglove_routes.router)
     app.include_router(metrics_routes.router)
     app.include_router(tuning_routes.router, dependencies=[Depends(known_query_only)], responses=errors(422))
+    app.include_router(models_routes.router, dependencies=[Depends(known_query_only)], responses=errors(422))
 
     @app.exception_handler(RequestValidationError)
     async def _unprocessable(_request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -344,6 +344,7 @@ class RunOut(Out):
     metrics: dict[str, Any] | None
     feed_payload_estimate: bool = Field(False, description="the model was fed the online payload estimate")
     schedule: dict[str, Any] | None = Field(None, description="the stored gain schedule it ran on: name, version")
+    source_run_id: int | None = Field(None, description="a replay (simulated): the recorded run it was made from")
     events: list[EventOut] | None = None
 
 

@@ -281,6 +281,7 @@ class RunService:
                 "metrics",
                 "feed_payload_estimate",
                 "schedule",
+                "source_run_id",
             )
         }
 

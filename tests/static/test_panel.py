@@ -32,8 +32,9 @@ DESKTOP, SMALL_LAPTOP, PHONE = (1600, 1000), (1024, 768), (390, 844)
 FIRST_START_TO_RUNNING_S = 0.3
 START_TO_RUNNING_S = 1.0
 LIVE_GAP_S = 0.5
-# a short lift so a test reaches the hold in seconds: rest 1 s, lift 4 s to 60 deg, hold 20 s
-SHORT_LIFT = {"rest_s": "1", "lift_s": "4", "hold_angle_deg": "60", "hold_s": "20"}
+# a short lift so a test reaches the hold in seconds: rest 1 s, lift 5 s to 60 deg, hold 20 s (in 4 s FF + fuzzy
+# at 23 kg is predicted at 32.7 deg/s, a hair under the admission's 33: docs/admission.md)
+SHORT_LIFT = {"rest_s": "1", "lift_s": "5", "hold_angle_deg": "60", "hold_s": "20"}
 
 
 @pytest.fixture(scope="module")

@@ -127,3 +127,18 @@ def test_a_fit_left_unfinished_by_the_previous_start_is_failed(hidden):
     assert out["status"] == "failed" and "stopped" in out["error"]
     with pytest.raises(Invalid):
         stored_plant(sessions, "arm", 1)
+
+
+def test_with_a_cluster_the_fit_runs_there(hidden):
+    from distributed import Client, LocalCluster
+
+    sessions, _, ids = hidden
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None)
+    with cluster, Client(cluster) as client:
+        svc = ModelService(sessions, cluster=lambda wait_s: client)
+        body = ModelCreate(name="arm", runs=ids[:1], parameters=["muscle_force_scale"], starts=1)
+        svc.create(OLGA, body)
+        done = svc.wait("arm", 1, 300.0)
+    assert (done["status"], done["ran_on"]) == ("done", "cluster"), done
+    # one of the three moved parameters fitted alone soaks up the others: moved from the base, not the truth
+    assert done["parameters"]["muscle_force_scale"] < 0.9, done

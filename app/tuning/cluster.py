@@ -11,8 +11,12 @@ whose only writer is the web process, so it reads end-of-file the moment the web
 dies, however it dies) from its first line, closes the cluster and, if that does not end it in
 EXIT_GRACE_S, exits at once; Dask's worker processes exit when their nanny's process is gone. It runs
 in its own session, so a Ctrl-C at the terminal reaches only the web process, which stops it in order.
-It serves no HTTP (no dashboard, no /health or /info pages): only the scheduler's and workers' TCP
-comms on 127.0.0.1.
+It serves no HTTP (no dashboard, no /health or /info pages): only the scheduler's and workers' comms on
+127.0.0.1, and those over mutual TLS with a key made for this cluster when it starts (Dask's
+Security.temporary): a local user's process that connects to the scheduler's port without the key is
+refused before it can submit a task (a task is pickled code, so an open scheduler would run anyone's code
+as the service's user). The key lives in the cluster process and reaches the web process only through
+the cluster process's stdout pipe, never a file or the environment.
 
 Environment:
 - PAMLAB_DASK_SCHEDULER: address of an existing scheduler; its workers need pamlab installed.
@@ -23,6 +27,7 @@ Environment:
 from __future__ import annotations
 
 import contextlib
+import json
 import multiprocessing
 import multiprocessing.util
 import os
@@ -105,16 +110,29 @@ def attach(proc: subprocess.Popen[bytes]) -> Any:
     from distributed import Client
 
     assert proc.stdout is not None
-    line = proc.stdout.readline().decode().strip()
-    if not line.startswith("tcp://"):
+    address = proc.stdout.readline().decode().strip()
+    credentials = proc.stdout.readline().decode().strip()
+    if not address.startswith("tls://") or not credentials:
         stop_process(proc)
         proc.stdout.close()
         raise RuntimeError(f"the local tuning cluster did not start (exit {proc.returncode})")
     try:
-        return Client(line, timeout=30)
+        return Client(address, timeout=30, security=client_security(json.loads(credentials)))
     except Exception:
         stop_process(proc)
         raise
+
+
+def client_security(credentials: dict[str, str]) -> Any:
+    """The client's side of the cluster's mutual TLS, from the PEM texts the cluster process printed."""
+    from distributed.security import Security
+
+    return Security(
+        require_encryption=True,
+        tls_ca_file=credentials["ca"],
+        tls_client_cert=credentials["cert"],
+        tls_client_key=credentials["key"],
+    )
 
 
 def connect(config: ClusterConfig) -> tuple[Any, Any]:
@@ -173,6 +191,7 @@ def serve_local(workers: int, nice: int) -> None:
     threading.Thread(target=_watch_parent, args=(os.getppid(), up, gone), name="parent-watch", daemon=True).start()
     import dask
     from distributed import Client, Nanny, SpecCluster
+    from distributed.security import Security
 
     from app.tuning.nodes import LowPriority, QuietScheduler, QuietWorker
 
@@ -189,23 +208,32 @@ def serve_local(workers: int, nice: int) -> None:
 
     dask.config.set(QUIET_DASK)  # nannies hand their config to the worker processes they start
     host = "127.0.0.1"
-    # what LocalCluster(processes=True, threads_per_worker=1, dashboard_address=None) builds, with the
-    # HTTP-less scheduler and workers
+    security = Security.temporary()  # one self-signed key for every role: whoever lacks it cannot connect
+    comms = {"host": host, "protocol": "tls://", "security": security}
+    # what LocalCluster(processes=True, threads_per_worker=1, dashboard_address=None, security=...) builds,
+    # with the HTTP-less scheduler and workers
     worker = {
         "cls": Nanny,
-        "options": {"host": host, "nthreads": 1, "worker_class": QuietWorker, "silence_logs": 40, "dashboard": False},
+        "options": {**comms, "nthreads": 1, "worker_class": QuietWorker, "silence_logs": 40, "dashboard": False},
     }
     cluster = SpecCluster(
-        scheduler={"cls": QuietScheduler, "options": {"host": host, "port": 0, "dashboard": False}},
+        scheduler={"cls": QuietScheduler, "options": {**comms, "port": 0, "dashboard": False}},
         workers=dict.fromkeys(range(workers), worker),
         worker=worker,
         silence_logs=40,
+        security=security,
     )
-    client = Client(cluster)
+    client = Client(cluster, security=security)
     try:
         client.register_plugin(LowPriority(nice), name=LowPriority.name)
         up.set()
         print(cluster.scheduler_address, flush=True)
+        credentials = {
+            "ca": security.tls_ca_file,
+            "cert": security.tls_client_cert,
+            "key": security.tls_client_key,
+        }
+        print(json.dumps(credentials), flush=True)
         gone.wait()
     except BrokenPipeError:
         pass  # the web process went while the cluster started

@@ -1,4 +1,5 @@
-"""The same job on a Dask cluster of two worker processes over TCP gives the local run's numbers exactly."""
+"""The same job on a Dask cluster of two worker processes over TLS gives the local run's numbers exactly; a
+client without the cluster's key cannot connect."""
 
 from __future__ import annotations
 
@@ -46,9 +47,21 @@ def test_the_local_cluster_runs_its_housekeeping_quietly(client):
     assert len(seen) == 2 and all(config == QUIET_DASK for config in seen.values())
 
 
-def test_two_workers_over_tcp_give_the_local_results_exactly(client):
+def test_a_client_without_the_clusters_key_is_refused(client):
+    from distributed import Client
+    from distributed.security import Security
+
+    address = client.scheduler.address
+    assert address.startswith("tls://127.0.0.1:")
+    with pytest.raises(OSError):  # plain TCP: the TLS handshake never completes
+        Client(address.replace("tls://", "tcp://"), timeout=5)
+    with pytest.raises(OSError):  # TLS with a key of its own: the scheduler does not know its certificate
+        Client(address, timeout=5, security=Security.temporary())
+
+
+def test_two_workers_over_tls_give_the_local_results_exactly(client):
     workers = client.scheduler_info()["workers"]
-    assert len(workers) == 2 and all(addr.startswith("tcp://") for addr in workers)
+    assert len(workers) == 2 and all(addr.startswith("tls://") for addr in workers)
     # the workers run at lower priority, with one numba thread each where their tasks run (numba's count
     # is per thread: a task runs on the worker's executor thread, not on the one client.run uses)
     seen = client.run(lambda: os.getpriority(os.PRIO_PROCESS, 0))

@@ -55,7 +55,7 @@ EXPECTED = {
     "fig08.smooth_and_combined_close": NO,
     "fig08.second_minimum": NO,
     "fig09.sim_predicts_gains": PARTLY,
-    "fig09.trends": YES,
+    "fig09.trends": PARTLY,  # issue 22: now its quote alone, g2 and h against g1
     "fig10.start_delay": YES,
     "fig10.delay_grows": YES,
     "fig10.error_grows": YES,

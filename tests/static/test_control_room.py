@@ -393,8 +393,8 @@ def test_four_traces_on_one_screen_and_refilled_after_a_reload(browser: Browser,
     # after a reload the plots and events start from the run's record, not empty. The run is started from
     # the API: a panel-started one holds when its panel's WebSocket is gone for 2 s, as a reload may take
     _idle(room)
-    run = {"payload_kg": 23, "controller": "ff+pid", "position_rate_deg_s": 5}
-    run["trajectory"] = {"kind": "lift-hold-return", "hold_s": 30}
+    run = {"payload_kg": 23, "controller": "ff+fuzzy", "position_rate_deg_s": 5}
+    run["trajectory"] = {"kind": "lift-hold-return", "lift_s": 12, "hold_s": 30, "return_s": 12}  # admitted
     assert _admin(room).post("/api/runs", json=run).status_code == 201
     expect(page.get_by_test_id("state")).to_have_text(RUNNING, timeout=10_000)
     page.wait_for_timeout(3000)
@@ -434,10 +434,16 @@ def test_the_run_page_exports_json_and_plots_the_error(
 
 def test_the_run_page_overlays_the_models_replay(browser: Browser, room: Server):
     _idle(room)
-    items = _admin(room).get("/api/runs?limit=20").json()["items"]
-    runs = [r for r in items if r["status"] not in ("pending", "running")]
-    assert runs, "the tests above record several runs"
+    admin = _admin(room)
+    run = {"payload_kg": 23, "controller": "ff+fuzzy", "position_rate_deg_s": 5}
+    run["trajectory"] = {"kind": "lift-hold-return", "lift_s": 12, "return_s": 12}  # slow: admitted anywhere
     page = sign_in(browser, room, "olga", LAPTOP)
+    created = admin.post("/api/runs", json=run)
+    assert created.status_code == 201, created.text
+    expect(page.get_by_test_id("state")).to_have_text(RUNNING, timeout=10_000)
+    page.wait_for_timeout(2000)
+    _idle(room)  # stopped, so it has ended: a twin is of an ended run
+    runs = [created.json()]
     page.click("#tabs button[data-view=history]")
     page.locator(f"#runs tbody tr[data-id='{runs[0]['id']}']").click()
     expect(page.get_by_test_id("run-twin-note")).to_contain_text("RMS", timeout=60_000)

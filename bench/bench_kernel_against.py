@@ -1,5 +1,6 @@
 """The scored batch kernel and a single run of this tree against an earlier commit's, side by side in one
-process (both loaded, timed interleaved, best and median of the repeats), on one numba thread.
+process (both loaded, timed interleaved, best and median of the repeats), on one numba thread; in wall
+time and in the process's CPU time (what counts on a machine shared with other work).
 
     python bench/bench_kernel_against.py [--rev a3533ad] [--runs 8] [--repeats 15]
 
@@ -76,22 +77,27 @@ def main() -> None:
         for label, (batch, single) in loaded.items():  # the first calls load or compile the kernels
             single()
             scores[label] = batch()
-        times: dict[tuple[str, str], list[float]] = {}
+        times: dict[tuple[str, str, str], list[float]] = {}
         for _ in range(args.repeats):
             for label, (batch, single) in loaded.items():
                 for kind, fn in (("batch", batch), ("single", single)):
-                    start = time.perf_counter()
+                    start, start_cpu = time.perf_counter(), time.process_time()
                     fn()
-                    times.setdefault((label, kind), []).append(time.perf_counter() - start)
-    print(f"one numba thread; best and median of {args.repeats}, interleaved")
-    print(f"{'':>12} {'batch ms/run':>14} {'(median)':>9} {'single ff+fuzzy ms':>19} {'(median)':>9}")
-    for label in packages:
-        b = [t / args.runs * 1e3 for t in times[(label, "batch")]]
-        s = [t * 1e3 for t in times[(label, "single")]]
-        print(f"{label:>12} {min(b):>14.2f} {statistics.median(b):>9.2f} {min(s):>19.2f} {statistics.median(s):>9.2f}")
-    old_b, new_b = (min(times[(label, "batch")]) for label in packages)
-    old_s, new_s = (min(times[(label, "single")]) for label in packages)
-    print(f"speed-up: batch {old_b / new_b:.2f}x, single run {old_s / new_s:.2f}x")
+                    times.setdefault((label, kind, "wall"), []).append(time.perf_counter() - start)
+                    times.setdefault((label, kind, "cpu"), []).append(time.process_time() - start_cpu)
+    # wall time is what a user waits; on a loaded machine the process's CPU time (the one numba thread's
+    # and the caller's) is what the code costs, without the time it spent waiting for a core
+    for clock in ("wall", "cpu"):
+        print(f"one numba thread, {clock} time; best and median of {args.repeats}, interleaved")
+        print(f"{'':>12} {'batch ms/run':>14} {'(median)':>9} {'single ff+fuzzy ms':>19} {'(median)':>9}")
+        for label in packages:
+            b = [t / args.runs * 1e3 for t in times[(label, "batch", clock)]]
+            s = [t * 1e3 for t in times[(label, "single", clock)]]
+            mid_b, mid_s = statistics.median(b), statistics.median(s)
+            print(f"{label:>12} {min(b):>14.2f} {mid_b:>9.2f} {min(s):>19.2f} {mid_s:>9.2f}")
+        old_b, new_b = (min(times[(label, "batch", clock)]) for label in packages)
+        old_s, new_s = (min(times[(label, "single", clock)]) for label in packages)
+        print(f"speed-up ({clock}): batch {old_b / new_b:.2f}x, single run {old_s / new_s:.2f}x")
     before, after = scores.values()
     print(f"largest score difference (nu, omega, RMS, max error): {float(np.max(np.abs(before - after))):.3g}")
 

@@ -9,7 +9,8 @@ sampled reference and the sensor-noise realisation of a seed.
 The plant's state is a small float64 array (slots X_*), not three scalars, so that plant memory beyond
 theta, omega and pressure (hysteresis) rides along by widening X_SIZE and plant_step, and every caller
 carries it without change. Tick k reads the sensors at t_k, runs the controller, queues its command
-through the delay line and integrates the plant over [t_k, t_k + dt] (docs/model.md).
+through the delay line and integrates the plant over [t_k, t_k + dt] (docs/model.md). The tick and its
+parts are inlined into each caller's loop, as the loops had them written out: no call per tick.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ import numpy as np
 from numba import njit
 
 from pamcore import hysteresis
+from pamcore import layout as ix
 from pamcore.controllers import kernel as k
-from pamcore.plant import PlantParams, extension_weight, memory_step
+from pamcore.plant import PlantParams, extension_weight, memory_step, rk4_step
 from pamcore.sensing import delayed_command, sense
 from pamcore.statics import hold_pressure
 from pamcore.trajectory import Trajectory
@@ -82,22 +84,29 @@ class NoiseStream:
         return self._rng.standard_normal(NOISE_SIZE)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def sense_plant(x: np.ndarray, noise_angle: float, noise_pressure: float, sensors: np.ndarray) -> tuple[float, float]:
     """(measured angle [rad], measured gauge pressure [Pa]) of plant state x (pamcore.sensing)."""
     return sense(x[X_THETA], x[X_PRESSURE], noise_angle, noise_pressure, sensors)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def plant_step(x: np.ndarray, u_valve: float, payload_kg: float, dt: float, plant: np.ndarray) -> None:
     """Advance plant state x in place by one RK4 step with u_valve [V] at the orifice, held over it (and
     its hysteresis memory with it, where the plant has one: pamcore.plant.memory_step)."""
+    if plant[ix.HYST_TRAVEL] <= 0.0:
+        # memory_step's own no-memory path, taken before the memory's view is made and passed to it:
+        # a reference-counted array per tick otherwise
+        x[X_THETA], x[X_OMEGA], x[X_PRESSURE] = rk4_step(
+            x[X_THETA], x[X_OMEGA], x[X_PRESSURE], u_valve, payload_kg, dt, plant
+        )
+        return
     x[X_THETA], x[X_OMEGA], x[X_PRESSURE] = memory_step(
         x[X_THETA], x[X_OMEGA], x[X_PRESSURE], u_valve, payload_kg, dt, plant, x[X_MEMORY:]
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def actuate(
     x: np.ndarray, queue: np.ndarray, tick: int, u: float, payload_kg: float, dt: float, plant: np.ndarray
 ) -> None:
@@ -106,7 +115,7 @@ def actuate(
     plant_step(x, delayed_command(queue, tick, u), payload_kg, dt, plant)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def tick(
     x: np.ndarray,
     queue: np.ndarray,

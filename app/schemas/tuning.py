@@ -51,6 +51,14 @@ class PerturbationSpec(_In):
     low_pressure_deficit_pa: Range = (0.0, 150e3)
 
 
+class PlantModelRef(_In):
+    """A stored plant model (app/services/models.py) as the tuned plant: its newest fit, or `version`
+    (pinned to the version found when the job is queued, so a resumed job tunes the same plant)."""
+
+    model: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.+-]+$")]
+    version: Annotated[int, Field(ge=1, le=2**31 - 1)] | None = None
+
+
 class TuningSpec(_In):
     kind: JobKind = "grid"
     controller: ControllerName
@@ -58,7 +66,7 @@ class TuningSpec(_In):
     fixed_gains: dict[GainName, Finite] = Field(default_factory=dict, max_length=20)
     payloads_kg: list[Payload] = Field(default_factory=lambda: [23.0], min_length=1, max_length=10)
     trajectory: TrajectorySpec = Field(default_factory=LiftHoldReturnSpec)
-    plant: Literal["paper-sim", "rig-like"] = "paper-sim"
+    plant: Literal["paper-sim", "rig-like"] | PlantModelRef = "paper-sim"
     seed: int = Field(0, ge=0, le=2**31 - 1, description="sensor noise, plant draws and the optimiser")
     w_nu: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.25
     w_omega: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.75

@@ -21,6 +21,7 @@ from app.auth import Principal
 from app.schemas.tuning import TuningSpec
 from app.services.audit import AuditLog
 from app.services.errors import Conflict, Invalid, NotFound
+from app.services.models import stored_plant
 from app.services.schedules import ScheduleService
 from app.tuning.cluster import ClusterConfig, attach, close, connect, launch, stop_process
 from app.tuning.jobs import Progress
@@ -28,6 +29,7 @@ from app.tuning.runner import execute, submit
 from app.tuning.spec import Plan, plan
 from app.tuning.store import TuningStore
 from app.tuning.work import DaskExecutor, time_responses
+from pamcore.plant import PlantParams, plant_preset
 
 log = logging.getLogger("pamlab.tuning")
 PUSH_PERIOD_S = 0.2  # progress messages on the WebSocket, at most this often per job
@@ -142,7 +144,8 @@ class TuningService:
     def submit(self, user: Principal, spec: TuningSpec) -> dict[str, Any]:
         request = spec.model_dump(mode="json")
         try:
-            job_id, checked = submit(self.store, user.username, spec)
+            spec, stored = self._stored_plant(spec)
+            job_id, checked = submit(self.store, user.username, spec, stored)
         except Invalid as exc:
             if self.audit is not None:
                 self.audit.now(user.username, "tuning_submit", request, "invalid", str(exc))
@@ -159,7 +162,8 @@ class TuningService:
         """Queue an interrupted Optuna job again: it goes on with its study from the trials it finished."""
         try:
             job = self.store.get(job_id)
-            checked = plan(TuningSpec.model_validate(job["spec"]))
+            spec, stored = self._stored_plant(TuningSpec.model_validate(job["spec"]))
+            checked = plan(spec, stored)
             self.store.requeue(job_id)
         except (Conflict, NotFound) as exc:
             if self.audit is not None:
@@ -183,6 +187,14 @@ class TuningService:
         if self.audit is not None:
             self.audit.now(user.username, "tuning_cancel", {"job_id": job_id}, "applied", None)
         return self.get(job_id)
+
+    def _stored_plant(self, spec: TuningSpec) -> tuple[TuningSpec, PlantParams | None]:
+        """A spec naming a stored model, with its version pinned, and that model's plant."""
+        if isinstance(spec.plant, str):
+            return spec, None
+        plant, found = stored_plant(self.store.sessions, spec.plant.model, spec.plant.version, "plant")
+        pinned = spec.plant.model_copy(update={"version": found["version"]})
+        return spec.model_copy(update={"plant": pinned}), plant
 
     def cluster_client(self, wait_s: float) -> Any:
         """The Dask client, once the cluster is up (a start still going on is waited for up to wait_s);
@@ -234,10 +246,10 @@ class TuningService:
             sets = {"best": {**base, **best["gains"]}}
         if not self._ready.wait(CLUSTER_WAIT_S) or self._client is None:
             raise Conflict(self._cluster_error or "the tuning cluster is not ready")
-        from pamcore.plant import plant_preset
-
+        _, stored = self._stored_plant(spec)
+        plant = stored if stored is not None else plant_preset(str(spec.plant))
         future = self._client.submit(
-            time_responses, spec.controller, sets, payload, spec.trajectory.to_pamcore(), plant_preset(spec.plant)
+            time_responses, spec.controller, sets, payload, spec.trajectory.to_pamcore(), plant
         )
         return future.result(timeout=60)
 

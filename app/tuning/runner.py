@@ -13,6 +13,7 @@ from app.tuning.jobs import Cancelled, Progress
 from app.tuning.spec import Plan, plan
 from app.tuning.store import TuningStore, optuna_storage
 from app.tuning.work import Executor
+from pamcore.plant import PlantParams
 
 log = logging.getLogger("pamlab.tuning")
 
@@ -41,9 +42,10 @@ class StoreSink:
         self.store.drop_points(self.job_id, idx)
 
 
-def submit(store: TuningStore, operator: str, spec: TuningSpec) -> tuple[int, Plan]:
-    """Check the spec (Invalid if it is refused: then nothing is stored) and queue the job."""
-    checked = plan(spec)
+def submit(store: TuningStore, operator: str, spec: TuningSpec, stored: PlantParams | None = None) -> tuple[int, Plan]:
+    """Check the spec (Invalid if it is refused: then nothing is stored) and queue the job; `stored`: the
+    plant of the stored model it names."""
+    checked = plan(spec, stored)
     return store.create(operator, spec.model_dump(mode="json"), checked.runs_total), checked
 
 

@@ -76,8 +76,9 @@ def _check_axis(axis: GainAxis, index: int, fields: dict[str, dataclasses.Field[
         )
 
 
-def plan(spec: TuningSpec) -> Plan:
-    """Check the spec against the controller and the job limits; raise Invalid naming the field."""
+def plan(spec: TuningSpec, stored: PlantParams | None = None) -> Plan:
+    """Check the spec against the controller and the job limits; raise Invalid naming the field.
+    `stored`: the plant of the stored model the spec names (app/services/models.py stored_plant)."""
     cls = controller_class(spec.controller)
     fields = {f.name: f for f in dataclasses.fields(cls.gains_type)}
     for i, axis in enumerate(spec.gains):
@@ -101,7 +102,12 @@ def plan(spec: TuningSpec) -> Plan:
         raise Invalid(
             "trajectory", f"{runs} runs of {trajectory.duration_s:g} s exceed {MAX_SIMULATED_S:g} simulated seconds"
         )
-    plant = plant_preset(spec.plant)
+    if isinstance(spec.plant, str):
+        plant = plant_preset(spec.plant)
+    elif stored is None:
+        raise Invalid("plant", "a stored model is tuned on in the service, which reads it from its database")
+    else:
+        plant = stored
     values: np.ndarray | None = None
     plants = [plant]
     if spec.kind == "robust":

@@ -21,10 +21,11 @@ TRAJECTORY = {
     "hold_angle_deg": 60.0,
     "rest_s": 0.5,
     # 50 deg in 2 s moved the arm at up to 90 deg/s under FF + PID: admission refuses that (issue 23,
-    # docs/admission.md); in 5 s the hidden plant's arm peaks at 27 deg/s
-    "lift_s": 5.0,
+    # docs/admission.md); FF + fuzzy in 3 s peaks at 28-33 deg/s on the hidden plant (in 5 s under FF + PID
+    # the runs no longer told the dead time: 9.0 ms found for 8.0)
+    "lift_s": 3.0,
     "hold_s": 1.0,
-    "return_s": 5.0,
+    "return_s": 3.0,
     "final_rest_s": 0.5,
 }
 # paper-sim with six parameters moved 10-40 % and the dead time two ticks longer
@@ -64,7 +65,7 @@ def test_identify_the_services_simulated_rig_from_its_recorded_runs(tmp_path: Pa
         for payload_kg in (0.0, 30.0, 45.0, 15.0):
             # the hidden arm does not stay where it was left: each run is brought to its start on a ramp, so
             # it begins moving slowly, from commands before its record (the fit's initial speed covers it)
-            body = {"payload_kg": payload_kg, "controller": "ff+pid", "trajectory": TRAJECTORY}
+            body = {"payload_kg": payload_kg, "controller": "ff+fuzzy", "trajectory": TRAJECTORY}
             created = operator.post("/api/runs", json={**body, "position_rate_deg_s": 10.0})
             assert created.status_code == 201, created.text
             run = _wait(operator, created.json()["id"])

@@ -1,7 +1,7 @@
 """McKibben muscle: braid kinematics, force in contraction (eq 4-6) and extension (eq 7), inverse (eq 12).
 
 Pressures are gauge. Contraction `dl` [m] is the shortening from the resting length L0.
-The thickness term uses the dimensionally consistent form of DESIGN.md §4.3.
+The thickness term uses the dimensionally consistent form of docs/model.md §3 (item 3).
 """
 
 from __future__ import annotations

@@ -13,6 +13,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from app.control.shared.safety import LATCHED, MOVING, Limits, State, Trip
+from pamcore.valve import COMMAND_LIMIT_V
 
 # a later trip may only escalate: HOLD < FAULT < ESTOP
 _SEVERITY = {State.HOLD: 1, State.FAULT: 2, State.ESTOP: 3}
@@ -166,7 +167,7 @@ class Supervisor:
     def output(self, u: float) -> float:
         """The command the driver may apply in the current state (u must be finite: the loop checks)."""
         if self.state == State.RUNNING:
-            return min(max(u, -5.0), 5.0)
+            return min(max(u, -COMMAND_LIMIT_V), COMMAND_LIMIT_V)
         if self.state in (State.LOWERING, State.POSITIONING):
             # a move is as gentle as a lowering: the valve opened no further either way
             v = self.limits.lowering_vent_limit_v

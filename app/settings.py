@@ -112,4 +112,3 @@ class Settings(BaseSettings):
     def sim_plant_overrides(self) -> dict[str, Any]:
         """The overrides of sim_plant_file ({} without one), as checked when the settings were read."""
         return dict(self._sim_plant_overrides)
-

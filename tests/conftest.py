@@ -46,4 +46,3 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         starts = module is not None and not PROCESS_STARTERS.isdisjoint(vars(module))
         if starts or not PROCESS_FIXTURES.isdisjoint(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.server)
-

@@ -1,8 +1,8 @@
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 
+import app.db.plant_models
 import app.db.tuning  # noqa: F401 - its tables are in Base's metadata only once imported
-import app.db.plant_models  # noqa: F401
 from app.db.engine import make_engine, migrate
 from app.db.models import Base
 

@@ -115,6 +115,6 @@ def test_models_replay_and_twin_through_the_api(tmp_path: Path):
 
         actions = {(a["action"], a["outcome"]) for a in admin.get("/api/audit", params={"limit": 200}).json()}
         assert {("model_create", "applied"), ("model_create", "invalid"), ("run_replay", "applied")} <= actions
-        assert ("create_model", "refused") in actions  # the viewer's 403, recorded by the guard
+        assert ("create_model", "denied") in actions  # the viewer's 403, recorded by the guard
     finally:
         stop_server(server)

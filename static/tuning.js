@@ -14,6 +14,7 @@ const num = (v, d = 3) => (v === null || v === undefined || Number.isNaN(v) ? "â
 const GAIN_DEFAULTS = {
   fuzzy: [["g1", 0.15, 1.05], ["h", 0.2, 2.0]], "ff+fuzzy": [["g1", 0.15, 1.05], ["h", 0.2, 2.0]],
   pid: [["k_p", 0.6, 3.0], ["k_i", 0.5, 5.0]], "ff+pid": [["k_p", 2.0, 8.0], ["k_i", 0.5, 4.0]], ff: [["k_m", 0.0, 2.0], ["", 0, 0]],
+  cascade: [["bandwidth_hz", 0.5, 3.0], ["pressure_gain", 5.0, 80.0]],
 };
 let current = null; // the job shown
 let poll = null;
@@ -32,7 +33,7 @@ view.innerHTML = `
           <option value="grid">grid sweep</option><option value="optuna">Optuna optimisation</option>
           <option value="robust">robust (payloads Ã— plant draws)</option></select></label>
         <label>Controller <select name="controller" data-testid="tune-controller">
-          <option>fuzzy</option><option>pid</option><option>ff+fuzzy</option><option>ff+pid</option><option>ff</option></select></label>
+          <option>fuzzy</option><option>pid</option><option>ff+fuzzy</option><option>ff+pid</option><option>ff</option><option>cascade</option></select></label>
         <div class="hint">gain, low, high, points (a blank gain is not tuned)</div>
         <div class="inline"><input name="g0" size="8"> <input name="lo0" type="number" step="any" size="5">
           <input name="hi0" type="number" step="any" size="5"> <input name="n0" type="number" min="1" max="201" value="11" size="3"></div>

@@ -153,6 +153,9 @@ def move_segments(from_rad: float, to_rad: float, start_s: float, limits: MoveLi
     return segments
 
 
+EMPTY_GAUGE_PA = 1e3  # below this holding pressure (about 0.6 deg above the stop at 0 kg) the valve sets no rate
+
+
 def valve_rate_limit(params: PlantParams, from_rad: float, to_rad: float, payload_kg: float) -> float:
     """The fastest rate [rad/s] the fully open valve keeps the muscles on the holding pressure at, along
     the move from from_rad to to_rad (lifting: filling from the supply; lowering: venting to atmosphere)."""
@@ -164,6 +167,11 @@ def valve_rate_limit(params: PlantParams, from_rad: float, to_rad: float, payloa
     slowest = math.inf
     for theta in np.linspace(from_rad, to_rad, _PATH_SAMPLES):
         p_hold = hold_pressure(params, theta, payload_kg, extending)
+        if p_hold < EMPTY_GAUGE_PA:
+            # at the joint's stop the muscles hold next to nothing, and next to nothing can vent: the
+            # rate there tends to 0 and the plan to forever (a 0-deg rest planned 19e6 s); the last
+            # fraction of a degree onto the stop is gravity's, not the valve's
+            continue
         slope = (
             hold_pressure(params, theta + step, payload_kg, extending)
             - hold_pressure(params, theta - step, payload_kg, extending)

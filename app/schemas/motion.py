@@ -121,6 +121,11 @@ class WaypointsSpec(_Spec):
 
 MAX_ACCEL_DEG_S2 = round(math.degrees(RIG_LIMITS.max_accel_rad_s2), 9)  # 60, not 59.99999999999999
 PLANNED_MAX_RATE_DEG_S = round(MAX_RATE_DEG_S, 9)
+# Floors that keep a plan a motion, not hours of creep: 0.5 deg/s crosses the joint's 100 deg in 200 s, so
+# the longest plan lasts about 2200 s with its three 600-s rests; a plan is sampled whole to check it, and
+# a rate of 1e-6 deg/s asked for a 254-GiB array
+PLANNED_MIN_RATE_DEG_S = 0.5
+PLANNED_MIN_LIMIT = 1.0  # deg/s^2 and deg/s^3
 
 
 class PlannedSpec(_Spec):
@@ -134,13 +139,17 @@ class PlannedSpec(_Spec):
     rest_s: Duration = 5.0
     hold_s: Duration = 5.0
     final_rest_s: Duration = 5.0
-    max_rate_deg_s: Annotated[float, Field(gt=0.0, le=PLANNED_MAX_RATE_DEG_S, allow_inf_nan=False)] = Field(
+    max_rate_deg_s: Annotated[
+        float, Field(ge=PLANNED_MIN_RATE_DEG_S, le=PLANNED_MAX_RATE_DEG_S, allow_inf_nan=False)
+    ] = Field(
         PLANNED_MAX_RATE_DEG_S, description="at most this rate (the rig's limit by default); lower for a gentler motion"
     )
-    max_accel_deg_s2: Annotated[float, Field(gt=0.0, le=MAX_ACCEL_DEG_S2, allow_inf_nan=False)] = MAX_ACCEL_DEG_S2
-    max_jerk_deg_s3: Annotated[float, Field(gt=0.0, le=planning.JERK_LIMIT_DEG_S3, allow_inf_nan=False)] = (
-        planning.JERK_LIMIT_DEG_S3
+    max_accel_deg_s2: Annotated[float, Field(ge=PLANNED_MIN_LIMIT, le=MAX_ACCEL_DEG_S2, allow_inf_nan=False)] = (
+        MAX_ACCEL_DEG_S2
     )
+    max_jerk_deg_s3: Annotated[
+        float, Field(ge=PLANNED_MIN_LIMIT, le=planning.JERK_LIMIT_DEG_S3, allow_inf_nan=False)
+    ] = planning.JERK_LIMIT_DEG_S3
 
     @model_validator(mode="after")
     def _feasible(self) -> PlannedSpec:

@@ -111,6 +111,21 @@ def test_the_valve_binds_the_return_of_a_heavy_payload() -> None:
     assert light.binding_lift == "rate" and light.valve_lift_rad_s > 3 * V
 
 
+@pytest.mark.parametrize("payload_kg", [0.0, 23.0, 45.0])
+def test_a_return_onto_the_stop_is_a_motion_not_a_creep(payload_kg: float) -> None:
+    # at 0 deg the muscles hold next to nothing and next to nothing vents: the valve's rate there tends to
+    # 0, and a plan down to the stop once lasted 19e6 s (the fuzzer's 254-GiB preview)
+    model = nominal_model()
+    plan = pl.plan_lift_hold_return(
+        model, rest_rad=0.0, hold_rad=80 * DEG, payload_kg=payload_kg, rate_rad_s=V, accel_rad_s2=A
+    )
+    assert 2.5 < plan.return_s < 10.0  # 80 deg at 8-30 deg/s
+    # the valve still binds a heavy return; the stop's last fraction of a degree does not set it
+    assert plan.return_rate_rad_s >= 8 * DEG
+    just_above = pl.valve_rate_limit(model, 80 * DEG, 2 * DEG, payload_kg)
+    assert pl.valve_rate_limit(model, 80 * DEG, 0.0, payload_kg) == pytest.approx(just_above, rel=0.5)
+
+
 def test_the_valve_rate_is_what_the_plant_fills_at() -> None:
     """At the valve's rate the fully open valve keeps the pressure on the holding curve: the plant's own
     pressure equation (eq 3) at that rate and full fill gives dp/dt = dp_hold/dtheta * omega."""

@@ -11,7 +11,7 @@ from fastapi import APIRouter, Depends, Path, Query, Request, status
 
 from app.api.deps import Operator, Viewer
 from app.schemas.api import MAX_ID, RunOut, errors
-from app.schemas.models import ModelCreate, ModelList, ModelName, ModelOut, ReplayIn, Version
+from app.schemas.models import ModelCreate, ModelList, ModelName, ModelOut, QueryVersion, ReplayIn
 from app.services.models import ModelService
 from app.services.replay import ReplayService
 
@@ -66,7 +66,7 @@ def list_models(svc: TwinDep, _user: Viewer) -> ModelList:
 
 @router.get("/models/{name}", responses=READ_ONE)
 def get_model(
-    svc: TwinDep, _user: Viewer, name: NamePath, version: Annotated[Version | None, Query()] = None
+    svc: TwinDep, _user: Viewer, name: NamePath, version: Annotated[QueryVersion | None, Query()] = None
 ) -> ModelOut:
     return ModelOut(**svc.models.get(name, version))
 
@@ -88,7 +88,7 @@ def run_twin(
     _user: Viewer,
     run_id: RunIdPath,
     model: Annotated[ModelName | None, Query(description="a preset or a stored model; default the newest fit")] = None,
-    version: Annotated[Version | None, Query()] = None,
+    version: Annotated[QueryVersion | None, Query()] = None,
     loop: Annotated[
         Literal["open", "closed"], Query(description="open: the recorded commands; closed: its controller")
     ] = "open",

@@ -8,12 +8,21 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any
 
-from pydantic import Field
+from pydantic import BeforeValidator, Field
 
-from app.schemas.api import ControllerName, GainValues, Out, RowId, _In
+from app.schemas.api import MAX_ID, ControllerName, GainValues, Out, _In
 
+
+def _whole_number(value: Any) -> Any:
+    # JSON has one number type: 136.0 is the integer 136 to a JSON Schema, and to these fields
+    return int(value) if isinstance(value, float) and value.is_integer() else value
+
+
+WholeNumber = BeforeValidator(_whole_number)
+RowId = Annotated[int, WholeNumber, Field(ge=1, le=MAX_ID)]
 ModelName = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.+-]+$")]
-Version = Annotated[int, Field(ge=1, le=2**31 - 1)]
+Version = Annotated[int, WholeNumber, Field(ge=1, le=2**31 - 1)]
+QueryVersion = Annotated[int, Field(ge=1, le=2**31 - 1)]  # a query's text is parsed as an integer anyway
 ParameterName = Annotated[str, Field(min_length=1, max_length=40)]
 Bound = Annotated[float, Field(allow_inf_nan=False)]
 
@@ -35,8 +44,10 @@ class ModelCreate(_In):
         max_length=20,
         description="[low, high] searched for a parameter, inside its own range (docs/identification.md)",
     )
-    starts: int = Field(2, ge=1, le=8, description="multi-start: the base and starts - 1 points around it")
-    seed: int = Field(0, ge=0, le=2**31 - 1)
+    starts: Annotated[int, WholeNumber] = Field(
+        2, ge=1, le=8, description="multi-start: the base and starts - 1 points around it"
+    )
+    seed: Annotated[int, WholeNumber] = Field(0, ge=0, le=2**31 - 1)
 
 
 class ModelOut(Out):
@@ -76,6 +87,6 @@ class ReplayIn(_In):
     controller: ControllerName
     gains: GainValues = Field(default_factory=dict)
     model: ModelRef = Field(description="a plant preset (paper-sim, rig-like) or a stored model")
-    seed: int | None = Field(
+    seed: Annotated[int, WholeNumber] | None = Field(
         None, ge=0, le=2**31 - 1, description="sensor noise; default: the source's own (a replay's), else 0"
     )

@@ -39,14 +39,15 @@ function render(users) {
 }
 
 async function change(path, options, done) {
+  let refused = "";
   try {
     await api(path, options);
     note(done, "ok");
-    $("#users-error").textContent = "";
   } catch (err) {
-    $("#users-error").textContent = err.message;
+    refused = err.message;
   }
-  await loadUsers();
+  await loadUsers(); // clears the error line when the list loads: the refusal is said after it, or it flashes
+  if (refused) $("#users-error").textContent = refused;
 }
 
 $("#user-list").addEventListener("change", (ev) => {

@@ -20,9 +20,11 @@ from schemathesis.core.failures import FailureGroup
 # rising waypoint times, whether the supply holds the payload at the trajectory's top, the stored schedule
 # a run names; a tuning job's ranges and size (app.tuning.spec). A schema-valid request may fairly be
 # refused there with a 422, but for runs and previews only with one that names such a field
-# (refused_only_where_the_schema_cannot_say). The gains are the schema's (one map per controller), so
+# (refused_only_where_the_schema_cannot_say). The twin's routes name recorded runs (that have ended, with
+# samples) and stored models (with a fit), and a twin's version needs its model's name: app/services/
+# models.py and replay.py answer 422 naming the field. The gains are the schema's (one map per controller), so
 # PUT /api/controller, PATCH /api/controller/gains and PUT /api/presets have the check as it is.
-STATEFUL_RULES = r"^/api/(runs|trajectory/preview|tuning|tuning/schedules)$"
+STATEFUL_RULES = r"^/api/(runs|trajectory/preview|tuning|tuning/schedules|models|runs/\{run_id\}/(replay|twin))$"
 VALID_ALSO_REFUSED_WITH = ["2xx", "3xx", "401", "403", "404", "409", "422", "429", "5xx"]
 CHECKED_BY_THE_SCHEMA_ONLY = ("/api/runs", "/api/trajectory/preview")
 CONTROLLERS = {"pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy", "cascade"}  # the bodies' union tags, in an error's loc

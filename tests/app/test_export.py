@@ -1,4 +1,4 @@
-"""Exports of a 25-s run: MCAP read back with the mcap reader sample for sample, CSV with full-precision times."""
+"""Exports of a 31-s run: MCAP read back with the mcap reader sample for sample, CSV with full-precision times."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"  # the MCAP spec's magic, at the start and at the 
 # the paper's 5-s lift under FF + PID rings around its ramp at up to 57 deg/s (issue 23): admission refuses
 # it (docs/admission.md); an 8-s lift and return stay within the 30-deg/s limit
 RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return", "lift_s": 8, "return_s": 8}}
+RUN_S = 5.0 + 8.0 + 5.0 + 8.0 + 5.0  # rest, lift, hold, return, final rest
 
 
 def _completed_run(server: Server) -> tuple[object, int]:
@@ -38,11 +39,11 @@ def _completed_run(server: Server) -> tuple[object, int]:
 
 
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
-def test_a_25_s_run_as_mcap_and_csv(server: Server, tmp_path: Path):
+def test_a_31_s_run_as_mcap_and_csv(server: Server, tmp_path: Path):
     admin, run_id = _completed_run(server)
     reference = admin.get(f"/api/runs/{run_id}/telemetry").json()["columns"]  # type: ignore[attr-defined]
     n = len(reference["tick"])
-    assert n >= 0.999 * 25_000
+    assert n >= 0.999 * RUN_S * 1000
 
     response = admin.get(f"/api/runs/{run_id}/telemetry", params={"format": "mcap"})  # type: ignore[attr-defined]
     assert response.status_code == 200 and response.headers["content-type"] == "application/x-mcap"
@@ -99,4 +100,4 @@ def test_a_25_s_run_as_mcap_and_csv(server: Server, tmp_path: Path):
         assert when.timestamp() == pytest.approx(float(row["wall_s"]), abs=2e-6)
         assert len(row["wall_s"].split(".")[1]) == 6
     assert float(rows[0]["t_s"]) == pytest.approx(0.0, abs=0.01)
-    assert float(rows[-1]["t_s"]) == pytest.approx(25.0, abs=0.2)
+    assert float(rows[-1]["t_s"]) == pytest.approx(RUN_S, abs=0.2)

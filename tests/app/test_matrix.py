@@ -68,6 +68,12 @@ NEEDS: dict[tuple[str, str], str] = {
     ("GET", "/api/tuning/{job_id}/responses"): "viewer",
     ("POST", "/api/tuning/{job_id}/cancel"): "operator",
     ("POST", "/api/tuning/{job_id}/resume"): "operator",
+    ("POST", "/api/models"): "operator",  # tests/app/test_models_api.py
+    ("GET", "/api/models"): "viewer",
+    ("GET", "/api/models/{name}"): "viewer",
+    ("GET", "/api/models/{name}/versions"): "viewer",
+    ("POST", "/api/runs/{run_id}/replay"): "operator",
+    ("GET", "/api/runs/{run_id}/twin"): "viewer",
 }
 
 STEPS = {"initial_angle_deg": 10.0, "steps": [{"time_s": 0.5, "angle_deg": 10.0}], "duration_s": 1.0}
@@ -97,6 +103,8 @@ BODIES = {
     ("POST", "/api/tuning/schedules"): {
         "json": {"name": "matrix", "controller": "pid", "points": [{"payload_kg": 10.0, "gains": {"k_p": 4.0}}]}
     },
+    ("POST", "/api/models"): {"json": {"name": "matrix", "runs": [1]}},
+    ("POST", "/api/runs/{run_id}/replay"): {"json": {"controller": "pid", "model": {"name": "paper-sim"}}},
 }
 QUERIES = {("GET", "/api/runs/compare"): {"ids": "1"}}
 

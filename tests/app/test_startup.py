@@ -106,9 +106,17 @@ def test_a_start_past_the_start_limit_exits_at_once_and_leaves_no_child(start):
 
 
 def test_a_driver_that_cannot_be_opened_exits_at_once_and_leaves_no_child(start):
-    service = start(PAMLAB_DRIVER="no-such-driver")
+    # a Modbus rig where nothing listens: the control process starts, cannot open it, and the service goes
+    service = start(PAMLAB_DRIVER="modbus", PAMLAB_MODBUS_HOST="127.0.0.1", PAMLAB_MODBUS_PORT=str(free_port()))
     _leaves_at_once(service)
+
+
+def test_an_unknown_driver_is_refused_before_anything_starts(start):
+    # the driver's capabilities give the loop's rate, so the command line already knows it has none (exit 2)
+    service = start(PAMLAB_DRIVER="no-such-driver")
+    assert service.process.wait(60) == 2
     assert "unknown driver 'no-such-driver'" in service.text()
+    assert wait_gone(service.mark, 1.0) == {}
 
 
 def test_a_start_limit_that_is_not_a_positive_time_is_refused(start):

@@ -275,7 +275,9 @@ def test_a_run_uses_the_gains_the_form_shows(browser: Browser, panel_server: Ser
     expect(page.get_by_test_id("active-controller")).to_have_text("ff+fuzzy", timeout=5_000)
     stop_reset(page)
 
-    # then ff+pid in the run form: the form says where its gains come from and shows k_p 8
+    # then ff+pid in the run form: the form says where its gains come from and shows k_p 8 (k_p 8 rings on
+    # the form's 8-s lift at a predicted 39 deg/s, which admission refuses: docs/admission.md; over 12 s, 22.5)
+    page.fill("input[name=lift_s]", "12")
     page.select_option("[data-testid=run-controller]", "ff+pid")
     expect(page.get_by_test_id("run-gains-hint")).to_contain_text("preset “kp8”")
     expect(page.get_by_test_id("run-gain-k_p")).to_have_text("8")

@@ -47,7 +47,10 @@ def test_a_sweep_from_the_panel(browser: Browser, tuning_server: Server):  # noq
     expect(page.locator("#tune-responses")).to_contain_text("best omega")
     page.screenshot(path=str(SHOTS / "tuning.png"), full_page=True)
     page.click("[data-testid=tune-apply]")
-    expect(page.get_by_test_id("tune-applied")).to_contain_text("applied at tick", timeout=10_000)
+    # the sweep tuned fuzzy while another controller is live: the switch is said and confirmed first
+    expect(page.locator("#tune-confirm-text")).to_contain_text("to fuzzy", timeout=10_000)
+    page.click("[data-testid=tune-confirm-yes]")
+    expect(page.get_by_test_id("tune-applied")).to_contain_text("to fuzzy at tick", timeout=10_000)
     client = tuning_server.client(tuning_server.token())
     status = client.get("/api/status").json()
     job = client.get("/api/tuning").json()["jobs"][0]

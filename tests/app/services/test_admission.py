@@ -196,8 +196,10 @@ def test_an_admission_leaves_the_rest_of_the_web_process_running() -> None:
     import time
 
     admission = Admission(plant_preset("paper-sim"), "paper-sim", DT)
-    steps = [{"time_s": 10.0 * k + 1.0, "angle_deg": 20.0 + 5.0 * k} for k in range(11)]
-    spec = StepsSpec(initial_angle_deg=10.0, steps=steps, duration_s=120.0, ramp_s=2.0)  # type: ignore[arg-type]
+    # 600 s at 1 kHz: about 0.3 s of simulation on an idle CI machine (120 s took 0.056 s there, too short
+    # for a held GIL to show beside the beats' own scheduling delays)
+    steps = [{"time_s": 50.0 * k + 1.0, "angle_deg": 20.0 + 5.0 * k} for k in range(11)]
+    spec = StepsSpec(initial_angle_deg=10.0, steps=steps, duration_s=600.0, ramp_s=2.0)  # type: ignore[arg-type]
     trajectory = spec.to_pamcore()
     admission.predict("ff+pid", {}, trajectory, 23.0)  # compiled
     gaps: list[float] = []

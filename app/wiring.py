@@ -36,11 +36,12 @@ from app.services.health import DatabaseProbe, Health
 from app.services.hub import TelemetryHub
 from app.services.metrics import ServiceMetrics
 from app.services.presence import PresenceWatch
+from app.services.presets import PresetService
 from app.services.recorder import Recorder
 from app.services.runs import RunService, discard_ring, note_ring, previous_ring
 from app.services.telemetry import TelemetryPump
 from app.services.tuning import TuningService
-from app.services.users import PresetService, UserService
+from app.services.users import UserService
 from app.settings import Settings
 from app.view3d import ArmView
 

@@ -13,8 +13,9 @@ from app.auth import Principal, Tickets, TokenError, Tokens, role_at_least
 from app.services.control import ControlService
 from app.services.health import Health
 from app.services.hub import TelemetryHub
+from app.services.presets import PresetService
 from app.services.runs import RunService
-from app.services.users import PresetService, UserService
+from app.services.users import UserService
 from app.settings import Settings
 
 oauth2 = OAuth2PasswordBearer(tokenUrl="/api/auth/token")

@@ -16,7 +16,7 @@ from app.schemas.api import errors
 from app.schemas.motion import PAYLOAD_MAX_KG
 from app.services.audit import AuditQuery, audit_log
 from app.services.runs import RunQuery
-from app.services.users import SignInThrottled
+from app.services.sign_in_throttle import SignInThrottled
 
 RunIdPath = Annotated[int, Path(ge=1, le=s.MAX_ID)]
 PresetIdPath = Annotated[int, Path(ge=1, le=s.MAX_ID)]

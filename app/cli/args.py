@@ -8,27 +8,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from typing import Any
 
 from pydantic import ValidationError
 
+from app.arg_types import finite
 from app.schemas.motion import PayloadChangeSpec
 from app.simulation import json_safe
 
 
 class UsageError(Exception):
     """Bad command-line input: reported with exit code 2."""
-
-
-def finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r} is not finite")
-    return value
 
 
 def gain(text: str) -> tuple[str, float]:

@@ -58,7 +58,7 @@ def cmd_user_set_password(args: argparse.Namespace) -> None:
 
 
 def cmd_secret_rotate(args: argparse.Namespace) -> None:
-    from app.services.users import write_secret_file
+    from app.services.signing_secret import write_secret_file
     from app.settings import Settings
 
     settings = Settings()

@@ -1,14 +1,12 @@
-"""Users, sign-in, the first admin, and the token-signing secret."""
+"""Users, sign-in, the first admin, and where the token-signing secret is kept."""
 
 from __future__ import annotations
 
-import math
-import os
 import secrets
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Callable, Hashable
+from collections.abc import Hashable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -21,122 +19,10 @@ from app.auth import ROLES, HashingBusy, Principal, check_password, hash_passwor
 from app.db import models as m
 from app.services import audit
 from app.services.errors import Conflict, Invalid, NotFound
-from pamcore.controllers.gains import GainChanges
+from app.services.sign_in_throttle import ADDRESS_FREE_FAILURES, MAX_TRACKED, SignInThrottle, SignInThrottled
+from app.services.signing_secret import checked_secret, new_secret, write_secret_file
 
-# sign-in throttling, per client address and per (client address, user name): a few free tries, then a
-# back-off that doubles. Each try is counted before its password is checked, so tries sent together do
-# not all reach the hash.
-FREE_FAILURES = 5  # per (address, name): the fifth failure starts the back-off
-ADDRESS_FREE_FAILURES = 20  # per address, whatever the names tried
-FIRST_BACKOFF_S = 1.0
-MAX_BACKOFF_S = 300.0
-FORGET_AFTER_S = 3600.0
-MAX_TRACKED = 10_000  # keys remembered; the least recently tried is forgotten first
 MERGE_THROTTLED_S = 3600.0  # throttled tries of one (address, name) share one audit row for this long
-MIN_SECRET_CHARS = 32
-
-
-class SignInThrottled(RuntimeError):
-    def __init__(self, retry_after_s: float, per_user: bool = True, busy: bool = False) -> None:
-        wait = math.ceil(retry_after_s)
-        whom = "from this address for this user" if per_user else "from this address"
-        why = f"another sign-in {whom} is being checked" if busy else f"too many failed sign-ins {whom}"
-        super().__init__(f"{why}; retry in {wait} s")
-        self.retry_after_s = retry_after_s
-
-
-@dataclass
-class _Failures:
-    count: int = 0  # failed tries
-    checking: int = 0  # tries counted, whose password is being checked
-    blocked_until: float = 0.0
-    last: float = 0.0
-
-
-class SignInThrottle:
-    """Growing back-off per key (a client address, or an address and a user name): `free` failures, then
-    1 s, doubling up to 5 min. Never locks an account: the same user from another address, or after the
-    back-off, may always try again."""
-
-    def __init__(
-        self,
-        clock: Callable[[], float] = time.monotonic,
-        max_tracked: int = MAX_TRACKED,
-        free: int = FREE_FAILURES,
-        at_once: int | None = None,
-    ) -> None:
-        self._clock = clock
-        self._max_tracked = max_tracked
-        self._free = free
-        self._at_once = at_once  # tries of one key checked at the same time, past the free ones 1 (None: no bound)
-        self._keys: OrderedDict[Hashable, _Failures] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def __len__(self) -> int:
-        return len(self._keys)
-
-    def wait_s(self, key: Hashable) -> float:
-        """How long the next try must wait (0: it may go now)."""
-        now = self._clock()
-        with self._lock:
-            failures = self._current(key, now)
-            return 0.0 if failures is None else max(0.0, failures.blocked_until - now)
-
-    def begin(self, key: Hashable) -> tuple[float, bool]:
-        """Count a try before its password is checked: (0.0, False), and the try is counted; or the wait in
-        seconds and whether it is for another try of the key being checked, and it is not counted. Past the
-        free tries only one try at a time is checked."""
-        now = self._clock()
-        with self._lock:
-            failures = self._current(key, now) or _Failures()
-            wait = max(0.0, failures.blocked_until - now)
-            if wait > 0.0:
-                return wait, False
-            past_free = failures.count + failures.checking >= self._free
-            full = self._at_once is not None and failures.checking >= self._at_once
-            if failures.checking > 0 and (past_free or full):
-                return FIRST_BACKOFF_S, True
-            failures.checking += 1
-            failures.last = now
-            self._keep(key, failures)
-            return 0.0, False
-
-    def failed(self, key: Hashable) -> None:
-        now = self._clock()
-        with self._lock:
-            failures = self._keys.pop(key, None) or _Failures()
-            failures.checking = max(0, failures.checking - 1)
-            failures.count += 1
-            failures.last = now
-            beyond = failures.count - self._free  # 0 at the last free failure: the back-off starts there
-            if beyond >= 0:
-                failures.blocked_until = now + min(FIRST_BACKOFF_S * 2.0 ** min(beyond, 30), MAX_BACKOFF_S)
-            self._keep(key, failures)
-
-    def succeeded(self, key: Hashable) -> None:
-        """The try signed in: the key's failures are forgotten."""
-        with self._lock:
-            self._keys.pop(key, None)
-
-    def release(self, key: Hashable) -> None:
-        """The try ended unchecked, or signed in where its failures must stay (an address): uncounted."""
-        with self._lock:
-            failures = self._keys.get(key)
-            if failures is not None:
-                failures.checking = max(0, failures.checking - 1)
-
-    def _current(self, key: Hashable, now: float) -> _Failures | None:
-        failures = self._keys.get(key)
-        if failures is not None and failures.checking == 0 and now - failures.last > FORGET_AFTER_S:
-            del self._keys[key]
-            return None
-        return failures
-
-    def _keep(self, key: Hashable, failures: _Failures) -> None:
-        self._keys[key] = failures
-        self._keys.move_to_end(key)
-        while len(self._keys) > self._max_tracked:
-            self._keys.popitem(last=False)
 
 
 @dataclass
@@ -366,11 +252,11 @@ class UserService:
     def secret(self, configured: str | None, key_file: Path | None = None) -> str:
         """The token-signing key: PAMLAB_SECRET_KEY, else the key file, else one kept in the database."""
         if configured:
-            return _checked_secret(configured, "PAMLAB_SECRET_KEY")
+            return checked_secret(configured, "PAMLAB_SECRET_KEY")
         if key_file is not None:
             if not key_file.exists():
                 write_secret_file(key_file)
-            return _checked_secret(key_file.read_text().strip(), str(key_file))
+            return checked_secret(key_file.read_text().strip(), str(key_file))
         with self.sessions.begin() as session:
             row = session.get(m.Secret, "token_key")
             if row is None:
@@ -400,86 +286,3 @@ def _lock_admins(session: Session) -> int:
     touch = update(m.User).where(m.User.role == "admin").values(role=m.User.role)
     result = session.execute(touch.execution_options(synchronize_session=False))
     return int(result.rowcount)  # type: ignore[attr-defined]
-
-
-def new_secret() -> str:
-    return secrets.token_urlsafe(48)
-
-
-def write_secret_file(path: Path) -> None:
-    """A new key, readable by its owner only, replacing the file in one step."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(path.name + ".new")
-    fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(new_secret() + "\n")
-    os.replace(partial, path)
-
-
-def _checked_secret(value: str, source: str) -> str:
-    if len(value) < MIN_SECRET_CHARS:
-        raise ValueError(f"{source}: the signing key needs at least {MIN_SECRET_CHARS} characters")
-    return value
-
-
-class PresetService:
-    def __init__(self, sessions: sessionmaker[Session]) -> None:
-        self.sessions = sessions
-
-    def save(self, user: Principal, name: str, controller: str, gains: GainChanges) -> dict[str, Any]:
-        from app.services.control import check_gains
-
-        request = {"name": name, "controller": controller, "gains": gains}
-        try:
-            check_gains(controller, gains)
-        except Invalid as exc:
-            audit.record(self.sessions, user.username, "save_preset", request, "invalid", str(exc))
-            raise
-        stored = dict(gains)
-        with self.sessions.begin() as session:
-            preset = session.scalar(select(m.Preset).where(m.Preset.name == name))
-            if preset is None:
-                preset = m.Preset(name=name, controller=controller, gains=stored, created_by=user.username)
-                session.add(preset)
-            else:
-                preset.controller, preset.gains, preset.created_by = controller, stored, user.username
-            session.flush()
-            entry = m.AuditEntry(actor=user.username, action="save_preset", request=request, outcome="applied")
-            entry.detail = f"id {preset.id}"
-            session.add(entry)
-            return self._out(preset)
-
-    def all(self) -> list[dict[str, Any]]:
-        with self.sessions() as session:
-            return [self._out(p) for p in session.scalars(select(m.Preset).order_by(m.Preset.name))]
-
-    def get(self, preset_id: int) -> dict[str, Any]:
-        with self.sessions() as session:
-            preset = session.get(m.Preset, preset_id)
-            if preset is None:
-                raise NotFound(f"preset {preset_id}")
-            return self._out(preset)
-
-    def delete(self, user: Principal, preset_id: int) -> None:
-        request = {"id": preset_id}
-        with self.sessions.begin() as session:
-            preset = session.get(m.Preset, preset_id)
-            if preset is not None:
-                session.delete(preset)
-                session.add(
-                    m.AuditEntry(actor=user.username, action="delete_preset", request=request, outcome="applied")
-                )
-        if preset is None:
-            audit.record(self.sessions, user.username, "delete_preset", request, "refused", "no such preset")
-            raise NotFound(f"preset {preset_id}")
-
-    @staticmethod
-    def _out(p: m.Preset) -> dict[str, Any]:
-        return {
-            "id": p.id,
-            "name": p.name,
-            "controller": p.controller,
-            "gains": p.gains,
-            "created_by": p.created_by,
-            "created_at": p.created_at,
-        }

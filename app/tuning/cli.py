@@ -20,18 +20,10 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
+from app.arg_types import finite
+
 # pamcore.controllers.CONTROLLERS, written out so that the parser imports no kernel (a test keeps them equal)
 CONTROLLER_CHOICES = ("pid", "fuzzy", "ff", "ff+pid", "ff+fuzzy", "cascade")
-
-
-def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r} is not finite")
-    return value
 
 
 def _axis(text: str) -> dict[str, Any]:
@@ -39,7 +31,7 @@ def _axis(text: str) -> dict[str, Any]:
     parts = rest.split(":")
     if not sep or not name or len(parts) not in (2, 3, 4):
         raise argparse.ArgumentTypeError(f"{text!r} is not NAME=LOW:HIGH[:POINTS[:log]]")
-    axis: dict[str, Any] = {"name": name.strip(), "low": _number(parts[0]), "high": _number(parts[1])}
+    axis: dict[str, Any] = {"name": name.strip(), "low": finite(parts[0]), "high": finite(parts[1])}
     if len(parts) >= 3:
         try:
             axis["points"] = int(parts[2])
@@ -56,11 +48,11 @@ def _fixed(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
     if not sep or not name:
         raise argparse.ArgumentTypeError(f"{text!r} is not NAME=VALUE")
-    return name.strip(), _number(value)
+    return name.strip(), finite(value)
 
 
 def _payloads(text: str) -> list[float]:
-    return [_number(p) for p in text.split(",") if p.strip()]
+    return [finite(p) for p in text.split(",") if p.strip()]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -72,8 +64,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", choices=("paper-sim", "rig-like"), default="paper-sim")
     p.add_argument("--trajectory-json", help="a trajectory spec as the API takes it (default lift-hold-return)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--w-nu", type=_number, default=0.25)
-    p.add_argument("--w-omega", type=_number, default=0.75)
+    p.add_argument("--w-nu", type=finite, default=0.25)
+    p.add_argument("--w-omega", type=finite, default=0.75)
     p.add_argument("--objective", choices=("j", "nu_omega"), default="j", help="optuna: J, or nu and omega")
     p.add_argument("--trials", type=int, default=60, help="optuna trials")
     p.add_argument("--trials-per-batch", type=int, default=16)

@@ -84,7 +84,7 @@ RULES = np.array(
 )
 MF_HALF_WIDTH = 1.0 / 3.0
 MF_PER_UNIT = 3.0  # 1 / MF_HALF_WIDTH: half-widths per unit of the normalised universe
-# DESIGN.md §5: the output universe (not printed in the paper) is the input one scaled by 2.5, centres
+# docs/model.md §7: the output universe (not printed in the paper) is the input one scaled by 2.5, centres
 # and widths alike, so the defuzzified output spans +-2.5 before h multiplies it. With +-1 the
 # controller could never command more than h volts (a tenth of the valve's opening) and the paper's
 # Fig 5 optimum (g1 0.45, h 0.65) cannot appear. One constant, for fuzzy and ff+fuzzy alike.

@@ -12,7 +12,7 @@ def run_cli(capsys, *args):
     return capsys.readouterr().out
 
 
-def test_statics_json_reproduces_physics_md(capsys):
+def test_statics_json_reproduces_the_reference_figures(capsys):
     out = json.loads(run_cli(capsys, "statics", "--payload-kg", "45", "--angle-deg", "90", "--json"))
     assert out["hold_pressure_kpa"] == pytest.approx(663, rel=0.02)
     assert out["torque_nm"] == pytest.approx(237.9, rel=1e-3)

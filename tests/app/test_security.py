@@ -19,7 +19,8 @@ from fastapi import FastAPI
 from app.api.deps import ClaimedViewer, Viewer
 from app.auth import Principal, Tokens, check_password, scrypt_hash
 from app.db.engine import make_engine, migrate, session_factory
-from app.services.users import FREE_FAILURES, MAX_BACKOFF_S, SignInThrottle, SignInThrottled, UserService
+from app.services.sign_in_throttle import FREE_FAILURES, MAX_BACKOFF_S, SignInThrottle, SignInThrottled
+from app.services.users import UserService
 from tests.app.conftest import ADMIN_PASSWORD, Server, free_port, start_server, stop_server
 
 SECRET_KEY = "k" * 48  # so that a test can sign a token of its own (a short-lived one)
@@ -351,7 +352,7 @@ def test_a_flood_spraying_user_names_from_one_address_reaches_the_hash_a_bounded
 ):
     from concurrent.futures import ThreadPoolExecutor
 
-    from app.services.users import ADDRESS_FREE_FAILURES
+    from app.services.sign_in_throttle import ADDRESS_FREE_FAILURES
 
     def flood(flooder: int) -> list[int]:
         return [sign_in(secure_server, f"spray-{flooder}-{i}", "guess", "127.0.0.90").status_code for i in range(25)]

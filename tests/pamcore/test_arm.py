@@ -16,7 +16,7 @@ from pamcore.arm import (
     tendon_length,
 )
 
-# physics.md §6 geometry table: angle, dL/L0, r_perp [m], theta_f [deg]
+# docs/model.md §4 geometry table: angle, dL/L0, r_perp [m], theta_f [deg]
 TABLE = [
     (0, 0.000, 0.0200, 13.6),
     (20, 0.022, 0.0300, 6.9),

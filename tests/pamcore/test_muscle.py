@@ -22,7 +22,7 @@ def packed(model):
     return model.pack()
 
 
-def test_derived_geometry_matches_physics_md():
+def test_derived_geometry_matches_the_reference_figures():
     m = MuscleParams()
     assert m.braid_length_m == pytest.approx(0.4414, abs=1e-4)
     assert m.turns == pytest.approx(2.337, abs=1e-3)

@@ -4,7 +4,7 @@ import pytest
 
 from pamcore.statics import fill_time, hold_pressure, holding_point, max_payload
 
-# physics.md §6 check 1: P_req [MPa] at 30, 60, 90, 100 deg
+# docs/model.md §6 check 1: P_req [MPa] at 30, 60, 90, 100 deg
 CHECK1 = {
     0: (0.052, 0.093, 0.140, 0.161),
     11: (0.110, 0.185, 0.268, 0.306),

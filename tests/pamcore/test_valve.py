@@ -22,7 +22,7 @@ from pamcore.valve import (
 R, T, G = 287.05, 293.15, 1.4
 
 
-def test_critical_ratio_and_choked_constant_match_physics_md():
+def test_critical_ratio_and_choked_constant_match_the_reference_figures():
     assert critical_ratio(G) == pytest.approx(0.5283, abs=1e-4)
     assert choked_coefficient(G) == pytest.approx(0.4842, abs=1e-4)
 
@@ -72,7 +72,7 @@ def test_the_plant_step_flow_is_eq1_from_the_raw_parameters(gamma):
 
 
 def test_nominal_flow_of_the_valve_size():
-    # physics.md: Cd*A_max = 11.63 mm^2 passes 700 standard l/min = 13.83 g/s at 6 bar g in, 5 bar g out
+    # docs/model.md §5: Cd*A_max = 11.63 mm^2 passes 700 standard l/min = 13.83 g/s at 6 bar g in, 5 bar g out
     atm = 101_325.0
     mdot = orifice_mass_flow(11.63e-6, 6e5 + atm, 5e5 + atm, R, T, G)
     assert mdot == pytest.approx(13.83e-3, rel=0.01)

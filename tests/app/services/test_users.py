@@ -17,7 +17,8 @@ from app.auth import HASHING, Principal, Tokens
 from app.db import models as m
 from app.db.engine import make_engine, migrate, session_factory
 from app.services.errors import Conflict
-from app.services.users import ADDRESS_FREE_FAILURES, FREE_FAILURES, SignInThrottle, SignInThrottled, UserService
+from app.services.sign_in_throttle import ADDRESS_FREE_FAILURES, FREE_FAILURES, SignInThrottle, SignInThrottled
+from app.services.users import UserService
 
 KEY = "k" * 48
 

@@ -15,14 +15,14 @@ from pamcore.controllers.kernel import (
 
 NAMES = ("NB", "NM", "NS", "ZO", "PS", "PM", "PB")
 CENTRES = np.linspace(-1.0, 1.0, 7)
-# DESIGN.md §5: the output universe is the input one scaled by 2.5 (centres and widths)
+# docs/model.md §7: the output universe is the input one scaled by 2.5 (centres and widths)
 SPAN = 2.5
 OUT_CENTRES = SPAN * CENTRES
 OUT_HALF_WIDTH = SPAN / 3
 
 
 def test_rule_table_is_table_1_verbatim():
-    # rows: error rate NB..PB; columns: error NB..PB (DESIGN.md §4.6)
+    # rows: error rate NB..PB; columns: error NB..PB (docs/model.md §3, item 6)
     printed = [
         "PB PB PM PS ZO ZO NS",
         "PB PM PM PS ZO NS NM",

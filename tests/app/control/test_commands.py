@@ -9,17 +9,15 @@ import pickle
 import pytest
 
 from app.control.drivers.sim import SimulatorDriver
-from app.control.proc.loop import ControlLoop
 from app.control.shared import commands as c
 from pamcore.trajectory import lift_hold_return
+from tests.support.loop import DT, LoopHarness
 
-DT = 1e-3
 SHORT = lift_hold_return(rest_s=0.05, lift_s=0.2, hold_s=0.05, return_s=0.2, final_rest_s=0.05)
 
 
 def test_every_message_of_a_session_carries_a_kind_or_code_of_the_enums():
-    messages: list[c.Ack | c.Event] = []
-    loop = ControlLoop(SimulatorDriver(dt=DT, rest_angle_rad=math.radians(10.0), seed=2), DT, messages.append)
+    h = LoopHarness(SimulatorDriver(dt=DT, rest_angle_rad=math.radians(10.0), seed=2))
     script: list[c.Command] = [
         c.StartRun(1, SHORT, "ff+pid", {}, 10.0, "op"),
         c.SetGains({"k_p": 1.0}, "op"),
@@ -32,16 +30,11 @@ def test_every_message_of_a_session_carries_a_kind_or_code_of_the_enums():
         c.EStop("op"),
         c.Reset("op"),
     ]
-    for k, command in enumerate(script):
-        t = loop.tick_count * DT
-        loop.tick(
-            t=t, wall=t, heartbeat=t, period_error=0.0, exec_time=0.0, overran=False, commands=[c.Envelope(k, command)]
-        )
-        for _ in range(30):
-            t = loop.tick_count * DT
-            loop.tick(t=t, wall=t, heartbeat=t, period_error=0.0, exec_time=0.0, overran=False, commands=[])
-    events = [m for m in messages if isinstance(m, c.Event)]
-    refusals = [m for m in messages if isinstance(m, c.Ack) and not m.ok]
+    for command in script:
+        h.step(commands=[command])
+        h.step(30)
+    events = h.events()
+    refusals = [a for a in h.acks() if not a.ok]
     assert events and all(type(e.kind) is c.EventKind for e in events)
     assert {c.RefusalCode.INVALID, c.RefusalCode.STATE} <= {r.code for r in refusals}
     assert all(type(r.code) is c.RefusalCode for r in refusals)

@@ -7,68 +7,18 @@ import pytest
 
 from app.control.drivers import DriverFault, Sample
 from app.control.drivers.sim import SimulatorDriver
-from app.control.proc.loop import ControlLoop
 from app.control.shared import commands as c
 from app.control.shared.ring import INDEX
 from app.control.shared.safety import State
 from pamcore.trajectory import lift_hold_return
+from tests.support.loop import DT, LoopHarness
 
-DT = 1e-3
 SHORT = lift_hold_return(rest_s=0.5, lift_s=4.0, hold_s=1.0, return_s=4.0, final_rest_s=0.5)
 
 
-class Rig:
-    def __init__(self) -> None:
-        self.driver = SimulatorDriver(dt=DT, rest_angle_rad=math.radians(10.0), seed=3)
-        self.messages: list[c.Ack | c.Event] = []
-        self.loop = ControlLoop(self.driver, DT, self.messages.append)
-        self.ids = 0
-        self.rows: list[np.ndarray] = []
-
-    def step(
-        self,
-        n: int = 1,
-        *,
-        beating: bool = True,
-        overran: bool = False,
-        web_alive: bool = True,
-        commands: list[c.Command] | None = None,
-    ) -> np.ndarray:
-        envelopes = []
-        for cmd in commands or []:
-            self.ids += 1
-            envelopes.append(c.Envelope(self.ids, cmd))
-        for _ in range(n):
-            t = self.loop.tick_count * DT
-            row = self.loop.tick(
-                t=t,
-                wall=1000.0 + t,
-                heartbeat=t if beating else -1.0,
-                period_error=0.0,
-                exec_time=0.0,
-                overran=overran,
-                commands=envelopes,
-                web_alive=web_alive,
-            )
-            self.rows.append(row.copy())
-            envelopes = []
-        return self.rows[-1]
-
-    def send(self, cmd: c.Command) -> c.Ack:
-        self.step(commands=[cmd])
-        return [m for m in self.messages if isinstance(m, c.Ack)][-1]
-
-    def events(self, kind: str) -> list[c.Event]:
-        return [m for m in self.messages if isinstance(m, c.Event) and m.kind == kind]
-
-    @property
-    def state(self) -> State:
-        return self.loop.supervisor.state
-
-
 @pytest.fixture
-def rig() -> Rig:
-    r = Rig()
+def rig() -> LoopHarness:
+    r = LoopHarness(SimulatorDriver(dt=DT, rest_angle_rad=math.radians(10.0), seed=3), wall_offset_s=1000.0)
     r.step(20)
     return r
 
@@ -252,7 +202,7 @@ def test_what_leaves_the_loop_is_strict_json(rig):
         json.dumps(payload, allow_nan=False)
 
 
-def _through(rig: Rig, state: State, limit_s: float = 30.0) -> None:
+def _through(rig: LoopHarness, state: State, limit_s: float = 30.0) -> None:
     for _ in range(int(limit_s / 0.1)):
         rig.step(100)
         if rig.state != state:
@@ -265,7 +215,7 @@ def _through(rig: Rig, state: State, limit_s: float = 30.0) -> None:
 )
 def test_a_move_brings_the_arm_up_or_down_at_a_limited_rate(start_deg, target_deg, payload_kg):
     # a run on a weaker plant ended at 6.3 deg and /api/lower cannot raise an arm: a move can
-    rig = Rig()
+    rig = LoopHarness(SimulatorDriver(dt=DT, rest_angle_rad=math.radians(10.0), seed=3), wall_offset_s=1000.0)
     rig.driver.rig.settle(math.radians(start_deg), payload_kg)  # before the first tick: no jump to see
     rig.step(100)
     ack = rig.send(c.Move(math.radians(target_deg), math.radians(5.0), "op"))
@@ -298,7 +248,7 @@ def test_a_move_is_refused_outside_idle_and_beyond_the_rate_limit(rig):
 
 
 def test_a_run_starts_from_where_the_arm_is_with_a_positioning_ramp():
-    rig = Rig()
+    rig = LoopHarness(SimulatorDriver(dt=DT, rest_angle_rad=math.radians(10.0), seed=3), wall_offset_s=1000.0)
     rig.driver.rig.settle(math.radians(30.0), 0.0)
     rig.step(100)
     ack = rig.send(c.StartRun(12, SHORT, "ff+pid", {}, 23.0, "op", position_rate_rad_s=math.radians(5.0)))
@@ -321,7 +271,7 @@ def test_a_run_starts_from_where_the_arm_is_with_a_positioning_ramp():
 
 
 def test_a_stop_while_positioning_ends_the_run_before_its_start():
-    rig = Rig()
+    rig = LoopHarness(SimulatorDriver(dt=DT, rest_angle_rad=math.radians(10.0), seed=3), wall_offset_s=1000.0)
     rig.driver.rig.settle(math.radians(30.0), 0.0)
     rig.step(100)
     assert rig.send(c.StartRun(13, SHORT, "ff+pid", {}, 0.0, "op", position_rate_rad_s=math.radians(5.0))).ok

@@ -10,82 +10,23 @@ import numpy as np
 import pytest
 
 from app.control.drivers import DriverFault, RigLost, Sample, StaleRead
-from app.control.drivers.sim import SimulatorDriver
-from app.control.proc.loop import FRESH_SAMPLE_TICKS, ControlLoop
+from app.control.proc.loop import FRESH_SAMPLE_TICKS
 from app.control.shared import commands as c
 from app.control.shared.ring import INDEX
 from app.control.shared.safety import Limits, State
 from pamcore.trajectory import lift_hold_return
+from tests.support.loop import DT, LoopHarness, SpyDriver
 
-DT = 1e-3
 LIFT = lift_hold_return(rest_s=0.5, lift_s=4.0, hold_s=1.0, return_s=4.0, final_rest_s=0.5)
 
 
-class SpyDriver(SimulatorDriver):
-    """The simulator, with every command it was given kept, and faults to order."""
+class Bench(LoopHarness):
+    """The harness on a SpyDriver, with a run started into its lift and the checks of a run's end."""
 
-    def __init__(self) -> None:
-        super().__init__(dt=DT, rest_angle_rad=math.radians(10.0), seed=5)
-        self.commands: list[float] = []
-        self.safe_writes = 0
-        self.read_error: BaseException | None = None
-        self.write_error: BaseException | None = None
-        self.frozen: Sample | None = None
-        self.override: Any = None  # f(sample, tick) -> sample
+    driver: SpyDriver
 
-    def read(self, deadline_s: float) -> Sample:
-        if self.read_error is not None:
-            raise self.read_error
-        sample = super().read(deadline_s)
-        if self.frozen is not None:
-            return self.frozen
-        if self.override is not None:
-            return self.override(sample, len(self.commands))
-        return sample
-
-    def write(self, u: float) -> None:
-        if self.write_error is not None:
-            raise self.write_error
-        self.commands.append(u)
-        super().write(u)
-
-    def write_safe(self) -> None:
-        self.safe_writes += 1
-        self.commands.append(self.safe_output_v)
-        super().write_safe()
-
-
-class Bench:
     def __init__(self, limits: Limits | None = None) -> None:
-        self.driver = SpyDriver()
-        self.messages: list[c.Ack | c.Event] = []
-        self.loop = ControlLoop(self.driver, DT, self.messages.append, limits)
-        self.rows: list[np.ndarray] = []
-        self.ids = 0
-
-    def step(self, n: int = 1, commands: list[c.Command] | None = None) -> np.ndarray:
-        envelopes = []
-        for cmd in commands or []:
-            self.ids += 1
-            envelopes.append(c.Envelope(self.ids, cmd))
-        for _ in range(n):
-            t = self.loop.tick_count * DT
-            row = self.loop.tick(
-                t=t, wall=t, heartbeat=t, period_error=0.0, exec_time=0.0, overran=False, commands=envelopes
-            )
-            self.rows.append(row.copy())
-            envelopes = []
-        return self.rows[-1]
-
-    def ack(self) -> c.Ack:
-        return [m for m in self.messages if isinstance(m, c.Ack)][-1]
-
-    def events(self, kind: str) -> list[c.Event]:
-        return [m for m in self.messages if isinstance(m, c.Event) and m.kind == kind]
-
-    @property
-    def state(self) -> State:
-        return self.loop.supervisor.state
+        super().__init__(SpyDriver(), limits)
 
     def start(self, controller: str = "ff+pid", payload_kg: float = 23.0, ticks: int = 2000) -> None:
         self.step(20)

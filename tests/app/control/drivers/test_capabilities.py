@@ -9,7 +9,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from app.control.drivers import CAPABILITIES, Capabilities, RateRefused, Sample, driver_capabilities
@@ -22,8 +21,8 @@ from app.control.web.client import ControlClient, ControlUnavailable
 from app.settings import Settings
 from pamcore.payload_estimate import EstimatorParams
 from pamcore.trajectory import lift_hold_return
+from tests.support.loop import DT, LoopHarness
 
-DT = 1e-3
 SHORT = lift_hold_return(rest_s=0.2, lift_s=0.5, hold_s=0.2, return_s=0.5, final_rest_s=0.2)
 RECORDING = "tests.app.control.recording_driver"
 
@@ -53,56 +52,35 @@ class LoadCellRig(SimulatorDriver):
 REAL = Capabilities(max_rate_hz=1000.0, default_rate_hz=1000.0, sample_counter=True)
 
 
-def loop_on(driver: SimulatorDriver) -> tuple[ControlLoop, list[c.Ack | c.Event]]:
-    messages: list[c.Ack | c.Event] = []
-    return ControlLoop(driver, DT, messages.append), messages
-
-
-def tick(loop: ControlLoop, commands: tuple[c.Command, ...] = (), n: int = 1) -> np.ndarray:
-    envelopes = [c.Envelope(k, cmd) for k, cmd in enumerate(commands)]
-    row = np.empty(0)
-    for _ in range(n):
-        t = loop.tick_count * DT
-        row = loop.tick(
-            t=t, wall=t, heartbeat=t, period_error=0.0, exec_time=0.0, overran=False, commands=envelopes
-        ).copy()
-        envelopes = []
-    return row
-
-
-def acks(messages: list[c.Ack | c.Event]) -> list[c.Ack]:
-    return [m for m in messages if isinstance(m, c.Ack)]
-
-
 def test_a_real_rig_with_a_load_cell_is_not_taken_for_the_simulator():
     rig = LoadCellRig(REAL)
-    loop, messages = loop_on(rig)
-    tick(loop, n=5)
-    tick(loop, (c.SimPayload(30.0, 0.5, "op"),))
-    refused = acks(messages)[-1]
+    h = LoopHarness(rig)
+    h.step(5)
+    h.step(commands=[c.SimPayload(30.0, 0.5, "op")])
+    refused = h.ack()
     assert not refused.ok and refused.code == "state" and "simulated rig only" in (refused.error or "")
-    row = tick(loop, (c.StartRun(1, SHORT, "ff+pid", {}, 23.0, "op"),))
-    assert acks(messages)[-1].ok
+    row = h.step(commands=[c.StartRun(1, SHORT, "ff+pid", {}, 23.0, "op")])
+    assert h.ack().ok
     assert rig.attached == []  # nobody is strapped into a real rig by the service
     assert row[INDEX["payload_kg"]] == pytest.approx(17.0)  # what the load cell weighs
     # not calibrated as a simulated plant: the estimator's uncalibrated balance
-    assert loop.estimator_params == EstimatorParams()
+    assert h.loop.estimator_params == EstimatorParams()
 
 
 def test_the_same_rig_declaring_a_simulated_payload_gets_one():
     rig = LoadCellRig(dataclasses.replace(REAL, simulated=True, simulated_payload=True))
-    loop, messages = loop_on(rig)
-    tick(loop, n=5)
-    tick(loop, (c.StartRun(1, SHORT, "ff+pid", {}, 23.0, "op"),))
-    assert acks(messages)[-1].ok and rig.attached == [23.0]
-    tick(loop, (c.SimPayload(30.0, 0.5, "op"),))
-    assert acks(messages)[-1].ok
+    h = LoopHarness(rig)
+    h.step(5)
+    h.step(commands=[c.StartRun(1, SHORT, "ff+pid", {}, 23.0, "op")])
+    assert h.ack().ok and rig.attached == [23.0]
+    h.step(commands=[c.SimPayload(30.0, 0.5, "op")])
+    assert h.ack().ok
 
 
 @pytest.mark.parametrize("counter, stale", [(True, False), (False, True)])
 def test_a_repeated_sample_is_known_by_the_counter_only_where_the_driver_declares_one(counter, stale):
     rig = LoadCellRig(dataclasses.replace(REAL, sample_counter=counter))
-    loop, _ = loop_on(rig)
+    h = LoopHarness(rig)
     held = rig.read(0.0)
     ticks = [0]
 
@@ -111,8 +89,8 @@ def test_a_repeated_sample_is_known_by_the_counter_only_where_the_driver_declare
         return Sample(held.theta, held.pressure_gauge, ticks[0])
 
     rig.read = same_values_moving_counter  # type: ignore[method-assign]
-    tick(loop, n=5)
-    assert loop.supervisor.stale_in_a_row == (4 if stale else 0)
+    h.step(5)
+    assert h.loop.supervisor.stale_in_a_row == (4 if stale else 0)
 
 
 def test_the_loop_refuses_a_rate_above_the_drivers_maximum():

@@ -17,8 +17,10 @@ from app.services.control import PENDING_REASON
 from tests.app.conftest import Server, start_server, stop_server
 
 # the paper's 5-s lift under FF + PID rings around its ramp at up to 57 deg/s (issue 23): admission refuses
-# it (docs/admission.md); an 8-s lift and return stay within the 30-deg/s limit
-RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return", "lift_s": 8, "return_s": 8}}
+# it (docs/admission.md); an 8-s lift and return stay within the 30-deg/s limit. Rests and hold are
+# shortened to what the comparison needs (21 s in all, not 31)
+TRAJECTORY = {"kind": "lift-hold-return", "lift_s": 8, "return_s": 8, "rest_s": 1, "hold_s": 3, "final_rest_s": 1}
+RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": TRAJECTORY}
 RATE_HZ = 500  # the Modbus rig's rate (docs/modbus.md); the simulator runs at it too for a like comparison
 RUN_TIMEOUT_S = 120.0
 
@@ -85,21 +87,22 @@ def test_a_23_kg_lift_hold_return_over_modbus_tracks_like_the_simulator(
         hil = _serve(monkeypatch, tmp_path, "hil", "modbus", PAMLAB_MODBUS_PORT=str(emulator.port), **STALL_ROOM)
         try:
             run = _run_to_completion(hil)
+            # the simulator's figures for the same run: its replay on the emulator's plant (paper-sim), the
+            # simulator's own code path at the loop's 500 Hz (app/services/replay.py), with the same
+            # trajectory, payload, controller and gains
+            replay = {"controller": RUN["controller"], "model": {"name": "paper-sim"}}
+            made = hil.client(hil.token()).post(f"/api/runs/{run['id']}/replay", json=replay)
         finally:
             stop_server(hil)
     finally:
         emulator.stop()
-    sim = _serve(monkeypatch, tmp_path, "sim", "sim")
-    try:
-        reference = _run_to_completion(sim)
-    finally:
-        stop_server(sim)
     assert run["status"] == "completed", run
     assert run["sample_count"] == run["end_tick"] - run["start_tick"] + 1  # every tick's sample is stored
+    assert made.status_code == 201, made.text
+    reference = made.json()
+    assert reference["status"] == "completed" and abs(reference["sample_count"] - run["sample_count"]) <= 1
     rms, rms_sim = run["metrics"]["rms_error_deg"], reference["metrics"]["rms_error_deg"]
-    # measured: 2.55 deg both ways (once the simulated person's pressure was aligned to at the start, sim
-    # runs had sagged 2.6 deg through the rest phase: 2.77 deg)
-    assert math.isfinite(rms) and rms == pytest.approx(rms_sim, rel=0.10)
+    assert math.isfinite(rms) and rms == pytest.approx(rms_sim, rel=0.10), (rms, rms_sim)
 
 
 def test_a_second_serve_on_the_same_rig_is_refused_naming_the_holder(
@@ -121,7 +124,7 @@ def test_the_emulator_killed_mid_run_faults_the_loop(
         client = hil.client(hil.token())
         started = client.post("/api/runs", json=RUN)
         assert started.status_code == 201, started.text
-        time.sleep(7.0)  # into the lift
+        time.sleep(3.0)  # 2 s into the lift
         emulator.kill()
         give_up = time.monotonic() + 10.0
         status: dict = {}
@@ -141,7 +144,7 @@ def _fault_after(hil: Server, emulator: EmulatorProcess, **faults: object) -> tu
     started = client.post("/api/runs", json=RUN)
     assert started.status_code == 201, started.text
     run_id = started.json()["id"]
-    time.sleep(6.5)  # into the lift
+    time.sleep(3.0)  # 2 s into the lift
     emulator.faults(**faults)
     injected = time.monotonic()
     give_up = injected + 10.0

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
-from scipy.signal import butter, lfilter_zi
 
 from pamcore import closed_loop as cl
 from pamcore.closed_loop import initial_state
@@ -269,6 +268,8 @@ def score_runs(
         if key not in x0_cache:
             x0_cache[key] = initial_state(plants[key[0]], trajectory.start_rad, key[1])
         x0_rows[r] = x0_cache[key]
+    from scipy.signal import butter, lfilter_zi  # here: scipy.signal costs every importer a second or more
+
     b, a = butter(2, cutoff_hz, fs=1.0 / dt)
     zi = lfilter_zi(b, a)
     out = np.empty((runs, len(SCORE_NAMES)))

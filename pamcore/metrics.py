@@ -12,7 +12,6 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.signal import butter, filtfilt
 
 from pamcore.trajectory import Phase
 
@@ -146,6 +145,8 @@ def smooth(theta: np.ndarray, dt: float, cutoff_hz: float) -> np.ndarray:
     """
     if theta.size < 16:
         return theta
+    from scipy.signal import butter, filtfilt  # here: scipy.signal costs every importer a second or more
+
     b, a = butter(2, cutoff_hz, fs=1.0 / dt)
     return filtfilt(b, a, theta)
 
@@ -218,6 +219,8 @@ def score_batch(
     error = theta_d[None, :] - theta
     curved = theta
     if curvature_cutoff_hz is not None and theta.shape[1] >= 16:
+        from scipy.signal import butter, filtfilt
+
         b, a = butter(2, curvature_cutoff_hz, fs=1.0 / float(t[1] - t[0]))
         curved = filtfilt(b, a, theta, axis=1)
     d1 = np.gradient(curved, t, axis=1, edge_order=2)

@@ -57,7 +57,7 @@ NEEDS: dict[tuple[str, str], str] = {
     ("WS", "/ws/telemetry"): "viewer",  # tests/app/test_server.py
     ("WS", "/view3d"): COOKIE,
     ("WS", "/ws/foxglove"): "viewer",  # tests/app/test_foxglove_live.py
-    ("GET", "/metrics"): "admin",  # or the metrics token from loopback: tests/app/test_metrics.py
+    ("GET", "/metrics"): "admin",  # or the metrics token from loopback: tests/app/api/test_metrics.py
     ("POST", "/api/tuning"): "operator",
     ("GET", "/api/tuning"): "viewer",
     ("GET", "/api/tuning/cluster"): "viewer",
@@ -68,7 +68,7 @@ NEEDS: dict[tuple[str, str], str] = {
     ("GET", "/api/tuning/{job_id}/responses"): "viewer",
     ("POST", "/api/tuning/{job_id}/cancel"): "operator",
     ("POST", "/api/tuning/{job_id}/resume"): "operator",
-    ("POST", "/api/models"): "operator",  # tests/app/test_models_api.py
+    ("POST", "/api/models"): "operator",  # tests/app/api/test_models.py
     ("GET", "/api/models"): "viewer",
     ("GET", "/api/models/{name}"): "viewer",
     ("GET", "/api/models/{name}/versions"): "viewer",

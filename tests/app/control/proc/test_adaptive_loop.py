@@ -14,7 +14,7 @@ from app.control.shared.safety import State
 from pamcore.controllers import make_controller
 from pamcore.gain_schedule import GainSchedule
 from pamcore.trajectory import lift_hold_return
-from tests.app.control.test_safety import Bench
+from tests.app.control.proc.test_safety import Bench
 
 LIFT = lift_hold_return()  # rest 5 s, lift 5 s, hold 5 s, return 5 s, final rest 5 s
 HOLD_START_S = 10.0

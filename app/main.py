@@ -20,7 +20,7 @@ from app.api.deps import Services
 from app.error_handlers import install_error_handlers
 from app.middleware import AuditGuard, BodyLimit, LastResort, SecurityHeaders
 from app.pages import PanelMount, known_query_only, serve_docs
-from app.schemas.api import errors
+from app.schemas.common import errors
 from app.services.audit import AuditLog
 from app.settings import Settings
 from app.wiring import serving

@@ -10,7 +10,8 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Depends, Path, Query, Request, status
 
 from app.api.deps import Operator, Viewer
-from app.schemas.api import MAX_ID, RunOut, errors
+from app.schemas.api import RunOut
+from app.schemas.common import MAX_ID, errors
 from app.schemas.models import ModelCreate, ModelList, ModelName, ModelOut, QueryVersion, ReplayIn
 from app.services.models import ModelService
 from app.services.replay import ReplayService

@@ -12,14 +12,17 @@ from fastapi.security import OAuth2PasswordRequestForm
 from app.api.deps import Admin, AsyncServicesDep, ClaimedViewer, Operator, ServicesDep, Viewer
 from app.auth import HashingBusy
 from app.schemas import api as s
-from app.schemas.api import errors
+from app.schemas import common as sc
+from app.schemas import gains as sg
+from app.schemas import users as su
+from app.schemas.common import errors
 from app.schemas.motion import PAYLOAD_MAX_KG
 from app.services.audit import AuditQuery, audit_log
 from app.services.runs import RunQuery
 from app.services.sign_in_throttle import SignInThrottled
 
-RunIdPath = Annotated[int, Path(ge=1, le=s.MAX_ID)]
-PresetIdPath = Annotated[int, Path(ge=1, le=s.MAX_ID)]
+RunIdPath = Annotated[int, Path(ge=1, le=sc.MAX_ID)]
+PresetIdPath = Annotated[int, Path(ge=1, le=sc.MAX_ID)]
 UserNamePath = Annotated[str, Path(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
 PayloadQuery = Annotated[float | None, Query(ge=0, le=PAYLOAD_MAX_KG, allow_inf_nan=False)]
 # what each kind of route can answer besides success (every GET: 422 for a query parameter it does not take)
@@ -43,7 +46,7 @@ def health(svc: ServicesDep) -> JSONResponse:
 
 
 @router.post("/auth/token", responses=errors(401, 413, 422, 429, 503))
-def token(request: Request, svc: ServicesDep, form: Annotated[OAuth2PasswordRequestForm, Depends()]) -> s.TokenOut:
+def token(request: Request, svc: ServicesDep, form: Annotated[OAuth2PasswordRequestForm, Depends()]) -> su.TokenOut:
     client = request.client.host if request.client else "unknown"
     try:
         user = svc.users.authenticate(form.username, form.password, client)
@@ -57,7 +60,7 @@ def token(request: Request, svc: ServicesDep, form: Annotated[OAuth2PasswordRequ
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED, "wrong user name or password", headers={"WWW-Authenticate": "Bearer"}
         )
-    return s.TokenOut(access_token=svc.tokens.issue(user), role=user.role, username=user.username)
+    return su.TokenOut(access_token=svc.tokens.issue(user), role=user.role, username=user.username)
 
 
 @router.post("/auth/logout-all", status_code=status.HTTP_204_NO_CONTENT, responses=errors(401, 404))
@@ -67,15 +70,15 @@ def logout_all(svc: ServicesDep, user: Viewer) -> None:
 
 
 @router.get("/me", responses=READ)
-def me(user: Viewer) -> s.MeOut:
-    return s.MeOut.model_validate({"username": user.username, "role": user.role})
+def me(user: Viewer) -> su.MeOut:
+    return su.MeOut.model_validate({"username": user.username, "role": user.role})
 
 
 @router.post("/ws-ticket", responses=errors(401))
-def ws_ticket(svc: ServicesDep, user: Viewer) -> s.TicketOut:
+def ws_ticket(svc: ServicesDep, user: Viewer) -> su.TicketOut:
     """A single-use ticket for /ws/telemetry?ticket=…: the bearer token itself never rides in a URL."""
     ticket, lifetime_s = svc.tickets.issue(user)
-    return s.TicketOut(ticket=ticket, expires_in_s=lifetime_s)
+    return su.TicketOut(ticket=ticket, expires_in_s=lifetime_s)
 
 
 @router.get("/status", responses=READ)
@@ -84,17 +87,17 @@ def get_status(svc: ServicesDep, _user: Viewer) -> s.StatusOut:
 
 
 @router.get("/controllers", responses=READ)
-def controllers(svc: ServicesDep, _user: Viewer) -> list[s.ControllerInfo]:
-    return [s.ControllerInfo(**c) for c in svc.control.controllers()]
+def controllers(svc: ServicesDep, _user: Viewer) -> list[sg.ControllerInfo]:
+    return [sg.ControllerInfo(**c) for c in svc.control.controllers()]
 
 
 @router.put("/controller", responses=COMMAND)
-def put_controller(svc: ServicesDep, user: Operator, body: s.ControllerPutIn) -> s.AckOut:
+def put_controller(svc: ServicesDep, user: Operator, body: sg.ControllerPutIn) -> s.AckOut:
     return _ack(svc.control.set_controller(user, body.controller, body.gains))
 
 
 @router.patch("/controller/gains", responses=COMMAND)
-def patch_gains(svc: ServicesDep, user: Operator, body: s.GainsPatch) -> s.AckOut:
+def patch_gains(svc: ServicesDep, user: Operator, body: sg.GainsPatch) -> s.AckOut:
     return _ack(svc.control.patch_gains(user, body.gains))
 
 
@@ -107,14 +110,14 @@ def create_run(svc: ServicesDep, user: Operator, body: s.RunCreateIn) -> s.RunOu
 def list_runs(
     svc: ServicesDep,
     _user: Viewer,
-    controller: s.ControllerName | None = None,
+    controller: sg.ControllerName | None = None,
     run_status: Annotated[s.RunStatus | None, Query(alias="status")] = None,
     payload_min_kg: PayloadQuery = None,
     payload_max_kg: PayloadQuery = None,
-    since: Annotated[s.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
-    until: Annotated[s.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
+    since: Annotated[sc.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
+    until: Annotated[sc.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0, le=s.MAX_OFFSET)] = 0,
+    offset: Annotated[int, Query(ge=0, le=sc.MAX_OFFSET)] = 0,
 ) -> s.RunList:
     result = svc.runs.search(
         RunQuery(controller, run_status, payload_min_kg, payload_max_kg, since, until, limit, offset)
@@ -123,7 +126,7 @@ def list_runs(
 
 
 @router.get("/runs/compare", responses=READ_ONE)
-def compare_runs(svc: ServicesDep, _user: Viewer, ids: Annotated[s.RunIds, Query()]) -> s.CompareOut:
+def compare_runs(svc: ServicesDep, _user: Viewer, ids: Annotated[sc.RunIds, Query()]) -> s.CompareOut:
     return s.CompareOut(**svc.runs.compare(ids))  # type: ignore[arg-type]  # RunIds validates to a list
 
 
@@ -227,31 +230,31 @@ def delete_preset(svc: ServicesDep, user: Operator, preset_id: PresetIdPath) -> 
 def audit(
     svc: ServicesDep,
     _user: Admin,
-    since: Annotated[s.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
-    until: Annotated[s.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
+    since: Annotated[sc.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
+    until: Annotated[sc.QueryDatetime | None, Query(description="RFC 3339, with its offset")] = None,
     actor: Annotated[str | None, Query(min_length=1, max_length=64, description="who: a user name, or -")] = None,
     action: Annotated[str | None, Query(min_length=1, max_length=64, description="e.g. set_gains")] = None,
-    outcome: s.AuditOutcome | None = None,
+    outcome: su.AuditOutcome | None = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0, le=s.MAX_OFFSET)] = 0,
-) -> list[s.AuditOut]:
+    offset: Annotated[int, Query(ge=0, le=sc.MAX_OFFSET)] = 0,
+) -> list[su.AuditOut]:
     query = AuditQuery(since, until, actor, action, outcome, limit, offset)
-    return [s.AuditOut(**a) for a in audit_log(svc.users.sessions, query)]
+    return [su.AuditOut(**a) for a in audit_log(svc.users.sessions, query)]
 
 
 @router.get("/users", responses=errors(401, 403, 422))
-def list_users(svc: ServicesDep, _user: Admin) -> list[s.UserOut]:
-    return [s.UserOut(**u) for u in svc.users.all()]
+def list_users(svc: ServicesDep, _user: Admin) -> list[su.UserOut]:
+    return [su.UserOut(**u) for u in svc.users.all()]
 
 
 @router.post("/users", status_code=status.HTTP_201_CREATED, responses=EDIT)
-def add_user(svc: ServicesDep, user: Admin, body: s.UserIn) -> s.UserOut:
-    return s.UserOut(**svc.users.add(body.username, body.password, body.role, by=user.username))
+def add_user(svc: ServicesDep, user: Admin, body: su.UserIn) -> su.UserOut:
+    return su.UserOut(**svc.users.add(body.username, body.password, body.role, by=user.username))
 
 
 @router.patch("/users/{username}", responses=errors(401, 403, 404, 409, 413, 422))
-def update_user(svc: ServicesDep, user: Admin, username: UserNamePath, body: s.UserPatch) -> s.UserOut:
-    return s.UserOut(**svc.users.update(username, user.username, role=body.role, password=body.password))
+def update_user(svc: ServicesDep, user: Admin, username: UserNamePath, body: su.UserPatch) -> su.UserOut:
+    return su.UserOut(**svc.users.update(username, user.username, role=body.role, password=body.password))
 
 
 @router.delete("/users/{username}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(401, 403, 404, 409, 422))

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Path, Query, Request, status
 
 from app.api.deps import Operator, Viewer
-from app.schemas.api import MAX_ID, MAX_OFFSET, errors
+from app.schemas.common import MAX_ID, MAX_OFFSET, errors
 from app.schemas.motion import PAYLOAD_MAX_KG
 from app.schemas.tuning import JobList, JobOut, ScheduleIn, ScheduleOut, TuningSpec
 from app.services.tuning import TuningService

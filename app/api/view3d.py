@@ -24,7 +24,7 @@ from app.api.deps import Services, ServicesDep, Viewer, principal_from_token
 from app.api.ws import end_with_session, origin_allowed
 from app.auth import Principal
 from app.schemas import api as s
-from app.schemas.api import errors
+from app.schemas.common import errors
 from app.view3d import PROXY_KEY, PROXY_KEY_HEADER
 
 COOKIE = "pamlab_view3d"

@@ -10,7 +10,8 @@ from typing import Annotated, Any
 
 from pydantic import BeforeValidator, Field
 
-from app.schemas.api import MAX_ID, ControllerName, GainValues, Out, _In
+from app.schemas.common import MAX_ID, Out, _In
+from app.schemas.gains import ControllerName, GainValues
 
 
 def _whole_number(value: Any) -> Any:

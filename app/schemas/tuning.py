@@ -9,7 +9,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from app.schemas.api import ControllerName, Out
+from app.schemas.common import Out
+from app.schemas.gains import ControllerName
 from app.schemas.motion import Finite, LiftHoldReturnSpec, Payload, TrajectorySpec
 
 GainName = Annotated[str, Field(min_length=1, max_length=40)]

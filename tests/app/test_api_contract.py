@@ -26,7 +26,7 @@ from app.db.engine import make_engine, migrate, session_factory
 from app.main import STATIC, create_app
 from app.middleware import API_CSP, PAGE_CSP
 from app.pages import SWAGGER_UI
-from app.schemas.api import Out
+from app.schemas.common import Out
 from app.schemas.tuning import JobOut, ScheduleOut
 from app.services.audit import AuditLog, AuditQuery, audit_log
 from app.settings import Settings

@@ -12,7 +12,7 @@ from urllib.parse import urlencode, urlsplit
 
 import pytest
 
-from app.schemas.api import CONTROLLER_GAINS, CONTROLLER_NAMES, GainsPatch
+from app.schemas.gains import CONTROLLER_GAINS, CONTROLLER_NAMES, GainsPatch
 from pamcore.controllers.registry import gains_schema
 from tests.app.conftest import Server, start_server, stop_server
 

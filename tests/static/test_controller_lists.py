@@ -6,7 +6,7 @@ import re
 from html.parser import HTMLParser
 from pathlib import Path
 
-from app.schemas.api import CONTROLLER_NAMES
+from app.schemas.gains import CONTROLLER_NAMES
 
 STATIC = Path(__file__).resolve().parents[2] / "static"
 

@@ -11,7 +11,8 @@ import pytest
 from pydantic import TypeAdapter, ValidationError
 
 from app.cli import main
-from app.schemas.api import CONTROLLER_GAINS, CONTROLLER_NAMES, RunCreateIn
+from app.schemas.api import RunCreateIn
+from app.schemas.gains import CONTROLLER_GAINS, CONTROLLER_NAMES
 from app.schemas.tuning import TuningSpec
 from app.tuning.cli import CONTROLLER_CHOICES
 from app.tuning.spec import plan

@@ -117,6 +117,10 @@ def serve(settings: Settings) -> None:
     # pamlab's loggers, so the libraries' chatter stays at their own defaults
     log_to_stderr("web")
     logging.getLogger("pamlab").info("web process at %s", raise_priority(settings.web_nice))
+    # The e-stop's request runs on the event loop, which shares the GIL with the telemetry pump, the
+    # recorder, the threadpool's requests: a thread that wants the GIL waits this long before the holder is
+    # asked to let go. Python's 5 ms was that much on an e-stop whenever one of them was computing.
+    sys.setswitchinterval(settings.web_switch_interval_ms / 1e3)
     app: Any = create_app(settings)
     if settings.behind_proxy:
         app = ProxyOnly(app, settings.proxy_addresses)

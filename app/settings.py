@@ -50,6 +50,12 @@ class Settings(BaseSettings):
     web_nice: int = Field(
         -10, ge=-20, le=19, description="niceness of the web process (the e-stop's path), where it may lower its own"
     )
+    web_switch_interval_ms: float = Field(
+        0.5,
+        gt=0.0,
+        le=100.0,
+        description="how long a thread of the web process waits for the GIL before asking for it (Python: 5 ms)",
+    )
     allowed_origins: list[str] = Field(default_factory=list, description="extra Origins allowed on the WebSocket")
     telemetry_flush_s: float = Field(0.1, gt=0.0, le=5.0)
     sim_plant: Literal["paper-sim", "rig-like", "hysteretic"] = Field(

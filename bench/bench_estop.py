@@ -1,12 +1,16 @@
 """E-stop latency: POST /api/estop -> the first tick in ESTOP, as the loop stamped it in the ring.
 
-    python bench/bench_estop.py [--trials 200] [--hogs 2] [--clients 10] [--poll-hz 50] [--nice 0 -5]
+    python bench/bench_estop.py [--trials 200] [--hogs 2] [--clients 10] [--poll-hz 50] [--nice -10]
+                                [--before DIR] [--rounds 1]
 
 Measures the same trials side by side in one run: on the idle service, then under the soak's load (CPU hogs
 on both cores, WebSocket clients, status polling), once for each web-process niceness given (`--nice`,
-PAMLAB_WEB_NICE: 0 is what the service ran at before it raised its own priority). The load comes from its
-own process, so that the measuring client never waits for the load generators' GIL. Prints p50/p99/max of
-the latency to the ESTOP tick and of the HTTP round trip. Goals: p99 <= 20 ms idle, <= 10 ms loaded.
+PAMLAB_WEB_NICE: 0 is what the service ran at before it raised its own priority) and, with `--before`, for
+the service of another source tree too (the code before a change: `git archive REV app | tar -x -C DIR` over
+a copy of this tree, so that its compiled kernels are cached), alternated `--rounds` times so that a
+shared machine's slow spells hit both. The load comes from its own process, so that the measuring client
+never waits for the load generators' GIL. Prints p50/p99/max of the latency to the ESTOP tick and of the
+HTTP round trip. Goals: p99 <= 20 ms idle, <= 10 ms loaded.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import asyncio
 import json
 import multiprocessing as mp
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -73,13 +78,18 @@ def _loaded(svc: Service, ring: TelemetryRing, args: argparse.Namespace) -> dict
     return result
 
 
-def _measure(nice: int, args: argparse.Namespace) -> dict[str, object]:
-    with service({"PAMLAB_WEB_NICE": str(nice)}) as svc:
+def _measure(label: str, tree: Path | None, nice: int, args: argparse.Namespace) -> dict[str, object]:
+    with service({"PAMLAB_WEB_NICE": str(nice)}, tree) as svc:
         ring = TelemetryRing(svc.status()["telemetry_ring"])
         idle = _trials(svc, ring, args.trials)
         loaded = _loaded(svc, ring, args)
         ring.close()
-    return {"web_nice": nice, "idle": idle, "loaded": loaded}
+    return {"code": label, "web_nice": nice, "idle": idle, "loaded": loaded}
+
+
+def _p99(results: list[dict[str, object]], code: str, nice: int, case: str) -> float:
+    values = [r[case]["to_estop_tick_ms"]["p99"] for r in results if r["code"] == code and r["web_nice"] == nice]  # type: ignore[index]
+    return float(np.median(values))
 
 
 def main() -> None:
@@ -88,26 +98,34 @@ def main() -> None:
     parser.add_argument("--hogs", type=int, default=2)
     parser.add_argument("--clients", type=int, default=10)
     parser.add_argument("--poll-hz", type=float, default=50.0)
-    parser.add_argument("--nice", type=int, nargs="+", default=[0, -10], help="web-process niceness to compare")
+    parser.add_argument("--nice", type=int, nargs="+", default=[-10], help="web-process niceness to compare")
+    parser.add_argument("--before", type=Path, help="a source tree of the code before, measured beside this one")
+    parser.add_argument("--rounds", type=int, default=1, help="each configuration this many times, alternated")
     args = parser.parse_args()
-    results = [_measure(nice, args) for nice in args.nice]
-    p99 = {r["web_nice"]: r["loaded"]["to_estop_tick_ms"]["p99"] for r in results}  # type: ignore[index]
-    last = results[-1]
-    print(
-        json.dumps(
-            {
-                "results": results,
-                "load": {"cpu_hogs": args.hogs, "websocket_clients": args.clients, "poll_hz": args.poll_hz},
-                "loaded_p99_ms_by_nice": p99,
-                "loaded_p99_ratio_first_to_last": p99[args.nice[0]] / p99[args.nice[-1]],
-                "goal_idle_p99_ms": GOAL_P99_MS,
-                "goal_loaded_p99_ms": GOAL_LOADED_P99_MS,
-                "meets_goals": last["idle"]["to_estop_tick_ms"]["p99"] <= GOAL_P99_MS  # type: ignore[index]
-                and last["loaded"]["to_estop_tick_ms"]["p99"] <= GOAL_LOADED_P99_MS,  # type: ignore[index]
-            },
-            indent=2,
-        )
-    )
+    codes: list[tuple[str, Path | None]] = [("before", args.before)] if args.before else []
+    codes.append(("this", None))
+    results = [
+        _measure(label, tree, nice, args) for _ in range(args.rounds) for label, tree in codes for nice in args.nice
+    ]
+    summary = {
+        f"{label} nice {nice}": {case: _p99(results, label, nice, case) for case in ("idle", "loaded")}
+        for label, _ in codes
+        for nice in args.nice
+    }
+    this = summary[f"this nice {args.nice[-1]}"]
+    out: dict[str, object] = {
+        "results": results,
+        "load": {"cpu_hogs": args.hogs, "websocket_clients": args.clients, "poll_hz": args.poll_hz},
+        "p99_to_estop_tick_ms (median over rounds)": summary,
+        "goal_idle_p99_ms": GOAL_P99_MS,
+        "goal_loaded_p99_ms": GOAL_LOADED_P99_MS,
+        "meets_goals": this["idle"] <= GOAL_P99_MS and this["loaded"] <= GOAL_LOADED_P99_MS,
+    }
+    if args.before:
+        before = summary[f"before nice {args.nice[-1]}"]
+        out["loaded_p99_ratio_before_to_this"] = before["loaded"] / this["loaded"]
+        out["idle_p99_ratio_before_to_this"] = before["idle"] / this["idle"]
+    print(json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":

@@ -47,7 +47,8 @@ class Service:
 
 
 @contextlib.contextmanager
-def service(extra_env: dict[str, str] | None = None) -> Iterator[Service]:
+def service(extra_env: dict[str, str] | None = None, tree: Path | None = None) -> Iterator[Service]:
+    """A `pamlab serve` of the source tree `tree` (default: the current directory's)."""
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory() as tmp:
@@ -56,6 +57,7 @@ def service(extra_env: dict[str, str] | None = None) -> Iterator[Service]:
         server = subprocess.Popen(
             [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--database-url", database_url],
             env=env,
+            cwd=tree,
             stdout=subprocess.DEVNULL,
             stderr=(Path(tmp) / "serve.log").open("wb"),
         )

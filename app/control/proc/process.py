@@ -1,6 +1,8 @@
 """The control process: a fixed-rate loop around ControlLoop, started with multiprocessing's spawn.
 
-Timing: the loop sleeps to each deadline (with the kernel's timer slack cut to 1 us where allowed) and
+Timing: the loop sleeps to each deadline (with the kernel's timer slack cut to 1 us where allowed) on its
+e-stop lane, so an e-stop wakes it at once and is taken in a tick that starts then (the ticks keep their
+rate from there; in a latched state, whose output is safe already, it waits for the deadline), and
 measures every tick: period error (start minus deadline), execution time, overruns. If it falls a whole
 period behind it does not try to catch up; it skips to the next deadline and counts an overrun.
 
@@ -32,8 +34,9 @@ from app.control.drivers import DriverConfig, check_rate, driver_capabilities, m
 from app.control.drivers.sim import SimulatorDriver
 from app.control.proc.loop import ControlLoop
 from app.control.shared import commands as c
+from app.control.shared.estop_lane import EStopLane
 from app.control.shared.ring import Heartbeat, TelemetryRing
-from app.control.shared.safety import Limits, State, Trip
+from app.control.shared.safety import LATCHED, Limits, State, Trip
 from app.logs import log_to_stderr
 
 PR_SET_TIMERSLACK = 29
@@ -161,6 +164,21 @@ def _drain(lane: Queue, limit: int) -> list[c.Envelope]:
     return out
 
 
+def _sleep_until(deadline: float, estops: EStopLane, latched: bool) -> float:
+    """Sleep to the next tick's deadline, or less: an e-stop in the lane ends the sleep, and the next tick
+    starts at once, the schedule continuing from it (returns the deadline to tick at). Latched (HOLD, ESTOP,
+    FAULT: the output is safe already) the sleep is not cut, so a flood of e-stops cannot speed the loop."""
+    delay = deadline - time.monotonic()
+    if delay <= 0.0:
+        return deadline
+    if latched:
+        time.sleep(delay)
+        return deadline
+    if estops.wait(delay):
+        return min(deadline, time.monotonic())
+    return deadline
+
+
 def _flush(out: Queue, timeout_s: float = 2.0) -> None:
     """Let the last messages (the run's end, the reason for leaving) reach the web process, but never
     wait on a reader that has stopped reading."""
@@ -187,7 +205,7 @@ def _refuse_start(
 def run(
     config: LoopConfig,
     commands: Queue,
-    estops: Queue,
+    estops: EStopLane,
     out: Queue,
     ring_name: str,
     heartbeat_name: str,
@@ -283,7 +301,7 @@ def run(
             if overran:
                 deadline = now  # fell a period behind: start again from here, do not burst
             # e-stops have their own lane and go first: nothing queued ahead of them delays one
-            pending = _drain(estops, MAX_COMMANDS_PER_TICK) + _drain(commands, MAX_COMMANDS_PER_TICK)
+            pending = estops.read(MAX_COMMANDS_PER_TICK) + _drain(commands, MAX_COMMANDS_PER_TICK)
             begin = time.monotonic()
             # the parent's death shows at once (re-parenting); the heartbeat catches a web process that hangs
             web_alive = os.getppid() == parent_pid
@@ -308,9 +326,7 @@ def run(
             if now >= next_gc:
                 gc.collect(0)
                 next_gc = now + GC_PERIOD_S
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+            deadline = _sleep_until(deadline, estops, loop.supervisor.state in LATCHED)
     except BaseException as exc:
         exit_reason = f"control process failed outside a tick: {type(exc).__name__}: {exc}"
         raise

@@ -31,12 +31,12 @@ from typing import Any
 
 from app.control.proc.process import Generation, LoopConfig, run
 from app.control.shared import commands as c
+from app.control.shared.estop_lane import EStopLane, Full
 from app.control.shared.ring import INDEX, Heartbeat, TelemetryRing
 from app.control.shared.safety import State, Trip
 
 log = logging.getLogger("pamlab.control.client")
 COMMAND_QUEUE = 64  # commands waiting for the loop; a full queue answers 503 at once
-ESTOP_QUEUE = 1024
 RESTARTS_PER_MINUTE = 5
 
 
@@ -57,7 +57,7 @@ class _Process:
 
     process: Any
     commands: Any
-    estops: Any
+    estops: EStopLane
     out: Any
     ring: TelemetryRing
     heartbeat: Heartbeat
@@ -121,7 +121,7 @@ class ControlClient:
         heartbeat = Heartbeat(f"pamlab-{token}-hb", create=True)
         heartbeat.beat(time.monotonic())
         commands = self._ctx.Queue(COMMAND_QUEUE)
-        estops = self._ctx.Queue(ESTOP_QUEUE)
+        estops = EStopLane()  # written by the request itself, no feeder thread (app/control/shared/estop_lane.py)
         out = self._ctx.Queue()
         # daemonic: should the web process exit without stopping it, the loop does not outlive it
         process = self._ctx.Process(
@@ -299,10 +299,12 @@ class ControlClient:
         future: Future[c.Ack] = Future()
         with self._lock:
             self._pending[envelope.id] = future
-        lane = proc.estops if isinstance(command, c.EStop) else proc.commands
         try:
-            lane.put_nowait(envelope)
-        except queue.Full:
+            if isinstance(command, c.EStop):
+                proc.estops.send(envelope)
+            else:
+                proc.commands.put_nowait(envelope)
+        except (queue.Full, Full):
             with self._lock:
                 self._pending.pop(envelope.id, None)
             raise ControlUnavailable("the control process is busy: its command queue is full") from None
@@ -368,10 +370,12 @@ class ControlClient:
         else:
             proc.ring.close()
             proc.heartbeat.close()
+            proc.estops.close()
 
 
 def _release(proc: _Process) -> None:
-    """The shared memory of a dead control process (which could not unlink it itself)."""
+    """The shared memory of a dead control process (which could not unlink it itself), and its e-stop lane."""
     for segment in (proc.ring, proc.heartbeat):
         with contextlib.suppress(Exception):
             segment.close(unlink=True)
+    proc.estops.close()

@@ -38,3 +38,21 @@ class RecordingDriver(SimulatorDriver):
 register("recording", RecordingDriver, CAPABILITIES)
 # the same rig, declared to serve at most 500 Hz: the control process must refuse a faster loop before opening it
 register("recording-500", RecordingDriver, dataclasses.replace(CAPABILITIES, max_rate_hz=500.0, default_rate_hz=500.0))
+
+
+class FineSteppedDriver(RecordingDriver):
+    """The same rig for a slow loop (10 Hz: a tick is 100 ms), whose period the plant's integration cannot
+    take in one step: it is stepped at 1 ms, as many times a tick as fit."""
+
+    name = "recording-fine"
+
+    def __init__(self, config: DriverConfig) -> None:
+        super().__init__(dataclasses.replace(config, dt=1e-3))
+        self._substeps = max(1, round(config.dt / 1e-3))
+
+    def write(self, u: float) -> None:
+        for _ in range(self._substeps):
+            super().write(u)
+
+
+register("recording-fine", FineSteppedDriver, CAPABILITIES)

@@ -1,5 +1,5 @@
 """The control process as a process: a signal ends it through the safe exit, a queue that fills answers
-at once, and an e-stop overtakes what is queued."""
+at once, an e-stop overtakes what is queued, and an e-stop wakes the loop instead of waiting for its tick."""
 
 from __future__ import annotations
 
@@ -13,6 +13,8 @@ import pytest
 
 from app.control.proc.process import LoopConfig
 from app.control.shared import commands as c
+from app.control.shared.ring import INDEX, TelemetryRing
+from app.control.shared.safety import Limits, State
 from app.control.web.client import COMMAND_QUEUE, ControlClient, ControlUnavailable
 from pamcore.trajectory import lift_hold_return
 
@@ -42,13 +44,16 @@ class Inbox:
         raise AssertionError(f"no {kind} event within {timeout_s} s")
 
 
-@pytest.fixture
-def control(tmp_path: Path):  # type: ignore[no-untyped-def]
+@pytest.fixture(params=[1000.0])
+def control(tmp_path: Path, request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
+    rate_hz = request.param
     config = LoopConfig(
-        driver="recording",
+        rate_hz=rate_hz,
+        driver="recording" if rate_hz >= 500.0 else "recording-fine",
         driver_modules=("tests.app.control.recording_driver",),
         driver_options={"record_path": str(tmp_path / "valve.log")},
         realtime=False,
+        limits=Limits(tick_s=1.0 / rate_hz),
     )
     client = ControlClient(config)
     inbox = Inbox()
@@ -99,14 +104,42 @@ def test_a_full_queue_answers_at_once_and_an_estop_overtakes_it(control):
         with pytest.raises(ControlUnavailable, match="queue is full"):
             client.submit(c.SetGains({"k_m": 0.5}, "op"))
         assert time.monotonic() - started < 0.5  # at once, not after a time-out
-        _, estop = client.submit(c.EStop("viewer"))  # its own lane is not full
-        lane = client._current.estops
-        deadline = time.monotonic() + 10.0
-        while lane.empty() and time.monotonic() < deadline:  # until the queue's feeder has put it in the pipe
-            time.sleep(0.01)
+        _, estop = client.submit(c.EStop("viewer"))  # its own lane is not full; in it as submit returns
+        assert not client._current.estops.empty()
     finally:
         os.kill(pid, signal.SIGCONT)
     estop_ack = estop.result(10.0)
     acks = [f.result(10.0) for f in futures]
     assert estop_ack.ok
     assert estop_ack.tick <= min(a.tick for a in acks)  # taken in the first tick after the stall, first
+
+
+def _estop_tick_wall(ring: TelemetryRing, seconds: float) -> float:
+    """The wall time the loop stamped on its first tick in ESTOP (the row follows the tick's ack)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        rows = ring.read_new().rows
+        hit = rows[rows[:, INDEX["state"]] == State.ESTOP]
+        if hit.size:
+            return float(hit[0, INDEX["wall"]])
+        time.sleep(0.005)
+    raise AssertionError(f"no ESTOP tick within {seconds} s")
+
+
+@pytest.mark.parametrize("control", [10.0], indirect=True)
+def test_an_estop_wakes_the_loop_at_once_instead_of_waiting_for_its_next_tick(control):
+    # at 10 Hz a tick is due every 100 ms: before, an e-stop waited for it (50 ms on average, 100 at most)
+    client, _inbox, _ = control
+    ring = TelemetryRing(client.ring.name)
+    latencies = []
+    try:
+        for _ in range(8):
+            client.send(c.Reset("op"), timeout_s=5.0)  # out of the last one's ESTOP (refused in IDLE: the first)
+            time.sleep(0.05)  # inside a period: the loop is asleep
+            ring.read_new()
+            sent = time.time()
+            assert client.send(c.EStop("viewer"), timeout_s=5.0).ok
+            latencies.append(_estop_tick_wall(ring, 5.0) - sent)
+    finally:
+        ring.close()
+    assert max(latencies) < 0.04, latencies  # before: 8 in a row under 40 ms, one chance in 1500

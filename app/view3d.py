@@ -5,11 +5,14 @@ translucent ghost of the desired pose. Updated at 30 Hz from the latest telemetr
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hmac
 import math
 import secrets
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import viser
@@ -29,6 +32,32 @@ SUPPLY_PA = 0.83e6
 # sends anything, so that the arm's state reaches nobody on the machine past the panel's sign-in.
 PROXY_KEY = secrets.token_urlsafe(32)
 PROXY_KEY_HEADER = "x-pamlab-view3d-key"
+# viser's browser client, as the package ships it: the web process serves these files at /view3d/ to a
+# signed-in browser (app/api/view3d.py), and viser's own port serves none
+CLIENT_FILES = Path(viser.__file__).resolve().parent / "client" / "build"
+_building = threading.Lock()
+
+
+class _WebsocketOnly(viser.infra.WebsockServer):
+    """viser's server without its HTTP file server: on its port a request that is not a WebSocket upgrade
+    is refused by the WebSocket library (HTTP 400/426), whoever sends it; only the upgrade is served."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs["http_server_root"] = None
+        super().__init__(*args, **kwargs)
+
+
+@contextlib.contextmanager
+def _without_file_server() -> Iterator[None]:
+    # viser builds its server as infra.WebsockServer(..., http_server_root=<its client>) inside its own
+    # constructor and starts it there, with no option to leave the files out: swapped for the one call
+    with _building:
+        original = viser.infra.WebsockServer
+        viser.infra.WebsockServer = _WebsocketOnly  # type: ignore[misc]
+        try:
+            yield
+        finally:
+            viser.infra.WebsockServer = original  # type: ignore[misc]
 
 
 class ViewPortTaken(OSError):
@@ -57,7 +86,11 @@ class ArmView:
         self.params = params or nominal_model()
         self.p = self.params.pack()
         self._latest = latest
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        with _without_file_server():
+            self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        if self.server._websock_server._http_server_root is not None:
+            self.server.stop()
+            raise RuntimeError("viser serves its files on its own port: this viser is not one pamlab knows")
         self._admit_only_the_proxy()
         if port and self.server.get_port() != port:
             # viser moves to the next free port by itself: whatever holds this one would get the proxy's key
@@ -97,7 +130,7 @@ class ArmView:
 
     def _admit_only_the_proxy(self) -> None:
         """Close every viser WebSocket that does not carry PROXY_KEY, in viser's own connect step (before its
-        first message); viser offers no hook in front of its HTTP answers, which are its stock client files."""
+        first message); the port serves no files (_WebsocketOnly)."""
         infra = self.server._websock_server
         live = infra._live_connections
 

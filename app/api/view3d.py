@@ -1,6 +1,7 @@
-"""The 3D view through the web process: viser listens on loopback only, and /view3d/ (its page) and
-/view3d (its WebSocket) are served from there to a signed-in browser. Every request to viser carries the
-web process's per-start key (app/view3d.py), without which viser's WebSocket is closed before it opens.
+"""The 3D view through the web process: /view3d/ is viser's page (its browser client's files, served here
+from the viser package: viser's own port serves no files) and /view3d its WebSocket, relayed to viser,
+which listens on loopback only, to a signed-in browser. The relay carries the web process's per-start key
+(app/view3d.py), without which viser's WebSocket is closed before it opens.
 
 An iframe cannot send a bearer header, so POST /api/view3d/session sets a cookie that only /view3d sees
 (HttpOnly, SameSite=Strict): a token scoped to the 3D view (the API refuses it), expiring with the caller's
@@ -11,21 +12,23 @@ and the WebSocket is closed when the token expires or its user changes.
 from __future__ import annotations
 
 import asyncio
+import mimetypes
 import time
 from contextlib import suppress
+from pathlib import Path
 from typing import Annotated
+from urllib.parse import unquote
 
-import httpx
 import websockets
 from fastapi import APIRouter, Cookie, HTTPException, Request, Response, WebSocket, WebSocketDisconnect, status
-from fastapi.responses import RedirectResponse
+from fastapi.responses import FileResponse, RedirectResponse
 
 from app.api.deps import Services, ServicesDep, Viewer, principal_from_token
 from app.api.ws import end_with_session, origin_allowed
 from app.auth import Principal
 from app.schemas import api as s
 from app.schemas.api import errors
-from app.view3d import PROXY_KEY, PROXY_KEY_HEADER
+from app.view3d import CLIENT_FILES, PROXY_KEY, PROXY_KEY_HEADER
 
 COOKIE = "pamlab_view3d"
 SCOPE = "view3d"
@@ -70,14 +73,28 @@ async def view3d_page(request: Request, path: str, pamlab_view3d: Annotated[str 
     await asyncio.to_thread(_viewer, svc, pamlab_view3d)
     if not svc.settings.viser_port:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "the 3D view is off")
-    async with httpx.AsyncClient(base_url=f"http://{LOOPBACK}:{svc.settings.viser_port}", timeout=10.0) as client:
-        upstream = await client.get(f"/{path}", headers={"accept-encoding": "identity", PROXY_KEY_HEADER: PROXY_KEY})
-    return Response(
-        upstream.content,
-        status_code=upstream.status_code,
-        media_type=upstream.headers.get("content-type", "application/octet-stream"),
-        headers={"cache-control": "no-store"},
-    )
+    source = client_file(path)
+    if source is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "not a file of the 3D view")
+    return FileResponse(source, media_type=_media_type(source), headers={"cache-control": "no-store"})
+
+
+def client_file(path: str) -> Path | None:
+    """The file of viser's browser client at this URL path (its index for the folder), or None: no path
+    leaves the client's folder (segments, as viser's own server checks them, after URL decoding)."""
+    segments = [part for part in unquote(path).replace("\\", "/").split("/") if part and part != "."]
+    if any(part == ".." for part in segments):
+        return None
+    source = CLIENT_FILES.joinpath(*segments) if segments else CLIENT_FILES / "index.html"
+    return source if source.is_file() else None
+
+
+# as viser's own server types them: a guessed type for .js can be wrong on some systems
+_TYPES = {".js": "application/javascript", ".css": "text/css; charset=utf-8", ".html": "text/html; charset=utf-8"}
+
+
+def _media_type(source: Path) -> str:
+    return _TYPES.get(source.suffix.lower()) or mimetypes.guess_type(source.name)[0] or "application/octet-stream"
 
 
 @router.websocket(VIEW_PATH)

@@ -13,7 +13,6 @@ import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-import httpx
 import pytest
 
 from tests.app.conftest import ADMIN_PASSWORD, free_port
@@ -127,31 +126,27 @@ def test_a_start_limit_that_is_not_a_positive_time_is_refused(start):
         assert wait_gone(service.mark, 1.0) == {}
 
 
+def _cluster_process(mark: str, seconds: float) -> int:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        for pid, command in marked(mark).items():
+            if "app.tuning.cluster" in command:
+                return pid
+        time.sleep(0.01)
+    raise AssertionError(f"no tuning cluster process within {seconds} s")
+
+
 def test_ctrl_c_stops_the_tuning_cluster_with_the_service(start):
     service = start()
-    deadline = time.monotonic() + 240.0
-    token = None
-    while time.monotonic() < deadline and service.process.poll() is None:
-        try:
-            if token is None:
-                answer = httpx.post(
-                    f"{service.url}/api/auth/token", data={"username": "admin", "password": ADMIN_PASSWORD}
-                )
-                token = answer.json()["access_token"] if answer.status_code == 200 else None
-            elif httpx.get(f"{service.url}/api/tuning/cluster", headers={"Authorization": f"Bearer {token}"}).json()[
-                "ready"
-            ]:
-                break
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.2)
-    else:
-        raise AssertionError(f"the tuning cluster did not come up: {service.text()[-3000:]}")
-    children = marked(service.mark)
-    assert len(children) >= 4, children  # control process, cluster process, its workers (and trackers)
+    # caught at its start (its Dask import alone takes seconds) and kept from going on: a cluster that
+    # is still starting, as on a loaded machine for a minute and more, and answers nothing meanwhile
+    cluster = _cluster_process(service.mark, 60.0)
+    os.kill(cluster, signal.SIGSTOP)
+    service.wait_for("pamlab: serving on", 240.0)
     os.killpg(service.process.pid, signal.SIGINT)  # the terminal's Ctrl-C: to every process of the group
+    # before: the service left it as it was (its stop waited 10 s for the start-up thread, then closed
+    # nothing), and a cluster that went on starting lived on with its two workers for about 35 s
     assert service.process.wait(30) == 0
-    # before: the cluster and its two workers lived on for about 35 s after the service at two cores' load
     left = wait_gone(service.mark, 1.0)
     assert left == {}, left
     assert "leaked" not in service.text()

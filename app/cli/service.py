@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 from typing import Any
 
 from pydantic import ValidationError
@@ -83,10 +85,29 @@ def cmd_rig_emulator(args: argparse.Namespace) -> None:
         jitter_ms=args.jitter_ms,
         drop_probability=args.drop_probability,
     )
+    if args.write_payload_holds:
+        _write_payload_holds(config, Path(args.write_payload_holds))
+        return
     try:
         run_emulator(config)
     except ListenError as exc:
         raise UsageError(str(exc)) from None
+
+
+def _write_payload_holds(config: Any, path: Path) -> None:
+    """The holds a Modbus rig's payload estimate is calibrated on, measured on this emulated rig's plant at
+    the Modbus control rate, as weights hung on a real one give them; then exit (no device is served)."""
+    from app.control.drivers.modbus import DEFAULT_RATE_HZ
+    from app.rig.emulator import PLANTS
+    from app.rig.payload_holds import emulator_holds, write_holds
+    from pamcore.plant_file import plant_with_overrides
+
+    plant = plant_with_overrides(PLANTS[config.plant](), config.plant_overrides)
+    try:
+        write_holds(path, emulator_holds(plant, DEFAULT_RATE_HZ, seed=config.seed))
+    except OSError as exc:
+        raise UsageError(f"--write-payload-holds: {exc}") from None
+    print(f"pamlab: wrote the payload holds of plant {config.plant!r} to {path}", file=sys.stderr)
 
 
 def add_parsers(sub: Any) -> None:
@@ -115,4 +136,10 @@ def add_parsers(sub: Any) -> None:
     em.add_argument("--latency-ms", type=finite, default=0.0, help="added to every reply")
     em.add_argument("--jitter-ms", type=finite, default=0.0, help="uniform extra latency 0..J")
     em.add_argument("--drop-probability", type=finite, default=0.0, help="fraction of replies never sent")
+    em.add_argument(
+        "--write-payload-holds",
+        metavar="FILE",
+        help="write the holds a Modbus rig's payload estimate is calibrated on (PAMLAB_MODBUS_PAYLOAD_HOLDS_FILE), "
+        "measured on this plant, and exit",
+    )
     em.set_defaults(handler=cmd_rig_emulator)

@@ -42,6 +42,9 @@ class Capabilities:
     sample_counter: bool = False
     # the plant a simulated rig runs, for the payload estimator's calibration; None: the uncalibrated balance
     plant: PlantParams | None = None
+    # a rig that is not simulated: holds at known payloads on it (angle rad, rate rad/s, gauge Pa, payload kg)
+    # for the estimator's calibration (app/rig/payload_holds.py); none: the uncalibrated balance
+    calibration_holds: tuple[tuple[float, float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not 0 < self.default_rate_hz <= self.max_rate_hz:

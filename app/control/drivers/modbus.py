@@ -39,6 +39,7 @@ import logging
 import math
 import time
 from collections import deque
+from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
@@ -59,6 +60,7 @@ from app.control.drivers import (
 from app.control.drivers.modbus_link import LinkLost, ModbusLink, NoReply
 from app.rig import registers as r
 from app.rig.lock import RigLock, acquire_rig_lock
+from app.rig.payload_holds import load_holds
 
 # a Modbus rig's round trip leaves no margin at 1 kHz (docs/modbus.md): its default rate, where it serves that
 DEFAULT_RATE_HZ = 500.0
@@ -87,6 +89,9 @@ class ModbusSettings(BaseSettings):
     angle_deg_per_count: float = Field(0.01, gt=0)
     pressure_pa_per_count: float = Field(100.0, gt=0)
     payload_kg_per_count: float = Field(0.01, gt=0)
+    payload_holds_file: Path | None = Field(
+        None, description="holds at known payloads on this rig, for the payload estimate (app/rig/payload_holds.py)"
+    )
 
     def register_map(self) -> r.RegisterMap:
         return r.RegisterMap(
@@ -104,11 +109,14 @@ class ModbusSettings(BaseSettings):
 
 
 def capabilities(settings: ModbusSettings) -> Capabilities:
-    """A real rig, its rate bounded by the link (PAMLAB_MODBUS_MAX_RATE_HZ), its samples counted by the device."""
+    """A real rig, its rate bounded by the link (PAMLAB_MODBUS_MAX_RATE_HZ), its samples counted by the device,
+    with the holds its payload estimate is calibrated on (PAMLAB_MODBUS_PAYLOAD_HOLDS_FILE; HoldsError)."""
+    holds = load_holds(settings.payload_holds_file) if settings.payload_holds_file is not None else ()
     return Capabilities(
         max_rate_hz=settings.max_rate_hz,
         default_rate_hz=min(DEFAULT_RATE_HZ, settings.max_rate_hz),
         sample_counter=True,
+        calibration_holds=holds,
     )
 
 

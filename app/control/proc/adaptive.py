@@ -25,6 +25,7 @@ from typing import Any
 
 from app.control.drivers import Capabilities
 from app.control.shared.commands import EventKind
+from app.rig.payload_holds import ANGLES_DEG, PAYLOADS_KG
 from pamcore.controllers.base import Controller, Measurement, Reference
 from pamcore.controllers.gains import Gains
 from pamcore.gain_schedule import GainSchedule, GainScheduler
@@ -40,8 +41,8 @@ from pamcore.payload_estimate import (
 from pamcore.plant import PlantParams, nominal_model
 
 # holds a simulated rig is calibrated on: four payloads at two angles (two pressures per payload)
-CALIBRATION_PAYLOADS_KG = (0.0, 15.0, 30.0, 45.0)
-CALIBRATION_ANGLES_DEG = (40.0, 80.0)
+CALIBRATION_PAYLOADS_KG = PAYLOADS_KG
+CALIBRATION_ANGLES_DEG = ANGLES_DEG
 
 
 @functools.cache
@@ -52,12 +53,22 @@ def calibrated_for(plant: PlantParams) -> EstimatorParams:
     return calibrate(nominal_model(), calibration_holds(plant, CALIBRATION_PAYLOADS_KG, CALIBRATION_ANGLES_DEG))
 
 
+@functools.cache
+def calibrated_on(holds: tuple[tuple[float, float, float, float], ...]) -> EstimatorParams:
+    """The estimator calibrated on a rig's own holds at known payloads (app/rig/payload_holds.py)."""
+    return calibrate(nominal_model(), holds)
+
+
 def rig_estimator_params(capabilities: Capabilities) -> EstimatorParams:
     """The estimator's parameters for the rig a driver drives: a simulated rig (its capabilities name the
-    plant it runs) is calibrated on its plant; any other rig gets the uncalibrated balance, whose sigma
-    carries the model's force uncertainty (docs/model.md §2.1), so it is seldom confident enough to be fed."""
-    plant = capabilities.plant
-    return calibrated_for(plant) if plant is not None else EstimatorParams()
+    plant it runs) is calibrated on its plant, another rig on the holds its driver was given (a Modbus rig:
+    PAMLAB_MODBUS_PAYLOAD_HOLDS_FILE); without, the uncalibrated balance, whose sigma carries the model's
+    force uncertainty (docs/model.md §2.1), so it is seldom confident enough to be fed."""
+    if capabilities.plant is not None:
+        return calibrated_for(capabilities.plant)
+    if capabilities.calibration_holds:
+        return calibrated_on(capabilities.calibration_holds)
+    return EstimatorParams()
 
 
 @dataclass

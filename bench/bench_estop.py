@@ -1,7 +1,7 @@
 """E-stop latency: POST /api/estop -> the first tick in ESTOP, as the loop stamped it in the ring.
 
     python bench/bench_estop.py [--trials 200] [--hogs 2] [--clients 10] [--poll-hz 50] [--nice -10]
-                                [--before DIR] [--rounds 1]
+                                [--before DIR] [--rounds 1] [--client-nice 0]
 
 Measures the same trials side by side in one run: on the idle service, then under the soak's load (CPU hogs
 on both cores, WebSocket clients, status polling), once for each web-process niceness given (`--nice`,
@@ -10,7 +10,8 @@ the service of another source tree too (the code before a change: `git archive R
 a copy of this tree, so that its compiled kernels are cached), alternated `--rounds` times so that a
 shared machine's slow spells hit both. The load comes from its own process, so that the measuring client
 never waits for the load generators' GIL. Prints p50/p99/max of the latency to the ESTOP tick and of the
-HTTP round trip. Goals: p99 <= 20 ms idle, <= 10 ms loaded.
+HTTP round trip. Goals: p99 <= 20 ms idle, <= 10 ms loaded. `--client-nice -15` (root) keeps the
+measuring client's own waits for a core, on a machine loaded by other work, out of the figures.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import argparse
 import asyncio
 import json
 import multiprocessing as mp
+import os
 import time
 from pathlib import Path
 
@@ -33,8 +35,20 @@ GOAL_P99_MS = 20.0
 GOAL_LOADED_P99_MS = 10.0
 
 
-def _trials(svc: Service, ring: TelemetryRing, trials: int) -> dict[str, float]:
+def _trials(svc: Service, ring: TelemetryRing, trials: int, client_nice: int = 0) -> dict[str, float]:
     to_tick, round_trip = [], []
+    # this thread only, and only while it measures: the service, the hogs and the load keep their own
+    usual = os.getpriority(os.PRIO_PROCESS, 0)
+    os.setpriority(os.PRIO_PROCESS, 0, client_nice or usual)
+    try:
+        return _timed(svc, ring, trials, to_tick, round_trip)
+    finally:
+        os.setpriority(os.PRIO_PROCESS, 0, usual)
+
+
+def _timed(
+    svc: Service, ring: TelemetryRing, trials: int, to_tick: list[float], round_trip: list[float]
+) -> dict[str, float]:
     with httpx.Client(base_url=svc.base, headers=svc.headers) as http:
         for _ in range(trials):
             http.post("/api/reset")
@@ -73,7 +87,7 @@ def _loaded(svc: Service, ring: TelemetryRing, args: argparse.Namespace) -> dict
     with cpu_hogs(args.hogs):
         load.start()
         time.sleep(1.0)  # the clients connected and streaming
-        result = _trials(svc, ring, args.trials)
+        result = _trials(svc, ring, args.trials, args.client_nice)
         load.join(seconds + 30.0)
     return result
 
@@ -81,7 +95,7 @@ def _loaded(svc: Service, ring: TelemetryRing, args: argparse.Namespace) -> dict
 def _measure(label: str, tree: Path | None, nice: int, args: argparse.Namespace) -> dict[str, object]:
     with service({"PAMLAB_WEB_NICE": str(nice)}, tree) as svc:
         ring = TelemetryRing(svc.status()["telemetry_ring"])
-        idle = _trials(svc, ring, args.trials)
+        idle = _trials(svc, ring, args.trials, args.client_nice)
         loaded = _loaded(svc, ring, args)
         ring.close()
     return {"code": label, "web_nice": nice, "idle": idle, "loaded": loaded}
@@ -101,6 +115,7 @@ def main() -> None:
     parser.add_argument("--nice", type=int, nargs="+", default=[-10], help="web-process niceness to compare")
     parser.add_argument("--before", type=Path, help="a source tree of the code before, measured beside this one")
     parser.add_argument("--rounds", type=int, default=1, help="each configuration this many times, alternated")
+    parser.add_argument("--client-nice", type=int, default=0, help="niceness of this measuring process")
     args = parser.parse_args()
     codes: list[tuple[str, Path | None]] = [("before", args.before)] if args.before else []
     codes.append(("this", None))
@@ -116,6 +131,7 @@ def main() -> None:
     out: dict[str, object] = {
         "results": results,
         "load": {"cpu_hogs": args.hogs, "websocket_clients": args.clients, "poll_hz": args.poll_hz},
+        "client_nice": args.client_nice,
         "p99_to_estop_tick_ms (median over rounds)": summary,
         "goal_idle_p99_ms": GOAL_P99_MS,
         "goal_loaded_p99_ms": GOAL_LOADED_P99_MS,

@@ -54,7 +54,9 @@ class EStopLane:
         try:
             written = os.write(self._writer.fileno(), frame)
         except BlockingIOError:
-            raise Full("the control process has not taken its e-stops") from None
+            raise Full("the control process is busy: it has not taken its e-stops") from None
+        except OSError:  # closed: the control process is gone and its lane released
+            raise Full("the control process is gone") from None
         if written != len(frame):  # a pipe writes a frame up to PIPE_BUF whole or not at all
             raise RuntimeError(f"a short write on the e-stop lane ({written} of {len(frame)} bytes)")
 

@@ -304,10 +304,11 @@ class ControlClient:
                 proc.estops.send(envelope)
             else:
                 proc.commands.put_nowait(envelope)
-        except (queue.Full, Full):
+        except (queue.Full, Full) as exc:
             with self._lock:
                 self._pending.pop(envelope.id, None)
-            raise ControlUnavailable("the control process is busy: its command queue is full") from None
+            reason = str(exc) if isinstance(exc, Full) else "the control process is busy: its command queue is full"
+            raise ControlUnavailable(reason) from None
         return envelope.id, future
 
     def send(self, command: c.Command, timeout_s: float = 2.0) -> c.Ack:

@@ -24,7 +24,7 @@ from app.services.errors import Conflict, Invalid, NotFound
 from app.services.models import stored_plant
 from app.services.schedules import ScheduleService
 from app.tuning.cluster import ClusterConfig, attach, close, connect, launch, stop_process
-from app.tuning.jobs import Progress
+from app.tuning.evaluation import Progress
 from app.tuning.runner import execute, submit
 from app.tuning.spec import Plan, plan
 from app.tuning.store import TuningStore

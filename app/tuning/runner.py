@@ -9,7 +9,7 @@ from typing import Any
 
 from app.schemas.tuning import TuningSpec
 from app.tuning import jobs
-from app.tuning.jobs import Cancelled, Progress
+from app.tuning.evaluation import Cancelled, Progress
 from app.tuning.spec import Plan, plan
 from app.tuning.store import TuningStore, optuna_storage
 from app.tuning.work import Executor

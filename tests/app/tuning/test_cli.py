@@ -103,7 +103,7 @@ def test_the_progress_bar_is_redrawn_in_place_on_a_terminal():
     import io
 
     from app.tuning.cli import ProgressPrinter
-    from app.tuning.jobs import Progress
+    from app.tuning.evaluation import Progress
 
     class Terminal(io.StringIO):
         def isatty(self) -> bool:

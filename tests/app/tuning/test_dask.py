@@ -11,6 +11,7 @@ import pytest
 from app.schemas.tuning import TuningSpec
 from app.tuning import jobs
 from app.tuning.cluster import QUIET_DASK, ClusterConfig, close, connect
+from app.tuning.evaluation import NullSink
 from app.tuning.spec import plan
 from app.tuning.work import DaskExecutor, LocalExecutor
 from tests.app.tuning.conftest import SHORT
@@ -82,7 +83,7 @@ def test_two_workers_over_tls_give_the_local_results_exactly(client):
         }
     )
     checked = plan(spec)
-    local, remote = jobs.NullSink(), jobs.NullSink()
+    local, remote = NullSink(), NullSink()
     a = jobs.run(checked, LocalExecutor(), local)
     executor = DaskExecutor(client)
     assert executor.workers == 2

@@ -13,7 +13,7 @@ from app.db.tuning import TuningJob, TuningPoint
 from app.report.study import fuzzy_grid
 from app.schemas.tuning import TuningSpec
 from app.services.errors import Invalid
-from app.tuning import jobs
+from app.tuning import evaluation
 from app.tuning.runner import execute, submit
 from app.tuning.spec import MAX_RUNS, plan
 from app.tuning.work import LocalExecutor
@@ -190,12 +190,12 @@ def test_a_cancelled_job_keeps_the_points_it_had(store, db_url, sessions):
     class TwoAtATime(LocalExecutor):
         pass
 
-    original = jobs.chunk_size
-    jobs.chunk_size = lambda runs, workers: 2  # type: ignore[assignment]
+    original = evaluation.chunk_size
+    evaluation.chunk_size = lambda runs, workers: 2  # type: ignore[assignment]
     try:
         assert execute(store, job_id, checked, TwoAtATime(), db_url, cancelled) == "cancelled"
     finally:
-        jobs.chunk_size = original
+        evaluation.chunk_size = original
     job = store.get(job_id, with_points=True)
     assert job["status"] == "cancelled" and len(job["points"]) == 4 and job["progress"]["points_done"] == 4
     assert store.mark_interrupted() == []

@@ -24,6 +24,13 @@ from pamcore.plant import PlantParams, nominal_model
 
 UPDATE_HZ = 30.0
 SUPPLY_PA = 0.83e6
+# what the view shows, x (out from the pivot) and z (up), in metres: the upper link's top at 0.7, the payload
+# under the hanging forearm (0.5 m + the 45-kg sphere) at -0.62, the muscles' guide behind the pivot, the
+# forearm's tip at 100 deg at 0.5; the camera frames it with FRAME_MARGIN around (tests/static: the arm's
+# pixels span most of the frame's height at every panel size)
+ENVELOPE_M = ((-0.06, 0.52), (-0.62, 0.72))
+FRAME_MARGIN = 1.08
+CAMERA_FOV_RAD = math.radians(40.0)
 # New at every start of the web process, and known to it alone: its /view3d proxy (app/api/view3d.py)
 # sends it with every request to viser, and a WebSocket to viser's port without it is closed before viser
 # sends anything, so that the arm's state reaches nobody on the machine past the panel's sign-in.
@@ -63,20 +70,34 @@ class ArmView:
             # viser moves to the next free port by itself: whatever holds this one would get the proxy's key
             self.server.stop()
             raise ViewPortTaken(f"the 3D view's port {port} is taken: set PAMLAB_VISER_PORT to a free one (or 0)")
-        self.server.gui.configure_theme(show_logo=False)
+        self.server.gui.configure_theme(show_logo=False, show_share_button=False)
+        # viser's own panel (its "Connected" status, no controls of ours) as a rail at the right edge: docked,
+        # it takes its strip from the canvas instead of floating over the arm
+        self.server.gui.main_panel.dock_right()
         self.server.gui.main_panel.minimize()
-        self.server.initial_camera.position = (0.35, -1.6, 0.15)
-        self.server.initial_camera.look_at = (0.15, 0.0, -0.15)
+        self._frame_the_arm()
         self._stop = threading.Event()
         self._build()
         self._thread = threading.Thread(target=self._run, name="pamlab-3d", daemon=True)
         self.updates = 0
 
+    def _frame_the_arm(self) -> None:
+        """The camera that fills the frame with what moves: from the upper link's top (0.7 m) down to the
+        payload under the hanging forearm, and out to the forearm raised to 100 deg (ENVELOPE_M), seen from the
+        side a little from above, with a narrow lens (less perspective stretch of the near parts)."""
+        (x0, x1), (z0, z1) = ENVELOPE_M
+        centre = np.array([(x0 + x1) / 2, 0.0, (z0 + z1) / 2])
+        half = 0.5 * max(z1 - z0, x1 - x0) * FRAME_MARGIN
+        distance = half / math.tan(CAMERA_FOV_RAD / 2)
+        direction = np.array([0.22, -1.0, 0.12])
+        self.server.initial_camera.fov = CAMERA_FOV_RAD
+        self.server.initial_camera.look_at = tuple(centre)
+        self.server.initial_camera.position = tuple(centre + distance * direction / np.linalg.norm(direction))
+
     def _build(self) -> None:
         scene = self.server.scene
         arm = self.params.arm
         self.link_length = arm.link_length_m
-        scene.add_grid("/floor", width=2.0, height=2.0, position=(0.0, 0.0, -0.7))
         scene.add_box("/upper_link", color=(150, 150, 160), dimensions=(0.05, 0.05, 0.7), position=(0.0, 0.0, 0.35))
         scene.add_icosphere("/pivot", radius=0.03, color=(60, 60, 60))
         self.forearm = scene.add_box("/forearm", color=(200, 200, 210), dimensions=(0.045, 0.045, self.link_length))

@@ -32,6 +32,9 @@ SCOPE = "view3d"
 VIEW_PATH = "/view3d"
 LOOPBACK = "127.0.0.1"
 MAX_MESSAGE_BYTES = 50 * 1024 * 1024  # viser's own limit
+# the panel's rules for viser's page (static/css/view3d-frame.css): viser has no option to keep its notices
+# off the arm, and the panel says itself where WebGL runs in software (static/js/view3d.js)
+FRAME_STYLE = b'<link rel="stylesheet" href="/css/view3d-frame.css">'
 
 router = APIRouter()
 
@@ -72,8 +75,11 @@ async def view3d_page(request: Request, path: str, pamlab_view3d: Annotated[str 
         raise HTTPException(status.HTTP_404_NOT_FOUND, "the 3D view is off")
     async with httpx.AsyncClient(base_url=f"http://{LOOPBACK}:{svc.settings.viser_port}", timeout=10.0) as client:
         upstream = await client.get(f"/{path}", headers={"accept-encoding": "identity", PROXY_KEY_HEADER: PROXY_KEY})
+    content = upstream.content
+    if upstream.headers.get("content-type", "").startswith("text/html"):
+        content = content.replace(b"</head>", FRAME_STYLE + b"</head>", 1)
     return Response(
-        upstream.content,
+        content,
         status_code=upstream.status_code,
         media_type=upstream.headers.get("content-type", "application/octet-stream"),
         headers={"cache-control": "no-store"},

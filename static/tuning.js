@@ -6,6 +6,7 @@
 // server goes into markup through esc() (or as textContent).
 import { api } from "./js/api.js";
 import { loadSchedules } from "./js/runform.js";
+import { followCheck } from "./js/schedulecheck.js";
 import { pamlab } from "./js/state.js";
 import { esc } from "./js/util.js";
 
@@ -73,8 +74,14 @@ view.innerHTML = `
       <div class="buttons">
         <input id="tune-schedule-name" data-testid="tune-schedule-name" data-needs="operator" placeholder="schedule name" maxlength="64">
         <button type="button" id="tune-schedule" data-testid="tune-schedule" disabled>Save as schedule</button>
+        <label class="check" title="where the check (0-45 kg by 1 kg) finds the schedule worse than the best fixed gains, add a knot there until it is worse nowhere; else the check only says where it loses">
+          <input type="checkbox" id="tune-add-knots" data-testid="tune-add-knots" data-needs="operator"> add knots where it loses to fixed gains</label>
       </div>
       <p id="tune-schedule-result" class="hint" data-testid="tune-schedule-result"></p>
+      <div id="tune-schedule-check" data-testid="tune-schedule-check" hidden>
+        <p id="tune-schedule-check-text" class="hint" data-testid="tune-schedule-check-text"></p>
+        <div class="table-scroll"><table id="tune-schedule-losses" class="gains-table" data-testid="tune-schedule-losses"></table></div>
+      </div>
     </div>
     <div class="card"><h3>Jobs</h3><table id="tune-jobs"></table></div>
   </div>
@@ -319,11 +326,13 @@ q("#tune-schedule").addEventListener("click", async () => {
   const name = q("#tune-schedule-name").value.trim();
   try {
     const s = await api("/api/tuning/schedules", {
-      method: "POST", body: { name, from_job: current.id, metric: SCHEDULE_METRIC[current.kind] },
+      method: "POST", body: { name, from_job: current.id, metric: SCHEDULE_METRIC[current.kind], add_knots: q("#tune-add-knots").checked },
     });
     out.className = "ok-text";
     out.textContent = `stored as schedule “${s.name}” v${s.version}: ${s.controller} at ${s.payloads_kg.map((m) => num(m, 1)).join(", ")} kg (from job ${s.source_job_id})`;
     loadSchedules(); // the run form offers it at once
+    q("#tune-schedule-check").dataset.id = String(s.id);
+    followCheck(s).catch((err) => { q("#tune-schedule-check-text").textContent = `check: ${err.message}`; });
   } catch (err) {
     out.className = "error";
     out.textContent = err.message;

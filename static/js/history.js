@@ -3,10 +3,23 @@ import { api, note } from "./api.js";
 import { phasesOf, sinceLift } from "./live.js";
 import { makePlot, span, symmetric } from "./plots.js";
 import { LATCHED, MARKED_EVENTS, pamlab } from "./state.js";
+import { showReplayForm } from "./replay.js";
 import { showTwin } from "./twin.js";
 import { $, $$, METRICS, esc, fmt, gainText, metricHead } from "./util.js";
 
 // ---------------------------------------------------------------- history
+// A run whose twin residual (GET /api/runs: twin_residual_deg) is over this stands out as drifting: an identified
+// model must replay a held-out run within 0.5° RMS (issue 21's bound), so twice that on a run
+// the model was not fitted to is the rig no longer being the arm the model describes, not the fit's own error.
+export const DRIFT_DEG = 1.0;
+export function residualCell(r) {
+  const v = r.twin_residual_deg;
+  if (v === null || v === undefined || !Number.isFinite(v)) return `<span data-testid="twin-residual-${r.id}">—</span>`;
+  const drifting = v > DRIFT_DEG;
+  return `<span data-testid="twin-residual-${r.id}" class="${drifting ? "drifting" : ""}"` +
+    (drifting ? ` title="over ${DRIFT_DEG}°: the rig has drifted from its model"` : "") + `>${fmt(v, 2)}</span>`;
+}
+
 export let runsCache = [];
 export let sortKey = "id";
 export let sortDir = -1;
@@ -22,10 +35,15 @@ export const RUN_COLUMNS = [
   ["rms_error_deg", null, "num", (r) => fmt(metricOf(r, "rms_error_deg"), 2)],
   ["max_error_deg", null, "num", (r) => fmt(metricOf(r, "max_error_deg"), 2)],
   ["lag_s", null, "num", (r) => fmt(metricOf(r, "lag_s"), 2)],
+  ["twin_residual_deg", "twin [°]", "num", residualCell],
   ["operator", "operator", "text", (r) => esc(r.operator)],
 ];
+const RUN_HEAD_TITLES = {
+  twin_residual_deg: `the twin's residual: RMS of the model's replay of the run's valve commands against the measured ` +
+    `angle; over ${DRIFT_DEG}° (twice the 0.5° a fitted model must reach on a held-out run) the rig has drifted from its model`,
+};
 $("#runs thead").innerHTML = `<tr><th class="pick"></th>${RUN_COLUMNS.map(([key, label, cls]) =>
-  (label ? `<th class="${cls}" data-sort="${key}">${label}</th>` : metricHead(key))).join("")}</tr>`;
+  (label ? `<th class="${cls}" data-sort="${key}" title="${esc(RUN_HEAD_TITLES[key] || "")}">${label}</th>` : metricHead(key))).join("")}</tr>`;
 
 export async function loadRuns() {
   const f = new FormData($("#filters"));
@@ -46,7 +64,7 @@ export function renderRuns() {
     const x = metricOf(a, sortKey), y = metricOf(b, sortKey);
     return (x > y ? 1 : x < y ? -1 : 0) * sortDir;
   });
-  $("#runs tbody").innerHTML = rows.map((r) => `<tr data-id="${r.id}"><td class="pick"><input type="checkbox" class="pick" data-id="${r.id}"></td>` +
+  $("#runs tbody").innerHTML = rows.map((r) => `<tr data-id="${r.id}" class="${r.twin_residual_deg > DRIFT_DEG ? "drifting" : ""}"><td class="pick"><input type="checkbox" class="pick" data-id="${r.id}"></td>` +
     RUN_COLUMNS.map(([, , cls, cell]) => `<td class="${cls}">${cell(r)}</td>`).join("") + "</tr>").join("");
 }
 
@@ -157,6 +175,7 @@ export async function openRun(id) {
     title: "tracking error", yLabel: "θd − θ [°]", range: symmetric(2), series: [["θd − θ", "#c8101e"]],
   }, [c.t_s, err]);
   showTwin(run, phases);
+  showReplayForm(run, c, used.gains);
   const m = run.metrics || {};
   const keys = ["nu", "omega", "rms_error_deg", "max_error_deg", "lag_s", "overshoot_deg", "undershoot_deg", "settling_time_s", "steady_state_error_deg"];
   const rows = [["whole run", m], ...Object.entries(m.phases || {}).map(([name, s]) => [name.replace("_", " "), s])];

@@ -16,6 +16,11 @@ export function trajectorySpec(form) {
   });
   if (kind === "steps") return { kind, initial_angle_deg: num("initial_angle_deg"), steps: pairs("steps"), ramp_s: num("ramp_s"), duration_s: num("duration_s") };
   if (kind === "waypoints") return { kind, points: pairs("points"), shape: f.get("shape"), hold_after_s: num("hold_after_s") };
+  if (kind === "planned") {
+    // planned for the run's own payload (the API refuses a plan for another: docs/admission.md)
+    return { kind, payload_kg: num("payload_kg"), rest_angle_deg: num("planned_rest_angle_deg"), hold_angle_deg: num("planned_hold_angle_deg"),
+      hold_s: num("planned_hold_s"), max_rate_deg_s: num("planned_max_rate_deg_s") };
+  }
   const spec = { kind, shape: f.get("shape") };
   for (const k of ["rest_angle_deg", "hold_angle_deg", "rest_s", "lift_s", "hold_s", "return_s", "final_rest_s"]) spec[k] = num(k);
   return spec;
@@ -26,13 +31,15 @@ export let previewPhases = [];
 export async function updatePreview() {
   const form = $("#run-form");
   $$(".kind", form).forEach((el) => { el.hidden = !el.classList.contains(`kind-${form.kind.value}`); });
-  $(".shape", form).hidden = form.kind.value === "steps";
+  $(".shape", form).hidden = ["steps", "planned"].includes(form.kind.value);
   try {
     // with the run's controller, gains and payload: the admission's prediction of the run (docs/admission.md)
     const chosen = currentRunGains();
     const body = { trajectory: trajectorySpec(form), controller: form.controller.value, payload_kg: Number(form.payload_kg.value) };
     if (!chosen.schedule) body.gains = chosen.gains;
+    if (form.kind.value === "planned") body.fastest_rate = true; // and the fastest rate it would admit
     const p = await api("/api/trajectory/preview", { method: "POST", body });
+    showPlan(p);
     previewPhases = p.phases.map((ph) => ({ name: ph.name, start: ph.start_s, end: ph.end_s }));
     const pr = p.prediction;
     const predicted = pr ? ` · predicted ${fmt(pr.peak_speed_deg_s, 0)} °/s, RMS ${fmt(pr.rms_error_deg, 1)}°` : "";
@@ -48,9 +55,38 @@ export async function updatePreview() {
     $("#run-error").textContent = pr && !pr.admitted ? `would be refused: ${pr.reason}` : "";
   } catch (err) {
     $("#run-error").textContent = err.message;
+    showPlan(null);
   }
 }
 $("#run-form").addEventListener("input", debounce(updatePreview, 250));
+
+// a planned trajectory's moves as the planner made them, what binds each, and the fastest rate admitted
+export function showPlan(p) {
+  const note = $("#plan-note");
+  const fastest = $("#plan-fastest");
+  const plan = p?.plan;
+  note.hidden = !plan;
+  fastest.hidden = true;
+  if (!plan) return;
+  const pr = p.prediction;
+  const move = (name, s, rate, binding) => `${name} <b>${fmt(s, 1)} s</b> at ${fmt(rate, 1)} °/s (bound by ${esc(binding)})`;
+  note.innerHTML = `plan: ${move("lift", plan.lift_s, plan.lift_rate_deg_s, plan.binding_lift)}, ` +
+    `${move("return", plan.return_s, plan.return_rate_deg_s, plan.binding_return)}; ` +
+    `≤ ${fmt(plan.peak_accel_deg_s2, 0)} °/s², jerk ${fmt(plan.jerk_deg_s3, 0)} °/s³` +
+    (pr ? ` · predicted with ${esc(pr.controller)} at ${fmt(pr.payload_kg, 1)} kg on ${esc(pr.plant)}: peak speed <b>${fmt(pr.peak_speed_deg_s, 1)} °/s</b> ` +
+      `(admitted ≤ ${fmt(pr.speed_limit_deg_s, 0)}), RMS error <b>${fmt(pr.rms_error_deg, 2)}°</b>, max <b>${fmt(pr.max_error_deg, 2)}°</b>` : "");
+  const rate = plan.fastest_admitted_rate_deg_s;
+  const typed = Number($("#run-form").planned_max_rate_deg_s.value);
+  if (pr && !pr.admitted && Number.isFinite(rate) && rate < typed) {
+    fastest.hidden = false;
+    fastest.dataset.rate = String(rate);
+    fastest.textContent = `Plan at ${fmt(rate, 1)} °/s (the fastest admitted)`;
+  }
+}
+$("#plan-fastest").addEventListener("click", (ev) => {
+  $("#run-form").planned_max_rate_deg_s.value = ev.target.dataset.rate;
+  updatePreview();
+});
 
 // ---- the gains a run will use: shown and sent, never left to the server's defaults
 export function defaultsOf(controller) {

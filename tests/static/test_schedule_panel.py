@@ -147,22 +147,42 @@ def test_a_sweep_at_two_payloads_stored_as_a_schedule(browser: Browser, schedule
     expect(result).to_contain_text("stored as schedule “fuzzy-by-payload” v1: fuzzy at 10.0, 40.0 kg")
     button.click()  # each save is a new version
     expect(result).to_contain_text("stored as schedule “fuzzy-by-payload” v2")
+    # its check against the best fixed gains, once the cluster has run it: where it loses, as the API says
+    check_text = page.get_by_test_id("tune-schedule-check-text")
+    expect(check_text).not_to_contain_text("being checked", timeout=120_000)
+    client = schedule_server.client(schedule_server.token())
+    check = client.get("/api/tuning/schedules/fuzzy-by-payload").json()[-1]["check"]
+    expect(check_text).to_contain_text(check["summary"])
+    expect(page.locator("#tune-schedule-losses tr[data-testid^=schedule-loss-]")).to_have_count(len(check["losses_kg"]))
+    # with add_knots the save adds knots where it lost, and says where
+    page.check("[data-testid=tune-add-knots]")
+    with page.expect_request(lambda r: r.method == "POST" and r.url.endswith("/api/tuning/schedules")) as sent:
+        button.click()
+    assert sent.value.post_data_json["add_knots"] is True
+    expect(result).to_contain_text("stored as schedule “fuzzy-by-payload” v3", timeout=120_000)
+    knotted = client.get("/api/tuning/schedules/fuzzy-by-payload").json()[-1]
+    assert knotted["check"]["status"] == "checked", knotted["check"]
+    expect(check_text).to_contain_text(knotted["check"]["summary"])
+    if knotted["check"]["added_knots_kg"]:
+        expect(check_text).to_contain_text(
+            f"Knots added at {', '.join(f'{m:g}' for m in knotted['check']['added_knots_kg'])} kg"
+        )
+    page.uncheck("[data-testid=tune-add-knots]")
     page.screenshot(path=str(SHOTS / "tuning-schedule.png"), full_page=True)
 
-    client = schedule_server.client(schedule_server.token())
     job = client.get(f"/api/tuning/{client.get('/api/tuning').json()['jobs'][0]['id']}").json()
     versions = client.get("/api/tuning/schedules/fuzzy-by-payload").json()
-    assert [v["version"] for v in versions] == [1, 2]
-    assert versions[-1]["payloads_kg"] == [10.0, 40.0] and versions[-1]["source_job_id"] == job["id"]
+    assert [v["version"] for v in versions] == [1, 2, 3]
+    assert versions[1]["payloads_kg"] == [10.0, 40.0] and versions[1]["source_job_id"] == job["id"]
     best = {p["payload_kg"]: p["best"]["j"]["gains"] for p in job["result"]["per_payload"]}
-    for payload, gains in zip(versions[-1]["payloads_kg"], versions[-1]["gains"], strict=True):
+    for payload, gains in zip(versions[1]["payloads_kg"], versions[1]["gains"], strict=True):
         for name, value in best[payload].items():
             assert gains[name] == pytest.approx(value)
 
     # the run form offers the new version for fuzzy at once
     page.click("#tabs button[data-view=control]")
     page.select_option("[data-testid=run-controller]", "fuzzy")
-    page.select_option("[data-testid=run-gains-source]", label="schedule “fuzzy-by-payload” v2")
+    page.select_option("[data-testid=run-gains-source]", label="schedule “fuzzy-by-payload” v3")
     expect(page.get_by_test_id("run-schedule")).to_contain_text("40.0 kg")
     no_page_errors(page)
     page.close()

@@ -35,6 +35,9 @@ SCOPE = "view3d"
 VIEW_PATH = "/view3d"
 LOOPBACK = "127.0.0.1"
 MAX_MESSAGE_BYTES = 50 * 1024 * 1024  # viser's own limit
+# the panel's rules for viser's page (static/css/view3d-frame.css): viser has no option to keep its notices
+# off the arm, and the panel says itself where WebGL runs in software (static/js/view3d.js)
+FRAME_STYLE = b'<link rel="stylesheet" href="/css/view3d-frame.css">'
 
 router = APIRouter()
 
@@ -76,7 +79,11 @@ async def view3d_page(request: Request, path: str, pamlab_view3d: Annotated[str 
     source = client_file(path)
     if source is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "not a file of the 3D view")
-    return FileResponse(source, media_type=_media_type(source), headers={"cache-control": "no-store"})
+    headers = {"cache-control": "no-store"}
+    if source.suffix.lower() == ".html":  # viser's page, with the panel's rules for its notices linked in
+        page = source.read_bytes().replace(b"</head>", FRAME_STYLE + b"</head>", 1)
+        return Response(page, media_type=_media_type(source), headers=headers)
+    return FileResponse(source, media_type=_media_type(source), headers=headers)
 
 
 def client_file(path: str) -> Path | None:

@@ -1,7 +1,9 @@
 """Every controller at its default gains x the paper's payloads, side by side: RMS error, omega and the
 hold's peak-to-peak, on the default lift-hold-return (docs/model.md §2.2 and §9).
 
-    python bench/bench_controllers.py [--plant paper-sim|rig-like] [--seed 0] [--json]
+    python bench/bench_controllers.py [--plant all|paper-sim|rig-like|hysteretic] [--seed 0] [--json]
+
+(all, the default: one table per plant preset, the hysteretic one included.)
 
 Scored as `pamlab simulate` scores a run: RMS and omega on the measured angle (omega on its 5-Hz
 zero-phase low-pass); the hold's peak-to-peak over its last 3 s on the true angle (the sensor alone reads
@@ -45,24 +47,26 @@ def table(plant_name: str, seed: int = 0) -> dict[str, dict[str, list[float]]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--plant", choices=sorted(PLANT_PRESETS), default="paper-sim")
+    parser.add_argument("--plant", choices=["all", *sorted(PLANT_PRESETS)], default="all")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    result = table(args.plant, args.seed)
+    plants = list(PLANT_PRESETS) if args.plant == "all" else [args.plant]
+    results = {plant: table(plant, args.seed) for plant in plants}
     if args.json:
-        print(json.dumps({"plant": args.plant, "payloads_kg": PAYLOADS_KG, "controllers": result}, indent=2))
+        print(json.dumps({"payloads_kg": PAYLOADS_KG, "plants": results}, indent=2))
         return
-    print(f"plant {args.plant}, default gains, lift-hold-return 10-80-10 deg, seed {args.seed}")
-    for label, key, fmt in (
-        ("RMS error [deg]", "rms_error_deg", "{:7.2f}"),
-        ("omega", "omega", "{:7.2f}"),
-        (f"hold peak-to-peak, last {HOLD_WINDOW_S:g} s [deg]", "hold_peak_to_peak_deg", "{:7.2f}"),
-    ):
-        print(f"\n{label}")
-        print(f"{'kg':>10}" + "".join(f"{m:7.0f}" for m in PAYLOADS_KG))
-        for name, figures in result.items():
-            print(f"{name:>10}" + "".join(fmt.format(v) for v in figures[key]))
+    for plant, result in results.items():
+        print(f"\nplant {plant}, default gains, lift-hold-return 10-80-10 deg, seed {args.seed}")
+        for label, key, fmt in (
+            ("RMS error [deg]", "rms_error_deg", "{:7.2f}"),
+            ("omega", "omega", "{:7.2f}"),
+            (f"hold peak-to-peak, last {HOLD_WINDOW_S:g} s [deg]", "hold_peak_to_peak_deg", "{:7.2f}"),
+        ):
+            print(f"\n{label}")
+            print(f"{'kg':>10}" + "".join(f"{m:7.0f}" for m in PAYLOADS_KG))
+            for name, figures in result.items():
+                print(f"{name:>10}" + "".join(fmt.format(v) for v in figures[key]))
 
 
 if __name__ == "__main__":

@@ -6,6 +6,14 @@ Outer loop (computed torque on the controller's model, with an online payload es
     tau_d = M(m) a_cmd + G(theta_d, m) + friction(theta_dot_d) + tau_I,  m = told payload + dm
     tau_I' = M(m) w_n^2 (2 pi f_I) e           (the model's force and friction errors)
     dm'    = gamma e sin(theta_d)              (a payload the model was not told: the gravity regressor)
+Reference shaping (the arm cannot step its rate as a linear ramp's start asks, and the catch-up that follows
+overshoots: twice the ramp's rate): the loops track r, critically damped at 2 pi f_s on the reference with its
+rate and acceleration fed forward, its acceleration bounded,
+    r'' = clamp(theta_d'' + w_s^2 (theta_d - r) + 2 w_s (theta_d' - r'), +-a_max)
+which follows a ramp without a lag and a smooth one all but exactly.
+The model's branch (eq 4 rising, eq 7 lowering) and friction switch with the reference's rate; when a motion
+starts they follow it with a time constant (onset_s), when it stops at once, as the plant's own follow the
+arm's speed (a step of the feedforward pressure at a ramp's start flung the arm to twice the ramp's rate).
 Inner loop (the rig's pressure answers in tens of ms, its angle in hundreds, Fig 15):
     P_d = eq 12 of tau_d, P_ff = eq 12 of the model torque at the reference alone
     P_dot = d/dt P_ff + k_P (P_d - P_measured) -> mass flow (eq 13) -> valve command (eq 14, §5 inverted)
@@ -21,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from pamcore import layout as ix
-from pamcore.arm import joint_geometry, required_torque, total_inertia
+from pamcore.arm import friction_torque, gravity_torque, joint_geometry, total_inertia
 from pamcore.muscle import muscle_state
 from pamcore.plant import extension_weight, group_torque, pressure_for_group_torque
 from pamcore.pointer import Borrowed
@@ -40,7 +48,10 @@ G_PRESSURE = 15  # 1/s, inner pressure-loop gain
 G_ADAPTATION = 16  # kg/(rad s), payload adaptation rate
 G_PRESSURE_CUTOFF = 17  # Hz, low-pass of the measured pressure
 G_INERTIA_FLOOR = 18  # kg m^2, least inertia the outer loop's feedback is scaled by
-G_END = 19
+G_ONSET = 19  # s, time constant the model's branch (eq 4 / eq 7) and friction follow a starting motion by
+G_SHAPING = 20  # Hz, natural frequency of the reference's shaping (0: none)
+G_SHAPING_ACCEL = 21  # deg/s^2, bound on the shaped reference's acceleration
+G_END = 22
 
 # state slots, after the kernel's 8
 S_TORQUE_INTEGRAL = 8  # N m
@@ -50,7 +61,12 @@ S_PRESSURE_FF_RATE = 11  # Pa/s, its low-passed derivative
 S_PRESSURE = 12  # Pa gauge, low-passed measured pressure
 S_CASCADE_PRIMED = 13
 S_TOLD = 14  # kg, the payload the controller was told last tick
-S_END = 16
+S_EXTENDING = 15  # the model's branch weight (0: eq 4, 1: eq 7), following the reference's rate
+S_FRICTION = 16  # N m, the model's friction at the reference's rate, following it likewise
+S_REF = 17  # rad, the shaped reference
+S_REF_RATE = 18  # rad/s
+S_GAP_RATE = 19  # rad/s, (omega_d - shaped rate) low-passed as the error rate is
+S_END = 20
 
 # an estimate is kept within what the arm could ever hold (pamcore.statics: 59 kg at 90 deg on the supply)
 PAYLOAD_CEILING_KG = 80.0
@@ -60,6 +76,23 @@ PAYLOAD_CEILING_KG = 80.0
 def _coefficient(cutoff_hz: float, dt: float) -> float:
     tau = 1.0 / (2.0 * math.pi * cutoff_hz)
     return dt / (tau + dt)
+
+
+@njit(cache=True, inline="always")
+def _coefficient_or_one(time_constant_s: float, dt: float) -> float:
+    return dt / (time_constant_s + dt) if time_constant_s > 0.0 else 1.0
+
+
+@njit(cache=True, inline="always")
+def _onset(target: float, last: float, coefficient: float) -> float:
+    """A term of the model that the reference's rate switches (the branch, the friction), followed slowly
+    away from its value at rest and at once back towards it: the plant's own switches with the arm's
+    speed, which lags the reference's when a motion starts and follows it when the arm stops."""
+    if target * last < 0.0:
+        last = 0.0
+    if abs(target) <= abs(last):
+        return target
+    return last + coefficient * (target - last)
 
 
 @njit(cache=True, inline="always")
@@ -84,11 +117,11 @@ def _pressure(torque: float, extending: float, moment_arm: float, shape: tuple, 
 
 @njit(cache=True, inline="always")
 def _outer(
-    g: Borrowed, model: Borrowed, theta_d: float, omega_d: float, alpha_d: float, error: float, rate: float, m: float
+    g: Borrowed, model: Borrowed, theta_d: float, friction: float, alpha_d: float, error: float, rate: float, m: float
 ) -> tuple[float, float]:
     """(model torque at the reference, torque the outer loop asks for before its integral) [N m]."""
     w = 2.0 * math.pi * g[G_BANDWIDTH]
-    tau_ff = required_torque(theta_d, omega_d, alpha_d, m, model)
+    tau_ff = total_inertia(m, model) * alpha_d + gravity_torque(theta_d, m, model) + friction
     # the feedback acts on an inertia no lighter than the floor: an empty arm's own is too light a scale
     # against its Coulomb friction (0.58 kg m^2 x w_n^2 leaves a 2-deg dead zone to 2 N m)
     inertia = max(total_inertia(m, model), g[G_INERTIA_FLOOR])
@@ -119,12 +152,28 @@ def command(
         # estimate has already taken up what the told payload lacked, and counting it twice would jump
         s[S_PAYLOAD_DELTA] -= payload_kg - s[S_TOLD]
         s[S_TOLD] = payload_kg
+    if g[G_SHAPING] > 0.0:
+        # the loops below track the shaped reference: the error and its rate are taken from it
+        wf = 2.0 * math.pi * g[G_SHAPING]
+        bound = math.radians(g[G_SHAPING_ACCEL])
+        a = alpha_d + wf * wf * (theta_d - s[S_REF]) + 2.0 * wf * (omega_d - s[S_REF_RATE])
+        a = min(max(a, -bound), bound)
+        s[S_GAP_RATE] += _coefficient(g[G_RATE_CUTOFF], dt) * ((omega_d - s[S_REF_RATE]) - s[S_GAP_RATE])
+        error -= theta_d - s[S_REF]
+        error_rate -= s[S_GAP_RATE]
+        theta_d, omega_d, alpha_d = s[S_REF], s[S_REF_RATE], a
+        # this tick tracks where the shaping stands (after a start or a switch: the reference itself)
+        s[S_REF] += s[S_REF_RATE] * dt
+        s[S_REF_RATE] += a * dt
     m = _payload(payload_kg, s)
-    tau_ff, tau_pd = _outer(g, model, theta_d, omega_d, alpha_d, error, error_rate, m)
+    onset = _coefficient_or_one(g[G_ONSET], dt)
+    s[S_EXTENDING] = 0.5 + _onset(extension_weight(omega_d, model) - 0.5, s[S_EXTENDING] - 0.5, onset)
+    s[S_FRICTION] = _onset(friction_torque(omega_d, model), s[S_FRICTION], onset)
+    extending = s[S_EXTENDING]
+    tau_ff, tau_pd = _outer(g, model, theta_d, s[S_FRICTION], alpha_d, error, error_rate, m)
     tau = tau_pd + s[S_TORQUE_INTEGRAL]
     dl, moment_arm = joint_geometry(theta_d, model)
     ideal, bracket, elastic, volume, dv_dl = muscle_state(dl, model)
-    extending = extension_weight(omega_d, model)
     p_ff = _pressure(tau_ff, extending, moment_arm, (ideal, bracket, elastic), model)
     p_d = _pressure(tau, extending, moment_arm, (ideal, bracket, elastic), model)
     rate_gain = _coefficient(g[G_RATE_CUTOFF], dt)
@@ -178,10 +227,12 @@ def _prime(
     u_previous gives: the pressure it needs is the measured one plus what that flow changes, the torque
     integral whatever makes the outer loop ask for it. The payload estimate is kept."""
     m = _payload(payload_kg, s)
-    tau_ff, tau_pd = _outer(g, model, theta_d, omega_d, alpha_d, error, error_rate, m)
+    s[S_EXTENDING] = extension_weight(omega_d, model)
+    s[S_FRICTION] = friction_torque(omega_d, model)
+    extending = s[S_EXTENDING]
+    tau_ff, tau_pd = _outer(g, model, theta_d, s[S_FRICTION], alpha_d, error, error_rate, m)
     dl, moment_arm = joint_geometry(theta_d, model)
     ideal, bracket, elastic, volume, dv_dl = muscle_state(dl, model)
-    extending = extension_weight(omega_d, model)
     p_ff = _pressure(tau_ff, extending, moment_arm, (ideal, bracket, elastic), model)
     p_abs = pressure_gauge + model[ix.P_ATM]
     inflow, outflow = valve_flows(u_previous, p_abs, model)
@@ -201,6 +252,9 @@ def _prime(
     s[S_PRESSURE] = pressure_gauge
     s[S_OUTPUT] = u_previous
     s[S_TOLD] = payload_kg
+    s[S_REF] = theta_d
+    s[S_REF_RATE] = omega_d
+    s[S_GAP_RATE] = 0.0
     s[S_CASCADE_PRIMED] = 1.0
 
 

@@ -107,6 +107,13 @@ class CascadeGains(_Checked):
     adaptation: float = bounded(200.0, "kg/(rad s)", 0.0, 2000.0, "payload estimate rate: dm/dt = k e sin(theta_d)")
     pressure_cutoff_hz: float = bounded(50.0, "Hz", 0.1, 500.0, "low-pass of the measured pressure")
     inertia_floor: float = bounded(2.0, "kg m^2", 0.0, 30.0, "least inertia the outer loop's feedback acts on")
+    onset_s: float = bounded(
+        0.2, "s", 0.0, 2.0, "time constant the model's branch and friction follow a starting motion by; 0: at once"
+    )
+    shaping_hz: float = bounded(1.5, "Hz", 0.0, 20.0, "natural frequency of the reference's shaping; 0: none")
+    shaping_accel_deg_s2: float = bounded(
+        120.0, "deg/s^2", 1.0, 1e4, "bound on the shaped reference's acceleration (a ramp's start is a step of rate)"
+    )
     output_cutoff_hz: float = bounded(40.0, "Hz", 0.1, 500.0, "low-pass of the valve command")
     rate_cutoff_hz: float = bounded(10.0, "Hz", 0.1, 500.0, "low-pass of the error rate")
 
@@ -134,6 +141,9 @@ _SLOTS = {
     "adaptation": cascade.G_ADAPTATION,
     "pressure_cutoff_hz": cascade.G_PRESSURE_CUTOFF,
     "inertia_floor": cascade.G_INERTIA_FLOOR,
+    "onset_s": cascade.G_ONSET,
+    "shaping_hz": cascade.G_SHAPING,
+    "shaping_accel_deg_s2": cascade.G_SHAPING_ACCEL,
 }
 
 

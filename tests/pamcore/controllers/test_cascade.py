@@ -30,7 +30,7 @@ def _table(plant: str) -> dict[str, np.ndarray]:
     return {"rms": s.rms_error_deg, "omega": s.omega, "hold_pp": hold_pp}
 
 
-@pytest.fixture(scope="module", params=["paper-sim", "rig-like"])
+@pytest.fixture(scope="module", params=["paper-sim", "rig-like", "hysteretic"])
 def table(request: pytest.FixtureRequest) -> tuple[str, dict[str, np.ndarray]]:
     return request.param, _table(request.param)
 
@@ -59,7 +59,7 @@ def test_hold_is_still_within_half_a_degree_at_every_payload(table):
     assert np.all(t["hold_pp"] <= 0.5), (plant, t["hold_pp"])
 
 
-@pytest.mark.parametrize("plant", ["paper-sim", "rig-like"])
+@pytest.mark.parametrize("plant", ["paper-sim", "rig-like", "hysteretic"])
 @pytest.mark.parametrize("start_kg", [0.0, 18.0])
 def test_a_person_getting_in_during_the_hold_deflects_little_and_briefly(plant, start_kg):
     """27 kg more over 2 s from 1 s into a 10-s hold; the controller is not told (its estimate adapts)."""

@@ -17,6 +17,8 @@ from app.control.shared import commands as c
 from app.control.shared.ring import INDEX
 from app.control.shared.safety import State
 from app.control.web.client import ControlClient, ControlUnavailable
+from app.services.admission import Admission
+from app.services.admission_ramps import admit_move
 from app.services.audit import AuditLog
 from app.services.errors import Conflict, Invalid
 from app.services.telemetry import TelemetryPump
@@ -89,6 +91,23 @@ class ControlService:
         self.driver_info: dict[str, Any] = {}
         self.positioning_run: int | None = None  # a run the loop is bringing the arm to the start of
         self._lock = threading.Lock()
+        self._admission: Admission | None = None
+
+    @property
+    def admission(self) -> Admission:
+        """The simulation a move is admitted by (app/services/admission_ramps.py), on the active plant model."""
+        if self._admission is None:
+            self._admission = Admission.for_loop(self.client.config, 1.0 / float(self.client.config.rate_hz))
+        return self._admission
+
+    @admission.setter
+    def admission(self, admission: Admission) -> None:
+        self._admission = admission
+
+    def newest_angle_deg(self) -> float:
+        """The arm's newest measured angle [deg] (NaN before the first sample)."""
+        row = self.pump.newest()
+        return math.degrees(float(row[INDEX["theta"]])) if row is not None else math.nan
 
     def on_message(self, message: c.Ack | c.Event) -> None:
         with self._lock:
@@ -226,6 +245,15 @@ class ControlService:
         payload = float(row[INDEX["payload_kg"]]) if row is not None else math.nan
         if math.isfinite(payload):
             self._checked(user, "move", request, lambda: check_holdable(math.radians(angle_deg), payload, "angle_deg"))
+        theta_deg = math.degrees(float(row[INDEX["theta"]])) if row is not None else math.nan
+        if math.isfinite(payload) and math.isfinite(theta_deg) and math.isfinite(rate_deg_s) and rate_deg_s > 0:
+            # simulated from where the arm is, as a run is (the loop refuses a move it cannot read for)
+            self._checked(
+                user,
+                "move",
+                request,
+                lambda: admit_move(self.admission, theta_deg, angle_deg, rate_deg_s, payload),
+            )
         command = c.Move(math.radians(angle_deg), math.radians(rate_deg_s), user.username)
         return self.command(user, "move", request, command, "rate_deg_s")
 

@@ -25,6 +25,7 @@ from app.schemas.api import PreviewIn, RunCreate
 from app.schemas.motion import LiftHoldReturnSpec
 from app.schemas.telemetry import UNITS
 from app.services.admission import Admission, admit
+from app.services.admission_ramps import admit_positioning
 from app.services.control import ControlService, check_gains, check_holdable
 from app.services.errors import Invalid, NotFound
 from app.services.mcap_export import mcap_pieces, state_name
@@ -109,6 +110,8 @@ class RunService:
             schedule, schedule_named = self._schedule(spec)
             # the model's say on how the arm will move, before anything is stored or sent
             admit(self.admission, spec, schedule)
+            # and so is the ramp that first brings the arm to the run's start, from where it is now
+            admit_positioning(self.admission, spec, self.control.newest_angle_deg(), schedule)
         except Invalid as exc:
             self.control.audit_invalid(user, "start_run", request, exc)
             raise

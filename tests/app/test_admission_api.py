@@ -62,3 +62,39 @@ def test_a_run_predicted_too_fast_is_refused_and_a_planned_one_runs(server: Serv
         "/api/trajectory/preview", json={"trajectory": TOO_FAST["trajectory"], "controller": "ff+pid"}
     )
     assert no_payload.status_code == 422 and no_payload.json()["detail"][0]["loc"] == ["body", "payload_kg"]
+
+
+# paper-sim, from the rest angle (10 deg): FF + PID's ramp to 60 deg at 10 deg/s at 23 kg rings up to 34 deg/s
+# (tests/app/services/test_admission_ramps.py); the run itself, 60 -> 70 deg at 1 deg/s, is admitted
+POSITIONED = {
+    "payload_kg": 23,
+    "controller": "ff+pid",
+    "trajectory": {
+        "kind": "lift-hold-return",
+        "rest_angle_deg": 60,
+        "hold_angle_deg": 70,
+        "rest_s": 2,
+        "lift_s": 10,
+        "hold_s": 2,
+        "return_s": 10,
+        "final_rest_s": 2,
+    },
+}
+
+
+def test_a_positioning_ramp_and_a_move_are_admitted_by_simulation(server: Server):
+    admin = server.client(server.token())
+    refused = admin.post("/api/runs", json={**POSITIONED, "position_rate_deg_s": 10.0})
+    assert refused.status_code == 422, refused.text
+    (error,) = refused.json()["detail"]
+    assert error["loc"] == ["body", "position_rate_deg_s"] and "positioning ramp" in error["msg"]
+    prediction = error["ctx"]["prediction"]
+    assert prediction["controller"] == "ff+pid" and prediction["payload_kg"] == 23
+    assert prediction["peak_speed_deg_s"] > prediction["speed_limit_deg_s"]
+    assert admin.get("/api/runs").json()["total"] == 0
+    # the same run brought there at 5 deg/s is admitted and starts POSITIONING
+    slower = admin.post("/api/runs", json={**POSITIONED, "position_rate_deg_s": 5.0})
+    assert slower.status_code == 201, slower.text
+    assert admin.post(f"/api/runs/{slower.json()['id']}/stop").status_code == 200
+    audit = admin.get("/api/audit", params={"action": "start_run"}).json()
+    assert "invalid" in [a["outcome"] for a in audit]

@@ -51,6 +51,6 @@ def test_the_cascade_over_40_drawn_plants_stays_within_2_deg_rms_and_trips_nothi
     plants = [drawn_plant(plant_preset("paper-sim"), row) for row in draw_factors(40, 0)]
     runs = study(lambda: make_controller("cascade"), plants, [0.0, 45.0], lift_hold_return(), workers=2)
     rms = np.array([r.rms_error_deg for r in runs])
-    # measured: worst 1.02 deg (0 kg); the 1 000 of bench/bench_robust.py: see docs/model.md section 9
+    # the bound; the 1 000 plants of bench/bench_robust.py: docs/model.md section 9
     assert rms.max() <= 2.0, rms.max()
     assert [r for r in runs if r.tripped] == []

@@ -1,11 +1,12 @@
 """Control-loop timing under load: `pamlab serve` with N WebSocket clients for S seconds.
 
-    python bench/bench_loop.py [--seconds 60] [--clients 10]
+    python bench/bench_loop.py [--seconds 60] [--clients 10] [--controller ff+fuzzy] [--payload 23]
 
-Starts the service on a free port with a temporary SQLite database, runs lift-hold-return cycles while
-N clients read telemetry at 50 Hz, and prints, measured in this one run: the loop's period error
-(p50/p99/max) and overruns, read from every tick in the telemetry ring, and the latency from the
-sample's stamp in the loop to its receipt by a client (p50/p95), against the goals.
+Starts the service on a free port with a temporary SQLite database, runs lift-hold-return cycles (23 kg,
+the controller at its default gains) while N clients read telemetry at 50 Hz, and prints, measured in this
+one run: the loop's period error (p50/p99/max) and overruns, read from every tick in the telemetry ring,
+the tick's execution time (p99 over every tick and over the RUNNING ones, where the controller computes),
+and the latency from the sample's stamp in the loop to its receipt by a client (p50/p95), against the goals.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import websockets
 
 from app.control.shared.ring import INDEX, TelemetryRing
 
-GOALS = {"period_error_p99_ms": 0.25, "overruns": 0, "latency_p95_ms": 50.0}
+GOALS = {"period_error_p99_ms": 0.25, "overruns": 0, "latency_p95_ms": 50.0, "exec_time_p99_ms": 0.25}
 
 
 def _port() -> int:
@@ -55,7 +56,7 @@ async def _client(url: str, token: str, seconds: float, latencies: list[float]) 
     return received
 
 
-async def _drive(base: str, token: str, seconds: float) -> int:
+async def _drive(base: str, token: str, seconds: float, run: dict[str, object]) -> int:
     """Start a run whenever the rig is idle, so the loop works while it is measured."""
     runs = 0
     async with httpx.AsyncClient(base_url=base, headers={"Authorization": f"Bearer {token}"}) as http:
@@ -63,7 +64,7 @@ async def _drive(base: str, token: str, seconds: float) -> int:
         while time.monotonic() < end:
             status = (await http.get("/api/status")).json()
             if status["state"] == "IDLE":
-                r = await http.post("/api/runs", json={"payload_kg": 23, "controller": "ff+fuzzy"})
+                r = await http.post("/api/runs", json=run)
                 runs += r.status_code == 201
             await asyncio.sleep(1.0)
     return runs
@@ -79,14 +80,14 @@ async def _read_ring(ring: TelemetryRing, seconds: float, rows: list[np.ndarray]
 
 
 async def _measure(
-    base: str, token: str, seconds: float, clients: int, ring: TelemetryRing
+    base: str, token: str, seconds: float, clients: int, ring: TelemetryRing, run: dict[str, object]
 ) -> tuple[list[float], int, int, np.ndarray, int]:
     latencies: list[float] = []
     rows: list[np.ndarray] = []
     lost: list[int] = []
     ws_url = base.replace("http", "ws") + "/ws/telemetry?rate_hz=50"
     results = await asyncio.gather(
-        _drive(base, token, seconds),
+        _drive(base, token, seconds, run),
         _read_ring(ring, seconds, rows, lost),
         *[_client(ws_url, token, seconds, latencies) for _ in range(clients)],
     )
@@ -98,9 +99,12 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--clients", type=int, default=10)
     parser.add_argument("--no-realtime", action="store_true", help="the control process without SCHED_FIFO")
+    parser.add_argument("--controller", default="ff+fuzzy", help="the runs' controller (pamlab's names)")
+    parser.add_argument("--payload", type=float, default=23.0, help="the runs' payload [kg]")
     args = parser.parse_args()
     port = _port()
     base = f"http://127.0.0.1:{port}"
+    run: dict[str, object] = {"payload_kg": args.payload, "controller": args.controller}
     with tempfile.TemporaryDirectory() as tmp:
         env = {
             **os.environ,
@@ -138,16 +142,22 @@ def main() -> None:
             ]
             ring = TelemetryRing(ring_name)
             ring.read_new()
-            latencies, runs, samples, rows, lost = asyncio.run(_measure(base, token, args.seconds, args.clients, ring))
+            latencies, runs, samples, rows, lost = asyncio.run(
+                _measure(base, token, args.seconds, args.clients, ring, run)
+            )
             ring.close()
         finally:
             server.send_signal(signal.SIGINT)
             server.wait(30)
     period = np.abs(rows[:, INDEX["period_error"]]) * 1e3
+    exec_ms = rows[:, INDEX["exec_time"]] * 1e3
+    running = rows[:, INDEX["state"]] == 1  # State.RUNNING
     lat = np.array(latencies) * 1e3
     result = {
         "seconds": args.seconds,
         "clients": args.clients,
+        "controller": args.controller,
+        "payload_kg": args.payload,
         "realtime_requested": not args.no_realtime,
         "runs_started": runs,
         "ticks": int(len(period)),
@@ -157,7 +167,9 @@ def main() -> None:
         "period_error_p99_ms": float(np.percentile(period, 99)),
         "period_error_max_ms": float(period.max()),
         "overruns": int(rows[:, INDEX["overrun"]].sum()),
-        "exec_time_p99_ms": float(np.percentile(rows[:, INDEX["exec_time"]], 99) * 1e3),
+        "exec_time_p99_ms": float(np.percentile(exec_ms, 99)),
+        "ticks_running": int(running.sum()),
+        "exec_time_running_p99_ms": float(np.percentile(exec_ms[running], 99)) if running.any() else None,
         # exec_time in a row is the previous tick's computation: a late tick with a short one overslept
         "ticks_in_hold": int((rows[:, INDEX["state"]] == 2).sum()),
         "worst_ticks": [
@@ -178,6 +190,7 @@ def main() -> None:
         "period_error_p99": result["period_error_p99_ms"] <= GOALS["period_error_p99_ms"],
         "overruns": result["overruns"] <= GOALS["overruns"],
         "latency_p95": (result["latency_p95_ms"] or 1e9) <= GOALS["latency_p95_ms"],
+        "exec_time_p99": result["exec_time_p99_ms"] <= GOALS["exec_time_p99_ms"],
     }
     print(json.dumps(result, indent=2))
 

@@ -90,6 +90,37 @@ def _trajectory_spec(args: argparse.Namespace) -> LiftHoldReturnSpec | StepsSpec
     return WaypointsSpec(points=[StepPoint(time_s=t, angle_deg=a) for t, a in args.waypoints], shape=args.shape)
 
 
+def model_ref(text: str) -> tuple[str, int | None]:
+    """NAME or NAME:VERSION of --model."""
+    name, sep, version = text.partition(":")
+    if not name.strip():
+        raise argparse.ArgumentTypeError(f"{text!r}: name the model (NAME or NAME:VERSION)")
+    if not sep:
+        return name, None
+    if not version.isdigit() or int(version) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: the version is a whole number from 1")
+    return name, int(version)
+
+
+def _stored_model(ref: tuple[str, int | None], database_url: str | None) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """(base preset, overrides, what it is) of a stored model (app/services/models.py::stored_plant)."""
+    from app.db.engine import make_engine, migrate, session_factory
+    from app.services.errors import Invalid
+    from app.services.models import stored_plant
+    from app.settings import Settings
+
+    url = database_url or Settings().database_url
+    migrate(url)
+    engine = make_engine(url)
+    try:
+        _, what = stored_plant(session_factory(engine), ref[0], ref[1])
+    except Invalid as exc:
+        raise UsageError(f"--model: {exc.reason}") from None
+    finally:
+        engine.dispose()
+    return str(what["base"]), dict(what["overrides"]), what
+
+
 def cmd_simulate(args: argparse.Namespace) -> None:
     if not 0 <= args.payload_kg <= PAYLOAD_MAX_KG:
         raise UsageError(f"--payload-kg: {args.payload_kg} is outside 0-{PAYLOAD_MAX_KG} kg")
@@ -97,11 +128,17 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         spec = _trajectory_spec(args)
     except ValidationError as exc:
         raise UsageError(f"trajectory: {validation_text(exc)}") from None
-    overrides = plant_overrides(args.plant, args.plant_file)
+    preset, model = args.plant, None
+    if args.model is not None:
+        if args.plant_file:
+            raise UsageError("--model: a stored model is its own plant; give it or --plant-file, not both")
+        preset, overrides, model = _stored_model(args.model, args.database_url)
+    else:
+        overrides = plant_overrides(args.plant, args.plant_file)
     try:
         schedule = payload_schedule(args.payload_kg, args.payload_change or [])
         outcome = run_simulation(
-            args.controller, dict(args.gain or []), spec.to_pamcore(), schedule, args.seed, args.plant, overrides
+            args.controller, dict(args.gain or []), spec.to_pamcore(), schedule, args.seed, preset, overrides
         )
     except ParameterError as exc:
         raise UsageError(f"{exc.field}: {exc.reason}") from None
@@ -112,6 +149,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         "controller": args.controller,
         "plant": outcome.plant,
         **({"plant_file": str(args.plant_file)} if args.plant_file else {}),
+        **({"model": model} if model else {}),
         "payload_kg": args.payload_kg,
         "gains": outcome.gains,
         "scored_on": "measured angle",
@@ -183,6 +221,13 @@ def add_parsers(sub: Any) -> None:
         help="the simulated plant: the paper's simulation (paper-sim) or one with the rig's low-pressure deficit",
     )
     si.add_argument("--plant-file", help="JSON object of PlantParams overrides on --plant (docs/identification.md)")
+    si.add_argument(
+        "--model",
+        type=model_ref,
+        metavar="NAME[:VERSION]",
+        help="a stored plant model from the database (its newest fitted version unless VERSION); replaces --plant",
+    )
+    si.add_argument("--database-url", help="where --model is stored (default PAMLAB_DATABASE_URL)")
     si.add_argument("--out", help="write every signal at 1 kHz to this CSV file")
     si.add_argument("--json", action="store_true")
     si.set_defaults(handler=cmd_simulate)

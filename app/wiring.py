@@ -40,6 +40,7 @@ from app.services.recorder import Recorder
 from app.services.runs import RunService, discard_ring, note_ring, previous_ring
 from app.services.telemetry import TelemetryPump
 from app.services.tuning import TuningService
+from app.services.twin_residuals import TwinResiduals
 from app.services.users import PresetService, UserService
 from app.settings import Settings
 from app.view3d import ArmView
@@ -225,6 +226,7 @@ async def serving(app: FastAPI, settings: Settings) -> AsyncIterator[None]:
     app.state.tuning = w.tuning
     w.tuning.start()
     w.recorder.start()
+    residuals = TwinResiduals(w.sessions, w.runs.dt)
     w.pump.start()
     client, live = w.client, w.live
     view: ArmView | None = None
@@ -256,6 +258,7 @@ async def serving(app: FastAPI, settings: Settings) -> AsyncIterator[None]:
             end_process(client.process)  # a warm-up does not stop for SIGTERM: stopping it must not wait
             raise
         background.append(asyncio.create_task(w.presence.run()))
+        residuals.start()  # after the control process's start: its replays hold the GIL at times
         app.state.services = w.services()
         print(f"pamlab: serving on http://{settings.host}:{settings.port}", file=sys.stderr, flush=True)
         if w.generated_password:
@@ -282,5 +285,7 @@ async def serving(app: FastAPI, settings: Settings) -> AsyncIterator[None]:
             task.cancel()
         w.pump.stop()
         w.recorder.stop()
+        if residuals.started:
+            residuals.stop()
         w.audit_log.stop()
         w.engine.dispose()

@@ -53,6 +53,10 @@ class Run(Base):
     schedule: Mapped[dict[str, Any] | None] = mapped_column(JSON)  # {name, version} of a stored gain schedule
     # a replay (app/services/replay.py): the recorded run it was made from
     source_run_id: Mapped[int | None] = mapped_column(ForeignKey("runs.id"), index=True)
+    # the twin's open-loop replay of the run: angle RMS [deg] and the model ({name, version}) it was of,
+    # computed once after the run ended (app/services/twin_residuals.py); None until then
+    twin_residual_deg: Mapped[float | None] = mapped_column(Float)
+    twin_model: Mapped[dict[str, Any] | None] = mapped_column(JSON)
 
 
 class TelemetryChunk(Base):

@@ -345,6 +345,10 @@ class RunOut(Out):
     feed_payload_estimate: bool = Field(False, description="the model was fed the online payload estimate")
     schedule: dict[str, Any] | None = Field(None, description="the stored gain schedule it ran on: name, version")
     source_run_id: int | None = Field(None, description="a replay (simulated): the recorded run it was made from")
+    twin_residual_deg: float | None = Field(
+        None, description="angle RMS of the twin's open-loop replay of this run [deg]; null until computed"
+    )
+    twin_model: dict[str, Any] | None = Field(None, description="the model that residual is of: name, version")
     events: list[EventOut] | None = None
 
 

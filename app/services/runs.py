@@ -282,6 +282,8 @@ class RunService:
                 "feed_payload_estimate",
                 "schedule",
                 "source_run_id",
+                "twin_residual_deg",
+                "twin_model",
             )
         }
 

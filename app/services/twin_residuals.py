@@ -1,0 +1,103 @@
+"""The twin's residual on the run list (issue 21 item 4): each completed run's open-loop replay on the chosen
+model (the newest stored model with a fit, else paper-sim: ReplayService.latest_model), its angle RMS
+stored once in `runs.twin_residual_deg` with the model in `runs.twin_model`, so that a drifting rig stands
+out in `GET /api/runs` without a replay per request.
+
+The replay is the one `GET /api/runs/{id}/twin` answers with (ReplayService.twin), run on a thread of the
+web process at low priority: never in the control process (whose tick it would share a core with at
+normal priority) and never in a route. The thread takes the newest completed run without a residual, so a
+run that just ended is next; runs recorded before this existed are filled in after, newest first.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import threading
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.exc import SQLAlchemyError
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.db import models as m
+from app.services.errors import Conflict, Invalid, NotFound
+from app.services.replay import ReplayService
+
+log = logging.getLogger(__name__)
+IDLE_S = 2.0  # between looks for a run to do when there was none
+NICE = 10  # the thread's niceness on Linux: below the web's request threads
+
+
+class TwinResiduals:
+    def __init__(self, sessions: sessionmaker[Session], dt: float, idle_s: float = IDLE_S) -> None:
+        self.sessions = sessions
+        self.replays = ReplayService(sessions, dt)
+        self.idle_s = idle_s
+        self.skipped: set[int] = set()  # runs without a twin (no samples, too short): not tried again
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="pamlab-twin-residuals", daemon=True)
+
+    @property
+    def started(self) -> bool:
+        return self._thread.ident is not None
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(30.0)
+
+    def _pending(self) -> int | None:
+        query = select(m.Run.id).where(
+            m.Run.status == "completed", m.Run.twin_residual_deg.is_(None), m.Run.sample_count > 0
+        )
+        if self.skipped:
+            query = query.where(m.Run.id.not_in(self.skipped))
+        with self.sessions() as session:
+            return session.scalars(query.order_by(m.Run.id.desc()).limit(1)).first()
+
+    def compute(self, run_id: int, model: tuple[str, int | None] | None = None) -> dict[str, Any] | None:
+        """Replay one run on the model (default the chosen one) and store its residual; None (and the run
+        skipped from then on) when the run has no twin."""
+        name, version = model or self.replays.latest_model()
+        try:
+            twin = self.replays.twin(run_id, name, version, "open", every=1000)
+        except (Conflict, NotFound, Invalid, ValueError, FloatingPointError) as exc:
+            log.info("run %s has no twin residual: %s", run_id, exc)
+            self.skipped.add(run_id)
+            return None
+        residual = twin["angle_rms_deg"]
+        which = {"name": twin["model"]["name"], "version": twin["model"]["version"]}
+        with self.sessions.begin() as session:
+            run = session.get(m.Run, run_id)
+            if run is None:
+                return None
+            run.twin_residual_deg = residual
+            run.twin_model = which
+        if residual is None:
+            self.skipped.add(run_id)  # no finite sample to score: stored as not computed, not tried again
+        return {"run_id": run_id, "twin_residual_deg": residual, "twin_model": which}
+
+    def step(self) -> dict[str, Any] | None:
+        """Compute the newest pending run's residual; None when there is none."""
+        run_id = self._pending()
+        return self.compute(run_id) if run_id is not None else None
+
+    def _run(self) -> None:
+        if hasattr(os, "setpriority"):
+            with contextlib.suppress(OSError):  # this thread only, on Linux; elsewhere it runs as it is
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICE)
+        while not self._stop.is_set():
+            try:
+                done = self.step()
+            except SQLAlchemyError as exc:  # the database is away: look again later
+                log.warning("twin residual: %s", exc)
+                done = None
+            if done is None:
+                self._wake.wait(self.idle_s)
+                self._wake.clear()

@@ -83,6 +83,22 @@ def recorded_runs(
     return out
 
 
+def identified_twin(
+    seed: int,
+    recorded_lift: Trajectory = RECORDED_LIFT,
+    recorded: Sequence[tuple[str, float]] = RECORDED,
+    parameters: Sequence[str] = FITTED,
+    starts: int = 1,
+    dt: float = 1e-3,
+) -> tuple[PlantParams, dict[str, float], Identification]:
+    """The hidden plant of seed, its factors, and the model identified (on the `hysteretic` base) from
+    its recorded runs, scored on the held-out one."""
+    hidden, factors = hidden_plant(seed)
+    runs = recorded_runs(hidden, recorded, recorded_lift, seed=100 * seed, dt=dt)
+    holdout = recorded_runs(hidden, [HOLDOUT], recorded_lift, seed=100 * seed + 50, dt=dt)
+    return hidden, factors, identify(runs, holdout, hysteretic_plant(), parameters, starts=starts, seed=seed)
+
+
 @dataclass(frozen=True)
 class Fig5Grid:
     g1: np.ndarray
@@ -160,10 +176,7 @@ def tuned_on_twin(
     dt: float = 1e-3,
 ) -> tuple[PlantParams, TunedOnTwin]:
     """The whole check for one hidden plant (seed): record, identify, tune on three plants, run on the hidden."""
-    hidden, factors = hidden_plant(seed)
-    runs = recorded_runs(hidden, recorded, recorded_lift, seed=100 * seed, dt=dt)
-    holdout = recorded_runs(hidden, [HOLDOUT], recorded_lift, seed=100 * seed + 50, dt=dt)
-    found = identify(runs, holdout, hysteretic_plant(), parameters, starts=starts, seed=seed)
+    hidden, factors, found = identified_twin(seed, recorded_lift, recorded, parameters, starts, dt)
     grids = {
         "twin": fig5_grid(found.plant, g1, h, trajectory, seed, dt),
         "hidden": fig5_grid(hidden, g1, h, trajectory, seed, dt),

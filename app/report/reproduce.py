@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.report import beyond, model_vs_rig
+from app.report import beyond, model_vs_rig, twin_vs_rig
 from app.report.claims import NO, PARTLY, SEEDS, UNTESTABLE, YES, Claim, claims, evaluate
 from app.report.claims.fig05 import basin_rise
 from app.report.figures import all_figures, gain_text
@@ -214,9 +214,11 @@ def write_report(
     if extras:
         b, targets = beyond.evaluate(run_seeds, (study.sim_plant, study.rig_plant))
         changes = model_vs_rig.compare(rows, study.seed, quick)
+        twin = twin_vs_rig.compare(study.seed)
         extra_lines = [
             *beyond.section(b, targets),
             *model_vs_rig.section(changes, len(rows), study.seed, study.rig_plant),
+            *twin_vs_rig.section(twin, study.seed),
         ]
         extra_data = {
             "beyond_the_paper": beyond.as_json(b, targets),
@@ -225,6 +227,7 @@ def write_report(
                 "instead_of": study.rig_plant,
                 "seed": study.seed,
                 "changed": [vars(ch) for ch in changes],
+                "identified_twin": twin_vs_rig.as_json(twin, study.seed),
             },
         }
     counts = Counter(c.verdict for c in rows)

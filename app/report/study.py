@@ -7,6 +7,8 @@ The claims (app.report.claims) read these runs; the tests assert the claims from
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -15,12 +17,36 @@ from pamcore.batch import MAX_DEG, NU, OMEGA, RMS_DEG, score_runs
 from pamcore.controllers import make_controller
 from pamcore.controllers.gains import FuzzyGains, Gains, PIDGains, pack
 from pamcore.metrics import CURVATURE_CUTOFF_HZ, RunMetrics, combined_score, score
-from pamcore.plant import PlantParams, nominal_model, plant_preset
+from pamcore.plant import PLANT_PRESETS, PlantParams, nominal_model, plant_preset
 from pamcore.sim import SimulationResult, simulate, simulate_batch
 from pamcore.trajectory import PayloadChange, PayloadSchedule, Trajectory, lift_hold_return, steps
 
 SIM = "paper-sim"
 RIG = "rig-like"
+# plants by name beside the presets, for the length of a `with named_plants(...)`: an identified twin
+# (app/report/model_vs_rig.py) runs through the same study functions as a preset
+_NAMED: dict[str, PlantParams] = {}
+
+
+def plant_of(name: str) -> PlantParams:
+    """The plant a study names: one given to named_plants, else the preset."""
+    return _NAMED[name] if name in _NAMED else plant_preset(name)
+
+
+@contextmanager
+def named_plants(plants: Mapping[str, PlantParams]) -> Iterator[None]:
+    """Let the study run `plants` by name (not a preset's name) until the block ends."""
+    clash = set(plants) & (set(PLANT_PRESETS) | set(_NAMED))
+    if clash:
+        raise ValueError(f"already a plant's name: {sorted(clash)}")
+    _NAMED.update(plants)
+    try:
+        yield
+    finally:
+        for name in plants:
+            _NAMED.pop(name, None)
+
+
 # the paper's gains, figure by figure (its §4.2 and §5.2)
 FIG6_FF_FUZZY = {"g1": 0.4, "g2": 0.3, "h": 0.7, "k_m": 1.0}
 FIG7_FF_PID = {"k_p": 5.0, "k_i": 2.0, "k_d": 0.0, "k_m": 1.0}
@@ -60,7 +86,7 @@ def run(
 ) -> Run:
     trajectory = trajectory or lift_hold_return()
     c = make_controller(controller, gains)
-    result = simulate(c, trajectory, payload, plant=plant_preset(plant), seed=seed)
+    result = simulate(c, trajectory, payload, plant=plant_of(plant), seed=seed)
     phases = trajectory.phases
     measured = score(result.t, result.theta_desired, result.theta_measured, phases, CURVATURE_CUTOFF_HZ)
     return Run(plant, result, c.describe_gains(), measured, score(result.t, result.theta_desired, result.theta, phases))
@@ -97,9 +123,7 @@ def scored(plant: str, controller: str, gain_sets: list[Gains], payloads_kg: lis
     rows = np.repeat(np.stack([pack(g) for g in gain_sets]), len(payloads_kg), axis=0)
     payloads = np.tile(np.asarray(payloads_kg, dtype=float), len(gain_sets))
     index = np.zeros(len(payloads), dtype=np.int64)
-    return score_runs(
-        c.kind, c.model_vector, rows, [plant_preset(plant)], index, payloads, lift_hold_return(), seed=seed
-    )
+    return score_runs(c.kind, c.model_vector, rows, [plant_of(plant)], index, payloads, lift_hold_return(), seed=seed)
 
 
 def grid_sweep(
@@ -157,7 +181,7 @@ class Stability:
 def stability(plant: str, controller: str, payloads_kg: tuple[float, ...], seed: int = 0) -> list[Stability]:
     trajectory = lift_hold_return(hold_s=30.0)
     c = make_controller(controller, gains_for(controller))
-    batch = simulate_batch(c, [c.gains], list(payloads_kg), trajectory, plant=plant_preset(plant), seed=seed)
+    batch = simulate_batch(c, [c.gains], list(payloads_kg), trajectory, plant=plant_of(plant), seed=seed)
     hold = trajectory.phase("hold")
     out = []
     for row, payload in enumerate(payloads_kg):
@@ -241,7 +265,7 @@ def _run_on(
 def hold_cycle_variants(plant: str, payload_kg: float = 23.0, seed: int = 0) -> dict[str, float]:
     """PID's hold peak-to-peak (last 3 s) on the plant and on variants of it or of the gains: which
     suspected cause of the limit cycle removes it (docs/model.md §7)."""
-    base = plant_preset(plant)
+    base = plant_of(plant)
     table = list(base.valve.table_u_v)
     table[1] = 0.01  # the dead band's edge, 0.10 V, moved to 0.01 V
     variants: dict[str, tuple[PlantParams, dict[str, float]]] = {
@@ -262,7 +286,7 @@ def supply_run(
     plant: str, supply_gauge_pa: float, controller: str, payload_kg: float, gains: dict[str, float], seed: int = 0
 ) -> Run:
     """A run with plant and controller model both on another supply pressure (the paper's higher-supply remark)."""
-    base, model = plant_preset(plant), nominal_model()
+    base, model = plant_of(plant), nominal_model()
     p = replace(base, valve=replace(base.valve, supply_gauge_pa=supply_gauge_pa))
     m = replace(model, valve=replace(model.valve, supply_gauge_pa=supply_gauge_pa))
     trajectory = lift_hold_return()
@@ -298,7 +322,7 @@ def open_loop(plant: str, angle_deg: float, payload_kg: float, seed: int = 0) ->
     schedule = PayloadSchedule(payload_kg, (PayloadChange(push_s, payload_kg + OPEN_LOOP_PUSH_KG, 0.05),))
     # zero gains: the feedback output is exactly 0 V, inside the valve's dead band, so both valves stay shut
     c = make_controller("pid", {"k_p": 0.0, "k_i": 0.0, "k_d": 0.0})
-    r = simulate(c, trajectory, schedule, plant=plant_preset(plant), seed=seed)
+    r = simulate(c, trajectory, schedule, plant=plant_of(plant), seed=seed)
     theta = np.degrees(r.theta)
 
     def window(a: float, b: float) -> np.ndarray:

@@ -16,8 +16,8 @@ from app.report.claims._base import (
 from app.report.study import (
     Study,
     hold_ptp_deg,
+    plant_of,
 )
-from pamcore.plant import plant_preset
 
 
 @register
@@ -93,7 +93,7 @@ def fig10_return_windup(s: Study) -> Claim:
 def fig10_overshoot_past_rest(s: Study) -> Claim:
     r = s.get(s.rig_plant, "pid", 34.0)
     under = r.metrics.overall.undershoot_deg
-    stop_deg = plant_preset(s.rig_plant).arm.stop_low_deg
+    stop_deg = plant_of(s.rig_plant).arm.stop_low_deg
     lowest = float(np.degrees(np.min(r.result.theta)))
     at_stop = lowest <= stop_deg + 0.5
     return _claim(

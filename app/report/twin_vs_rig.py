@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from app.report.claims import claims
+from app.report.claims import Claim, claims
 from app.report.study import SIM, Study, named_plants
 from pamcore.identify import Identification
 from pamcore.plant import PlantParams
@@ -61,22 +61,31 @@ def compare(
     pamcore.twin_tuning.identified_twin(rig_seed), to judge a given twin."""
     hidden, factors, found = twin if twin is not None else identified_twin(rig_seed)
     with named_plants({RIG_NAME: hidden, TWIN_NAME: found.plant}):
-        studies = {
-            name: claims(Study(quick=quick, seed=seed, sim_plant=SIM, rig_plant=name).run_all())
+        rig, on_twin, on_paper_sim = (
+            claims(Study(quick=quick, seed=seed, sim_plant=SIM, rig_plant=name).run_all())
             for name in (RIG_NAME, TWIN_NAME, SIM)
-        }
-    by = {name: {c.key: c for c in rows} for name, rows in studies.items()}
+        )
+    return judge(factors, found, rig, on_twin, on_paper_sim)
+
+
+def judge(
+    factors: dict[str, float], found: Identification, rig: list[Claim], twin: list[Claim], paper_sim: list[Claim]
+) -> TwinVsRig:
+    """Each claim's verdict with the rig, the twin and paper-sim as the experimental plant, side by side."""
+    on_twin, on_paper_sim = {c.key: c for c in twin}, {c.key: c for c in paper_sim}
+    if not set(on_twin) == set(on_paper_sim) == {c.key for c in rig}:
+        raise ValueError("the three studies' claim lists differ")
     rows = [
         Row(
-            key,
-            rig.verdict,
-            by[TWIN_NAME][key].verdict,
-            by[SIM][key].verdict,
-            rig.measured,
-            by[TWIN_NAME][key].measured,
-            by[SIM][key].measured,
+            c.key,
+            c.verdict,
+            on_twin[c.key].verdict,
+            on_paper_sim[c.key].verdict,
+            c.measured,
+            on_twin[c.key].measured,
+            on_paper_sim[c.key].measured,
         )
-        for key, rig in by[RIG_NAME].items()
+        for c in rig
     ]
     return TwinVsRig(factors, found, rows)
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from app.report import twin_vs_rig
+from app.report.claims import NO, PARTLY, YES, Claim
 from app.report.study import RIG, named_plants, open_loop, pid_grid, plant_of, run
 from pamcore.identify import Identification
 from pamcore.plant import default_plant, rig_like_plant
@@ -35,29 +36,29 @@ def test_a_named_copy_of_a_preset_runs_as_the_preset_through_the_study_functions
     assert all(np.array_equal(a, b) for a, b in zip(vars(rests[0]).values(), vars(rests[1]).values(), strict=True))
 
 
-def test_a_perfect_twin_predicts_every_verdict_and_paper_sims_misses_are_listed():
-    # the twin given as the hidden plant itself: its verdicts are the rig's; paper-sim's are compared row by row
+def _claim(key: str, verdict: str, measured: str = "1.0") -> Claim:
+    return Claim(key, "fig10", "x", "the paper", "yes if", measured, verdict, "")
+
+
+def test_the_rows_the_twin_and_paper_sim_get_wrong_against_the_rig_are_listed_and_shown():
     hidden, factors = hidden_plant(0)
     fit = {"holdout_angle_rms_deg": 0.1, "holdout_pressure_rms_kpa": 2.0, "base_holdout_angle_rms_deg": 20.0}
-    perfect = Identification(
-        base=hidden,
-        plant=hidden,
-        parameters={},
-        intervals={},
-        identifiable={},
-        fit=fit,
-        starts=1,
-        evaluations=0,
+    found = Identification(
+        base=hidden, plant=hidden, parameters={}, intervals={}, identifiable={}, fit=fit, starts=1, evaluations=0,
         cost=0.0,
-    )
-    result = twin_vs_rig.compare(0, twin=(hidden, factors, perfect))
-    n = len(result.rows)
-    assert n >= 55
-    assert result.twin_wrong == []
-    assert all(r.paper_sim != r.rig for r in result.paper_sim_wrong)
-    assert result.paper_sim_wrong  # the hidden plant moves 8 parameters 10-40 %: some verdict moves with them
+    )  # fmt: skip
+    rig = [_claim("a", YES), _claim("b", NO), _claim("c", PARTLY)]
+    twin = [_claim("a", YES), _claim("b", YES, "2.0"), _claim("c", PARTLY)]
+    paper_sim = [_claim("a", NO, "3.0"), _claim("b", NO), _claim("c", YES)]
+    result = twin_vs_rig.judge(factors, found, rig, twin, paper_sim)
+    assert [r.key for r in result.twin_wrong] == ["b"]
+    assert [r.key for r in result.paper_sim_wrong] == ["a", "c"]
+    assert (result.twin_wrong[0].twin, result.twin_wrong[0].twin_measured) == (YES, "2.0")
     text = "\n".join(twin_vs_rig.section(result, 0))
-    assert f"on the twin 0 of {n} verdicts differ" in text
-    assert f"paper-sim {len(result.paper_sim_wrong)} of {n}" in text
-    assert all(f"| {r.key} |" in text for r in result.paper_sim_wrong)
+    assert "on the twin 1 of 3 verdicts differ" in text and "paper-sim 2 of 3" in text
+    assert "| a | yes | yes | no | 1.0 | 1.0 | 3.0 |" in text and "| b |" in text and "| c |" in text
+    # the perfect twin predicts every verdict: nothing to list
+    assert twin_vs_rig.judge(factors, found, rig, rig, rig).twin_wrong == []
+    with pytest.raises(ValueError, match="differ"):
+        twin_vs_rig.judge(factors, found, rig, twin[:2], paper_sim)
     assert RIG not in (twin_vs_rig.RIG_NAME, twin_vs_rig.TWIN_NAME)

@@ -7,45 +7,21 @@ The claims (app.report.claims) read these runs; the tests assert the claims from
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from app.report.plants import plant_of
 from pamcore.batch import MAX_DEG, NU, OMEGA, RMS_DEG, score_runs
 from pamcore.controllers import make_controller
 from pamcore.controllers.gains import FuzzyGains, Gains, PIDGains, pack
 from pamcore.metrics import CURVATURE_CUTOFF_HZ, RunMetrics, combined_score, score
-from pamcore.plant import PLANT_PRESETS, PlantParams, nominal_model, plant_preset
+from pamcore.plant import PlantParams, nominal_model
 from pamcore.sim import SimulationResult, simulate, simulate_batch
 from pamcore.trajectory import PayloadChange, PayloadSchedule, Trajectory, lift_hold_return, steps
 
 SIM = "paper-sim"
 RIG = "rig-like"
-# plants by name beside the presets, for the length of a `with named_plants(...)`: an identified twin
-# (app/report/model_vs_rig.py) runs through the same study functions as a preset
-_NAMED: dict[str, PlantParams] = {}
-
-
-def plant_of(name: str) -> PlantParams:
-    """The plant a study names: one given to named_plants, else the preset."""
-    return _NAMED[name] if name in _NAMED else plant_preset(name)
-
-
-@contextmanager
-def named_plants(plants: Mapping[str, PlantParams]) -> Iterator[None]:
-    """Let the study run `plants` by name (not a preset's name) until the block ends."""
-    clash = set(plants) & (set(PLANT_PRESETS) | set(_NAMED))
-    if clash:
-        raise ValueError(f"already a plant's name: {sorted(clash)}")
-    _NAMED.update(plants)
-    try:
-        yield
-    finally:
-        for name in plants:
-            _NAMED.pop(name, None)
-
 
 # the paper's gains, figure by figure (its §4.2 and §5.2)
 FIG6_FF_FUZZY = {"g1": 0.4, "g2": 0.3, "h": 0.7, "k_m": 1.0}

@@ -15,7 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from app.report.claims import Claim, claims
-from app.report.study import SIM, Study, named_plants
+from app.report.plants import named_plants
+from app.report.study import SIM, Study
 from pamcore.identify import Identification
 from pamcore.plant import PlantParams
 from pamcore.twin_tuning import identified_twin

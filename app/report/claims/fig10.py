@@ -13,10 +13,10 @@ from app.report.claims._base import (
     grade,
     register,
 )
+from app.report.plants import plant_of
 from app.report.study import (
     Study,
     hold_ptp_deg,
-    plant_of,
 )
 
 

@@ -1,5 +1,5 @@
 """The report's "model vs rig" on an identified twin (app/report/twin_vs_rig.py) and the study's named
-plants (app/report/study.py::named_plants) it runs through."""
+plants (app/report/plants.py::named_plants) it runs through."""
 
 import dataclasses
 
@@ -8,7 +8,8 @@ import pytest
 
 from app.report import twin_vs_rig
 from app.report.claims import NO, PARTLY, YES, Claim
-from app.report.study import RIG, named_plants, open_loop, pid_grid, plant_of, run
+from app.report.plants import named_plants, plant_of
+from app.report.study import RIG, open_loop, pid_grid, run
 from pamcore.identify import Identification
 from pamcore.plant import default_plant, rig_like_plant
 from pamcore.twin_tuning import hidden_plant

@@ -227,7 +227,7 @@ async def serving(app: FastAPI, settings: Settings) -> AsyncIterator[None]:
     app.state.tuning = w.tuning
     w.tuning.start()
     w.recorder.start()
-    residuals = TwinResiduals(w.sessions, w.runs.dt)
+    residuals = TwinResiduals(w.sessions, w.runs.dt, busy=lambda: w.control.current_run() is not None)
     w.pump.start()
     client, live = w.client, w.live
     view: ArmView | None = None

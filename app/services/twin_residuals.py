@@ -5,8 +5,10 @@ out in `GET /api/runs` without a replay per request.
 
 The replay is the one `GET /api/runs/{id}/twin` answers with (ReplayService.twin), run on a thread of the
 web process at low priority: never in the control process (whose tick it would share a core with at
-normal priority) and never in a route. The thread takes the newest completed run without a residual, so a
-run that just ended is next; runs recorded before this existed are filled in after, newest first.
+normal priority) and never in a route, and never while a run is in progress (`busy`): its replays would take
+the web process's GIL from the e-stop's and the telemetry's paths then. The thread takes the newest completed
+run without a residual, so a run that just ended is next; runs recorded before this existed are filled in
+after, newest first.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import contextlib
 import logging
 import os
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy import select
@@ -31,8 +34,15 @@ NICE = 10  # the thread's niceness on Linux: below the web's request threads
 
 
 class TwinResiduals:
-    def __init__(self, sessions: sessionmaker[Session], dt: float, idle_s: float = IDLE_S) -> None:
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        dt: float,
+        idle_s: float = IDLE_S,
+        busy: Callable[[], bool] = lambda: False,
+    ) -> None:
         self.sessions = sessions
+        self.busy = busy
         self.replays = ReplayService(sessions, dt)
         self.idle_s = idle_s
         self.skipped: set[int] = set()  # runs without a twin (no samples, too short): not tried again
@@ -84,7 +94,9 @@ class TwinResiduals:
         return {"run_id": run_id, "twin_residual_deg": residual, "twin_model": which}
 
     def step(self) -> dict[str, Any] | None:
-        """Compute the newest pending run's residual; None when there is none."""
+        """Compute the newest pending run's residual; None when there is none, or a run is in progress."""
+        if self.busy():
+            return None
         run_id = self._pending()
         return self.compute(run_id) if run_id is not None else None
 

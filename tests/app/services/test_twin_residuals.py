@@ -88,3 +88,13 @@ def test_the_thread_fills_the_residuals_in_after_runs_end(runs):
     finally:
         residuals.stop()
     assert not residuals._thread.is_alive()
+
+
+def test_nothing_is_replayed_while_a_run_is_in_progress(runs):
+    sessions, same, drifted = runs
+    running = [True]
+    residuals = TwinResiduals(sessions, DT, busy=lambda: running[0])
+    assert residuals.step() is None  # a run in progress: its replays would share the web process's GIL
+    assert all(r["twin_residual_deg"] is None for r in _listed(sessions).values())
+    running[0] = False
+    assert residuals.step()["run_id"] == drifted

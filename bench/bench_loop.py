@@ -56,8 +56,9 @@ async def _client(url: str, token: str, seconds: float, latencies: list[float]) 
     return received
 
 
-async def _drive(base: str, token: str, seconds: float, run: dict[str, object]) -> int:
-    """Start a run whenever the rig is idle, so the loop works while it is measured."""
+async def _drive(base: str, token: str, seconds: float, run: dict[str, object], why: set[str]) -> int:
+    """Start a run whenever the rig is idle, so the loop works while it is measured; what refused a run or
+    latched the loop goes into why (a bench that ran no run measured an idle loop, and says so)."""
     runs = 0
     async with httpx.AsyncClient(base_url=base, headers={"Authorization": f"Bearer {token}"}) as http:
         end = time.monotonic() + seconds
@@ -66,6 +67,10 @@ async def _drive(base: str, token: str, seconds: float, run: dict[str, object]) 
             if status["state"] == "IDLE":
                 r = await http.post("/api/runs", json=run)
                 runs += r.status_code == 201
+                if r.status_code != 201:
+                    why.add(f"run refused ({r.status_code}): {r.text[:300]}")
+            elif status["state"] != "RUNNING":
+                why.add(f"{status['state']}: {status.get('reason')}")
             await asyncio.sleep(1.0)
     return runs
 
@@ -80,14 +85,14 @@ async def _read_ring(ring: TelemetryRing, seconds: float, rows: list[np.ndarray]
 
 
 async def _measure(
-    base: str, token: str, seconds: float, clients: int, ring: TelemetryRing, run: dict[str, object]
+    base: str, token: str, seconds: float, clients: int, ring: TelemetryRing, run: dict[str, object], why: set[str]
 ) -> tuple[list[float], int, int, np.ndarray, int]:
     latencies: list[float] = []
     rows: list[np.ndarray] = []
     lost: list[int] = []
     ws_url = base.replace("http", "ws") + "/ws/telemetry?rate_hz=50"
     results = await asyncio.gather(
-        _drive(base, token, seconds, run),
+        _drive(base, token, seconds, run, why),
         _read_ring(ring, seconds, rows, lost),
         *[_client(ws_url, token, seconds, latencies) for _ in range(clients)],
     )
@@ -142,8 +147,9 @@ def main() -> None:
             ]
             ring = TelemetryRing(ring_name)
             ring.read_new()
+            why: set[str] = set()
             latencies, runs, samples, rows, lost = asyncio.run(
-                _measure(base, token, args.seconds, args.clients, ring, run)
+                _measure(base, token, args.seconds, args.clients, ring, run, why)
             )
             ring.close()
         finally:
@@ -160,6 +166,7 @@ def main() -> None:
         "payload_kg": args.payload,
         "realtime_requested": not args.no_realtime,
         "runs_started": runs,
+        "refusals_and_latches": sorted(why),
         "ticks": int(len(period)),
         "ticks_lost_by_this_reader": lost,
         "tick_rate_hz": len(period) / args.seconds,

@@ -1,4 +1,4 @@
-"""`pamlab identify`: fit a plant model to recorded runs (pamcore/identify.py, docs/identification.md).
+"""`pamlab identify`: fit a plant model to recorded runs (pamcore/identify/, docs/identification.md).
 
 The runs come from the service's database (--db URL: each run's stored samples, app/services/recorder.py)
 or from a JSON file (--runs-file F: {"runs": [{"id", "t_s", "u_v", "theta_measured_deg",

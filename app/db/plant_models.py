@@ -14,7 +14,7 @@ from app.db.models import Base, utcnow
 class PlantModel(Base):
     """One version of a named model. Its plant is `base` with `overrides` (a plant file,
     docs/identification.md); `parameters`, `intervals` and `identifiable` are the fit's, by the names of
-    pamcore/identify.py PARAMETERS. A new fit under the same name is the next version; old ones are kept."""
+    pamcore/identify/parameters.py PARAMETERS. A new fit under the same name is the next version; old ones are kept."""
 
     __tablename__ = "plant_models"
     id: Mapped[int] = mapped_column(primary_key=True)

@@ -37,7 +37,7 @@ class ModelCreate(_In):
     parameters: list[ParameterName] | None = Field(
         None,
         max_length=20,
-        description="names of pamcore/identify.py PARAMETERS; default the nine of docs/identification.md",
+        description="names of pamcore/identify/parameters.py PARAMETERS; default the nine of docs/identification.md",
     )
     bounds: dict[ParameterName, Annotated[list[Bound], Field(min_length=2, max_length=2)]] = Field(
         default_factory=dict,

@@ -1,6 +1,6 @@
 """The identification job itself, away from the web process: on a tuning-cluster worker (Dask), or in a
 process of its own when the service runs no cluster. Pure computation on what the service read from the
-database (pamcore/identify.py); the result is plain data for the plant_models row.
+database (pamcore/identify/); the result is plain data for the plant_models row.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ gains and noise seed is that run again, sample for sample), and stored as a comp
 `source_run_id` and metrics scored as any recorded run's (app/services/recorder.py run_metrics).
 
 Twin (`GET /api/runs/{id}/twin`): a model's replay of the run's recorded valve commands, open loop
-(pamcore/identify.py replay_run, as a fit scores a model), or, `loop=closed`, the run's own controller and
+(pamcore/identify/runs.py replay_run, as a fit scores a model), or, `loop=closed`, the run's own controller and
 gains on the model; with the residual RMS of angle and pressure per phase of the trajectory.
 """
 

@@ -1,4 +1,4 @@
-"""Identification fits the hysteresis memory's travel (pamcore/identify.py, docs/model.md §2.4)."""
+"""Identification fits the hysteresis memory's travel (pamcore/identify/, docs/model.md §2.4)."""
 
 import dataclasses
 

@@ -1,13 +1,16 @@
-"""Identification on hidden plants: paper-sim with seven parameters off by 10-40 %, fitted from 3 recorded
-lift-hold-return runs and scored on a fourth (docs/identification.md)."""
+"""Identification on hidden plants (pamcore/identify/hidden.py): paper-sim with eight parameters off by
+10-40 % and the hysteresis memory on, fitted from 3 recorded lift-hold-return runs and scored on a fourth
+(docs/identification.md)."""
 
 import numpy as np
 import pytest
 
 from pamcore.controllers import make_controller
-from pamcore.identify import DEFAULT_PARAMETERS, RecordedRun, identify, parameter_values, plant_for
+from pamcore.identify import RecordedRun, identify, parameter_values, plant_for, rms_errors
+from pamcore.identify.hidden import HYSTERETIC_PARAMETERS, changed_from_paper_sim, hidden_plant
 from pamcore.params import ParameterError
-from pamcore.plant import default_plant
+from pamcore.plant import default_plant, hysteretic_plant
+from pamcore.plant_file import plant_with_overrides
 from pamcore.replay import replay
 from pamcore.sim import initial_state, simulate
 from pamcore.trajectory import lift_hold_return
@@ -16,30 +19,8 @@ from pamcore.trajectory import lift_hold_return
 LIFT = lift_hold_return(
     rest_deg=10.0, hold_deg=60.0, rest_s=0.5, lift_s=2.0, hold_s=1.0, return_s=2.0, final_rest_s=0.5
 )
-CHANGED = (
-    "viscous_damping_nms",
-    "coulomb_friction_nm",
-    "muscle_force_scale",
-    "low_pressure_deficit_pa",
-    "valve_discharge_scale",
-    "valve_dead_band_v",
-    "inertia_scale",
-)
 RUNS = ((0.0, "ff+pid"), (23.0, "pid"), (45.0, "ff+fuzzy"))
 HOLDOUT = (34.0, "ff+pid")
-
-
-def hidden_plant(seed: int):
-    """paper-sim with CHANGED each moved 10-40 % (up or down; the valve's flow down, its ceiling is near) and
-    the dead time a whole number of ticks away (the simulator's delay is whole ticks)."""
-    base = default_plant()
-    rng = np.random.default_rng(seed)
-    truth = parameter_values(base, base, DEFAULT_PARAMETERS)
-    for name in CHANGED:
-        change = rng.uniform(0.1, 0.4) * (-1.0 if name == "valve_discharge_scale" else rng.choice((-1.0, 1.0)))
-        truth[name] *= 1.0 + change
-    truth["dead_time_s"] = (8e-3, 4e-3, 7e-3)[seed % 3]
-    return plant_for(base, truth), truth
 
 
 def record(plant, payload_kg: float, controller: str, seed: int) -> RecordedRun:
@@ -56,16 +37,21 @@ def test_replay_is_the_simulators_plant_path(plant):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_identifies_a_hidden_plant(seed):
+def test_identifies_a_hidden_hysteretic_plant(seed):
+    # the must-show (issue 21): paper-sim with eight parameters moved 10-40 % and the memory on, three runs
+    # fitted and a fourth held out, the hysteretic preset as the base and paper-sim as the yardstick
     hidden, truth = hidden_plant(seed)
+    assert hidden.has_memory
+    assert sum(0.1 <= abs(c) <= 0.4 for c in changed_from_paper_sim(hidden).values()) >= 6
     runs = [record(hidden, m, c, 10 * seed + k) for k, (m, c) in enumerate(RUNS)]
     held = record(hidden, *HOLDOUT, 10 * seed + 9)
-    result = identify(runs, [held], default_plant(), starts=2, seed=seed)
+    result = identify(runs, [held], hysteretic_plant(), HYSTERETIC_PARAMETERS, starts=1, seed=seed)
     fit = result.fit
+    paper_angle_deg, paper_pressure_kpa = rms_errors(default_plant(), [held])
     assert fit["holdout_angle_rms_deg"] <= 0.5
     assert fit["holdout_pressure_rms_kpa"] <= 10.0
-    assert fit["holdout_angle_rms_deg"] <= 0.5 * fit["base_holdout_angle_rms_deg"]
-    assert fit["holdout_pressure_rms_kpa"] <= 0.5 * fit["base_holdout_pressure_rms_kpa"]
+    assert fit["holdout_angle_rms_deg"] <= 0.5 * paper_angle_deg
+    assert fit["holdout_pressure_rms_kpa"] <= 0.5 * paper_pressure_kpa
     identified = [n for n, ok in result.identifiable.items() if ok]
     assert len(identified) >= 6
     for name in identified:
@@ -74,11 +60,9 @@ def test_identifies_a_hidden_plant(seed):
     for name, ok in result.identifiable.items():
         if not ok:  # not returned as noise: the base's value, and no interval
             assert result.intervals[name] is None
-            assert result.parameters[name] == parameter_values(default_plant(), default_plant(), [name])[name]
+            assert result.parameters[name] == parameter_values(hysteretic_plant(), hysteretic_plant(), [name])[name]
     # the model is data: the overrides make the same plant again
-    from pamcore.plant_file import plant_with_overrides
-
-    assert plant_with_overrides(default_plant(), result.overrides) == result.plant
+    assert plant_with_overrides(hysteretic_plant(), result.overrides) == result.plant
 
 
 def test_bad_input_names_the_field(plant):

@@ -27,7 +27,7 @@ from app.identify_cli import recorded_run
 from app.schemas.models import ModelCreate
 from app.services.audit import AuditLog
 from app.services.errors import Invalid, NotFound
-from app.services.model_fit import fit, fit_in_process, job_arrays
+from app.services.model_fit import fit_in_process, fit_on_cluster, job_arrays
 from app.services.recorder import load_samples
 from pamcore.identify import DEFAULT_PARAMETERS, PARAMETERS, RecordedRun, check_bounds, check_parameters
 from pamcore.params import ParameterError
@@ -277,7 +277,7 @@ class ModelService:
         self._set(row_id, status="running", started_at=datetime.now(UTC), ran_on=ran_on)
         try:
             if client is not None:
-                result = client.submit(fit, job, pure=False).result(timeout=FIT_TIMEOUT_S)
+                result = fit_on_cluster(client, job, FIT_TIMEOUT_S)
             else:
                 result = fit_in_process(job, FIT_TIMEOUT_S)
         except Exception as exc:

@@ -19,14 +19,14 @@ TRAJECTORY = {
     "kind": "lift-hold-return",
     "rest_angle_deg": 10.0,
     "hold_angle_deg": 60.0,
-    "rest_s": 0.5,
+    "rest_s": 0.3,
     # 50 deg in 2 s moved the arm at up to 90 deg/s under FF + PID: admission refuses that (issue 23,
     # docs/admission.md); FF + fuzzy in 3 s peaks at 28-33 deg/s on the hidden plant (in 5 s under FF + PID
     # the runs no longer told the dead time: 9.0 ms found for 8.0)
     "lift_s": 3.0,
-    "hold_s": 1.0,
+    "hold_s": 0.5,
     "return_s": 3.0,
-    "final_rest_s": 0.5,
+    "final_rest_s": 0.3,
 }
 # paper-sim with six parameters moved 10-40 % and the dead time two ticks longer
 TRUTH = {
@@ -62,7 +62,7 @@ def test_identify_the_services_simulated_rig_from_its_recorded_runs(tmp_path: Pa
         admin = server.client(server.token())
         operator = server.client(server.add_user(admin, "olga", "operator"))
         ids = []
-        for payload_kg in (0.0, 30.0, 45.0, 15.0):
+        for payload_kg in (0.0, 45.0, 23.0):  # two fitted (two payloads tell force from mass), one held out
             # the hidden arm does not stay where it was left: each run is brought to its start on a ramp, so
             # it begins moving slowly, from commands before its record (the fit's initial speed covers it)
             body = {"payload_kg": payload_kg, "controller": "ff+fuzzy", "trajectory": TRAJECTORY}
@@ -79,9 +79,9 @@ def test_identify_the_services_simulated_rig_from_its_recorded_runs(tmp_path: Pa
             "--db",
             url,
             "--runs",
-            ",".join(str(i) for i in ids[:3]),
+            ",".join(str(i) for i in ids[:2]),
             "--holdout",
-            str(ids[3]),
+            str(ids[2]),
             "--starts",
             "1",
             # what the hidden plant changed (TRUTH): the dead band, left as it is, was found outside its

@@ -113,7 +113,6 @@ def test_the_service_identifies_a_hidden_hysteretic_plant_on_the_modbus_emulator
             missed[name] = f"{truth[name]:.6g} outside [{low:.6g}, {high:.6g}]"
     if missed:
         # a known gap, not a pass: the bound is the must-show's, unloosened. Measured (seed 1, 500 Hz): six of
-        # ten intervals hold the truth; the force scale is 0.06 % off (its interval +-0.05 %), the deficit 0.7 %
-        # (+-0.3 %), the valve flow 0.07 % (+-0.06 %), the dead band 0.6 % (+-0.4 %): the replay's 2-ms step
-        # and tick-aligned samples against the device's 0.5-ms steps bias them more than the intervals allow
+        # ten intervals held the truth in one run (force scale 0.06 % off, its interval +-0.05 %), none or one
+        # in two runs whose fitted dead time was 12 ms, two periods (docs/identification.md §2)
         pytest.xfail(f"over Modbus {len(missed)} of {len(identified)} intervals miss the truth: {missed}")

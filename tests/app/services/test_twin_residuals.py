@@ -91,7 +91,7 @@ def test_the_thread_fills_the_residuals_in_after_runs_end(runs):
 
 
 def test_nothing_is_replayed_while_a_run_is_in_progress(runs):
-    sessions, same, drifted = runs
+    sessions, _, drifted = runs
     running = [True]
     residuals = TwinResiduals(sessions, DT, busy=lambda: running[0])
     assert residuals.step() is None  # a run in progress: its replays would share the web process's GIL

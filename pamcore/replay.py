@@ -16,7 +16,9 @@ from pamcore import closed_loop as cl
 from pamcore import layout as ix
 
 
-@njit(cache=True, error_model="numpy")
+# nogil: the web process replays runs on threads (a run's twin, the run list's residuals, 100 and more replays
+# each), which must leave its event loop and the e-stop's path running
+@njit(cache=True, nogil=True, error_model="numpy")
 def replay(
     plant: np.ndarray,
     u: np.ndarray,

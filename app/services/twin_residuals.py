@@ -4,7 +4,9 @@ stored once in `runs.twin_residual_deg` with the model in `runs.twin_model`, so 
 out in `GET /api/runs` without a replay per request.
 
 The replay is the one `GET /api/runs/{id}/twin` answers with (ReplayService.twin), run on a thread of the
-web process at low priority: never in the control process (whose tick it would share a core with at
+web process at the process's own priority (a thread niced below the others stalled every request: it was
+descheduled while it held the GIL, the requests waiting on it for 30 s and more beside two busy cores), its
+replays outside the GIL (pamcore/replay.py): never in the control process (whose tick it would share a core with at
 normal priority) and never in a route, and never while a run is in progress (`busy`): its replays would take
 the web process's GIL from the e-stop's and the telemetry's paths then. The thread takes the newest completed
 run without a residual, so a run that just ended is next; runs recorded before this existed are filled in
@@ -13,9 +15,7 @@ after, newest first.
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import os
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -30,7 +30,6 @@ from app.services.replay import ReplayService
 
 log = logging.getLogger(__name__)
 IDLE_S = 2.0  # between looks for a run to do when there was none
-NICE = 10  # the thread's niceness on Linux: below the web's request threads
 
 
 class TwinResiduals:
@@ -101,9 +100,6 @@ class TwinResiduals:
         return self.compute(run_id) if run_id is not None else None
 
     def _run(self) -> None:
-        if hasattr(os, "setpriority"):
-            with contextlib.suppress(OSError):  # this thread only, on Linux; elsewhere it runs as it is
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICE)
         while not self._stop.is_set():
             try:
                 done = self.step()

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.app.conftest import start_server, stop_server
 from tests.app.api.test_models import TRAJECTORY, _ended
+from tests.app.conftest import start_server, stop_server
 from tests.support.wait import wait_for
 
 

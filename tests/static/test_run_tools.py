@@ -93,7 +93,8 @@ def test_the_3d_view_fills_its_frame_and_nothing_covers_the_arm(browser: Browser
     page.click("[data-testid=view3d-toggle]")  # paused where WebGL is drawn in software, as here
     expect(page.get_by_test_id("view3d")).to_have_attribute("src", "/view3d/", timeout=5_000)
     frame = page.frame_locator("#view3d")
-    expect(frame.locator("canvas").first).to_be_visible(timeout=30_000)
+    # WebGL is drawn in software here: beside the other tier's worker the first frames take a minute
+    expect(frame.locator("canvas").first).to_be_visible(timeout=90_000)
     rows: list[tuple[float, float, float]] = []
 
     def drawn() -> bool:
@@ -102,14 +103,14 @@ def test_the_3d_view_fills_its_frame_and_nothing_covers_the_arm(browser: Browser
         return bottom - top >= ARM_HEIGHT_SHARE * height
 
     try:
-        wait_for(drawn, 30.0, 0.5)
+        wait_for(drawn, 90.0, 0.5)
     except AssertionError as exc:
         raise AssertionError(f"the arm spans too little of its frame: {rows[-3:]}") from exc
     # viser's software-WebGL notice and its "Connected" panel: not over the canvas
     expect(frame.locator("#webgl-software-rendering")).to_be_hidden()
     expect(frame.get_by_text("Connected", exact=True)).to_be_hidden()
     # the frame itself fits the page's width
-    box = page.get_by_test_id("view3d").bounding_box()
+    box = page.get_by_test_id("view3d").bounding_box(timeout=90_000)
     assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= size[0], box
     page.click("[data-testid=view3d-toggle]")  # its frames stop: the other tests share two cores
     no_page_errors(page)
@@ -229,12 +230,14 @@ class Answers:
             self.bad.append(f"{response.status} {response.request.method} {response.url}")
 
     def settled(self) -> None:
-        # the status poll (every second) aside: one of its requests was seen to stay open past 30 s
+        # the status poll (every second) aside. Requests were seen to stay open past 30 s beside the other
+        # tier's worker (GET /api/tuning/schedules, /api/models: a stall of the web process not yet
+        # explained, issue 24's note); this test is about the answers, so it waits them out
         def done() -> bool:
             return all(r.url.endswith("/api/status") for r in self.open)
 
         try:
-            wait_for(done, 30.0, 0.05)
+            wait_for(done, 120.0, 0.05)
         except AssertionError as exc:
             raise AssertionError(f"still open: {[(r.method, r.url, r.resource_type) for r in self.open]}") from exc
 

@@ -252,6 +252,8 @@ async def serving(app: FastAPI, settings: Settings) -> AsyncIterator[None]:
         gc.freeze()
         # in a worker thread: the event loop keeps beating the heartbeat while the process warms up
         _say(f"starting the control process: its warm-up, then the driver (up to {settings.start_timeout_s:g} s)")
+        # named so that a segment left in /dev/shm can be traced to the start that made it
+        _say(f"its shared memory: /dev/shm/{client.ring.name} and /dev/shm/{client.heartbeat.name}")
         try:
             await asyncio.to_thread(client.start, settings.start_timeout_s)
         except ControlUnavailable as exc:

@@ -5,6 +5,7 @@ cluster with the service; neither leaves multiprocessing's "leaked semaphore obj
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -92,12 +93,15 @@ def _leaves_at_once(service: Service) -> None:
 
 def test_a_start_past_the_start_limit_exits_at_once_and_leaves_no_child(start):
     # the control process cannot be ready in 10 ms: it is still in its warm-up, which ignores SIGTERM
-    segments = set(Path("/dev/shm").glob("pamlab-*-ring")) | set(Path("/dev/shm").glob("pamlab-*-hb"))
     service = start(PAMLAB_START_TIMEOUT_S="0.01")
     _leaves_at_once(service)
-    left = set(Path("/dev/shm").glob("pamlab-*-ring")) | set(Path("/dev/shm").glob("pamlab-*-hb"))
-    assert left - segments == set()  # the killed control process's ring and heartbeat are unlinked for it
     text = service.text()
+    # its own segments only: the tests beside it in other xdist workers make and (killed) leave theirs
+    named = re.search(r"its shared memory: (/dev/shm/pamlab-\w+-ring) and (/dev/shm/pamlab-\w+-hb)", text)
+    assert named is not None, text[-3000:]
+    segments = [Path(name) for name in named.groups()]
+    # the killed control process's ring and heartbeat are unlinked for it
+    assert [segment for segment in segments if segment.exists()] == []
     # the start-up said what it was waiting for, and for how long
     assert "pamlab: loading the compiled kernels" in text
     assert "pamlab: starting the control process: its warm-up, then the driver (up to 0.01 s)" in text

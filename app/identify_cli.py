@@ -27,7 +27,7 @@ RUN_FILE_KEYS = ("t_s", "u_v", "theta_measured_deg", "pressure_measured_kpa", "p
 MAX_RUNS_FILE_BYTES = 512 << 20
 
 
-def _ids(text: str) -> list[int]:
+def run_ids(text: str) -> list[int]:
     try:
         ids = [int(item) for item in text.split(",") if item.strip()]
     except ValueError:
@@ -48,8 +48,8 @@ def add_parser(sub: Any, handler: Callable[[argparse.Namespace], None]) -> None:
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--runs-file", help="JSON file of recorded runs (columns as `pamlab simulate --out`)")
     source.add_argument("--db", help="the service's database URL (any SQLAlchemy URL)")
-    p.add_argument("--runs", type=_ids, required=True, help="ids of the runs to fit: 1,2,3")
-    p.add_argument("--holdout", type=_ids, required=True, help="ids of the runs to score the model on: 4")
+    p.add_argument("--runs", type=run_ids, required=True, help="ids of the runs to fit: 1,2,3")
+    p.add_argument("--holdout", type=run_ids, required=True, help="ids of the runs to score the model on: 4")
     p.add_argument("--base", choices=sorted(PLANT_PRESETS), default="paper-sim", help="preset the model starts from")
     p.add_argument(
         "--parameters",
@@ -63,7 +63,7 @@ def add_parser(sub: Any, handler: Callable[[argparse.Namespace], None]) -> None:
     p.set_defaults(handler=handler)
 
 
-def _file_runs(path: Path, wanted: Sequence[int]) -> dict[int, RecordedRun]:
+def file_runs(path: Path, wanted: Sequence[int]) -> dict[int, RecordedRun]:
     from pamcore.identify import RecordedRun
 
     try:
@@ -138,7 +138,7 @@ def recorded_run(run_id: int, samples: np.ndarray, start_tick: int | None) -> Re
     )
 
 
-def _db_runs(url: str, wanted: Sequence[int]) -> dict[int, RecordedRun]:
+def db_runs(url: str, wanted: Sequence[int]) -> dict[int, RecordedRun]:
     from sqlalchemy.engine import make_url
     from sqlalchemy.exc import ArgumentError, SQLAlchemyError
 
@@ -180,7 +180,7 @@ def run_identify(args: argparse.Namespace, usage_error: type[Exception]) -> dict
         raise usage_error(f"--starts: {args.starts} is outside 1-50")
     try:
         wanted = [*args.runs, *args.holdout]
-        runs = _file_runs(Path(args.runs_file), wanted) if args.runs_file else _db_runs(args.db, wanted)
+        runs = file_runs(Path(args.runs_file), wanted) if args.runs_file else db_runs(args.db, wanted)
         result = identify(
             [runs[i] for i in args.runs],
             [runs[i] for i in args.holdout],

@@ -1,4 +1,5 @@
-"""`pamlab` command line: statics, simulate, reproduce, tune, bench, identify, serve, user, secret, rig-emulator.
+"""`pamlab` command line: statics, simulate, reproduce, tune, bench, identify, payload-holds, serve, user, secret,
+rig-emulator.
 
 One module a group of subcommands: app/cli/simulate.py (the model and simulation commands),
 app/cli/service.py (serve, rig-emulator), app/cli/users.py (user, secret); app/cli/args.py holds the

@@ -1,4 +1,5 @@
-"""`pamlab statics`, `simulate`, `reproduce`, `tune`, `bench`, `identify`: the model and simulation commands."""
+"""`pamlab statics`, `simulate`, `reproduce`, `tune`, `bench`, `identify`, `payload-holds`: the model and
+simulation commands."""
 
 from __future__ import annotations
 
@@ -186,6 +187,12 @@ def cmd_identify(args: argparse.Namespace) -> None:
     print_result(run_identify(args, UsageError), args.json)
 
 
+def cmd_payload_holds(args: argparse.Namespace) -> None:
+    from app.holds_cli import run_payload_holds
+
+    print_result(run_payload_holds(args, UsageError), args.json)
+
+
 def add_parsers(sub: Any) -> None:
     st = sub.add_parser("statics", help="pressure and torque to hold a payload at an angle")
     st.add_argument("--payload-kg", type=finite, required=True)
@@ -263,3 +270,7 @@ def add_parsers(sub: Any) -> None:
     from app.identify_cli import add_parser as add_identify_parser
 
     add_identify_parser(sub, cmd_identify)
+
+    from app.holds_cli import add_parser as add_holds_parser
+
+    add_holds_parser(sub, cmd_payload_holds)

@@ -9,18 +9,23 @@ pamcore.payload_estimate.calibrate takes them, in a file PAMLAB_MODBUS_PAYLOAD_H
 
 each the mean angle, its slope and the mean gauge pressure over the last seconds of a still hold with that
 payload on the arm (weights, on a real rig), at several payloads and two angles or more. For the emulator,
-`pamlab rig-emulator --write-payload-holds FILE` measures them on its plant (emulator_holds).
+`pamlab rig-emulator --write-payload-holds FILE` measures them on its plant (emulator_holds); on a real rig,
+`pamlab payload-holds --db URL --runs IDS --out FILE` finds them in its recorded runs (holds_from_runs).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from app.rig import registers as r
 from pamcore.plant import PlantParams
+
+if TYPE_CHECKING:
+    from pamcore.identify import RecordedRun
 
 Hold = tuple[float, float, float, float]  # angle [rad], its rate [rad/s], gauge pressure [Pa], payload [kg]
 # what the control process calibrates a simulated rig on too (app/control/proc/adaptive.py)
@@ -82,3 +87,31 @@ def load_holds(path: Path) -> tuple[Hold, ...]:
             raise HoldsError(f"{path}: hold {i}: angle 0-180 deg, payload 0-1000 kg, gauge pressure over -100 kPa")
         out.append((math.radians(angle), math.radians(rate), pressure * 1e3, float(payload)))
     return tuple(out)
+
+
+def holds_from_runs(runs: Mapping[int, RecordedRun]) -> tuple[list[Hold], dict[int, int]]:
+    """The still holds of recorded runs (pamcore/still_holds.py) that the estimator can use, with the
+    payload each run recorded (on a rig without a load cell, the one the operator typed: pick runs with
+    known weights on the arm), and how many each run gave. HoldsError if they cannot calibrate it."""
+    from pamcore.payload_estimate import EstimatorParams, calibrate
+    from pamcore.plant import nominal_model
+    from pamcore.still_holds import still_holds
+
+    min_sin = EstimatorParams().min_sin  # below it the balance does not tell payload from friction
+    holds: list[Hold] = []
+    found: dict[int, int] = {}
+    for run_id, run in runs.items():
+        usable = [h for h in still_holds(run.t, run.theta, run.pressure, run.payload_kg) if math.sin(h[0]) >= min_sin]
+        found[run_id] = len(usable)
+        holds.extend(usable)
+    if len(holds) < 3:
+        counts = ", ".join(f"run {k}: {n}" for k, n in found.items())
+        raise HoldsError(
+            f"the runs hold still {len(holds)} times above {math.degrees(math.asin(min_sin)):.1f} deg ({counts}); "
+            "calibration needs three holds or more, at several payloads and two angles"
+        )
+    try:
+        calibrate(nominal_model(), holds)
+    except ValueError as exc:  # ParameterError: e.g. one payload only, so no force scale fits
+        raise HoldsError(f"the runs' holds cannot calibrate the estimate: {exc}") from None
+    return holds, found

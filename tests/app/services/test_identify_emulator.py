@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from app.identify_cli import _db_runs
+from app.identify_cli import db_runs
 from app.rig.emulator_process import start_emulator
 from pamcore.identify import rms_errors
 from pamcore.identify.hidden import HYSTERETIC_PARAMETERS, changed_from_paper_sim, hidden_plant
@@ -98,7 +98,7 @@ def test_the_service_identifies_a_hidden_hysteretic_plant_on_the_modbus_emulator
         emulator.stop()
     assert model["status"] == "done", model
     fit = model["fit"]
-    paper_angle_deg, paper_pressure_kpa = rms_errors(default_plant(), [_db_runs(url, [held])[held]])
+    paper_angle_deg, paper_pressure_kpa = rms_errors(default_plant(), [db_runs(url, [held])[held]])
     print(json.dumps({"fit": fit, "paper_sim": [paper_angle_deg, paper_pressure_kpa], "model": model}, default=str))
     assert fit["holdout_angle_rms_deg"] <= 0.5, model
     assert fit["holdout_pressure_rms_kpa"] <= 10.0, model

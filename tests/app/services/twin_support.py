@@ -43,9 +43,14 @@ def simulated(
 
 
 def store_run(
-    sessions: sessionmaker[Session], result: SimulationResult, payload: PayloadSchedule, start_tick: int = 1000
+    sessions: sessionmaker[Session],
+    result: SimulationResult,
+    payload: PayloadSchedule,
+    start_tick: int = 1000,
+    trajectory: LiftHoldReturnSpec = SHORT,
 ) -> int:
-    """A completed run of `result`, its ticks from start_tick, its payload changes as events."""
+    """A completed run of `result` (simulated on `trajectory`), its ticks from start_tick, its payload
+    changes as events."""
     rows = recorded_rows(result, payload.initial_kg, 1.7e9)
     rows[:, 0] += start_tick
     with sessions.begin() as session:
@@ -54,7 +59,7 @@ def store_run(
             operator="test",
             controller=result.controller,
             gains={},
-            trajectory=SHORT.model_dump(mode="json"),
+            trajectory=trajectory.model_dump(mode="json"),
             payload_kg=payload.initial_kg,
             sample_count=len(rows),
             start_tick=start_tick,

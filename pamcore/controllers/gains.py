@@ -103,7 +103,10 @@ class CascadeGains(_Checked):
     bandwidth_hz: float = bounded(1.6, "Hz", 0.05, 10.0, "natural frequency of the outer angle loop")
     damping: float = bounded(1.0, "-", 0.1, 5.0, "damping ratio of the outer angle loop")
     integral_hz: float = bounded(0.3, "Hz", 0.0, 5.0, "corner of the outer loop's torque integral; 0: none")
-    pressure_gain: float = bounded(30.0, "1/s", 0.0, 200.0, "inner loop: P_dot = k (P_d - P) on top of the model's")
+    # 15 and 80 Hz rather than 30 and 40 Hz: as smooth and as close (RMS within 0.02 deg), and 2-4 ms of
+    # dead time more than the model's (a Modbus link's transaction) no longer makes the arm ring
+    # (docs/model.md §9: omega 12.9 -> 4.7 at 0 kg on paper-sim + 4 ms)
+    pressure_gain: float = bounded(15.0, "1/s", 0.0, 200.0, "inner loop: P_dot = k (P_d - P) on top of the model's")
     adaptation: float = bounded(200.0, "kg/(rad s)", 0.0, 2000.0, "payload estimate rate: dm/dt = k e sin(theta_d)")
     pressure_cutoff_hz: float = bounded(50.0, "Hz", 0.1, 500.0, "low-pass of the measured pressure")
     inertia_floor: float = bounded(2.0, "kg m^2", 0.0, 30.0, "least inertia the outer loop's feedback acts on")
@@ -114,7 +117,7 @@ class CascadeGains(_Checked):
     shaping_accel_deg_s2: float = bounded(
         120.0, "deg/s^2", 1.0, 1e4, "bound on the shaped reference's acceleration (a ramp's start is a step of rate)"
     )
-    output_cutoff_hz: float = bounded(40.0, "Hz", 0.1, 500.0, "low-pass of the valve command")
+    output_cutoff_hz: float = bounded(80.0, "Hz", 0.1, 500.0, "low-pass of the valve command")
     rate_cutoff_hz: float = bounded(10.0, "Hz", 0.1, 500.0, "low-pass of the error rate")
 
 

@@ -1,10 +1,21 @@
 """The cascade over Modbus (issue 23): `pamlab serve` with PAMLAB_DRIVER=modbus against `pamlab rig-emulator`
-runs the default lift-hold-return with the simulator's RMS (pamcore.sim at the rig's 500 Hz, the emulator's
-plant) within 10 %. Measured at 0 kg: RMS 0.99 deg both; omega 12.6 against 7.4 and the hold's (low-passed)
-peak-to-peak 0.26 against 0.19 deg, not within 10 %: printed, not asserted (docs/model.md section 9)."""
+runs the default lift-hold-return with the simulator's RMS within 10 %, its omega within 10 % of the range
+the simulator's noise realisations span, and its hold within one sensor step (0.15 deg) of the simulator's
+(a tenth of the hold's 0.1-deg peak-to-peak is below what the rig's angle resolves).
+
+The simulator is pamcore.sim at the rig's 500 Hz on the emulator's plant with one tick more dead time, the
+link's: the rig's omega matches it, not the plant's own delay (0 kg: rig 5.33-5.61 against 5.42 with the
+tick, 5.16 without; 45 kg: 7.00-7.28 against 6.74 and 6.14). Its figures are the mean over five noise
+realisations. Omega alone moves 10-15 % from one realisation to the next (4.85-5.67 at 0 kg), as much as the
+issue's bound, and the rig's run is one more: against the mean, one run in four of the rig's at 45 kg was
+more than 10 % off, so omega is held to the simulator's own spread widened by 10 %.
+With the inner loop's old 30 1/s and 40 Hz the rig's omega was 12.6 against 7.4: the link's dead time made
+the arm ring (docs/model.md section 9).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -52,7 +63,11 @@ def _figures(t: np.ndarray, theta_d: np.ndarray, theta_m: np.ndarray) -> dict[st
     return {"rms": m.rms_error_deg, "omega": m.omega, "hold_pp": math.degrees(float(np.ptp(low[window])))}
 
 
-@pytest.mark.parametrize("payload_kg", [0.0])
+SENSOR_STEP_DEG = 0.15
+SIMULATOR_SEEDS = (0, 1, 2, 3, 4)
+
+
+@pytest.mark.parametrize("payload_kg", [0.0, 45.0])
 def test_the_cascade_over_modbus_tracks_with_the_simulator_s_rms(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path, payload_kg: float
 ):
@@ -71,10 +86,18 @@ def test_the_cascade_over_modbus_tracks_with_the_simulator_s_rms(
     t = np.asarray(columns["t_s"], dtype=float)  # from the run's start
     desired, measured = (np.radians(np.asarray(columns[k], dtype=float)) for k in ("angle_desired_deg", "angle_deg"))
     rig = _figures(t, desired, measured)
-    sim = simulate(
-        make_controller("cascade"), lift_hold_return(), payload_kg, plant=plant_preset("paper-sim"), dt=1.0 / RATE_HZ
-    )
-    model = _figures(sim.t, sim.theta_desired, sim.theta_measured)
+    # the link's tick of dead time on top of the plant's own valve delay (see the module's docstring)
+    plant = plant_preset("paper-sim")
+    linked = dataclasses.replace(plant, valve_delay_s=plant.valve_delay_s + 1.0 / RATE_HZ)
+    sims = [
+        simulate(make_controller("cascade"), lift_hold_return(), payload_kg, plant=linked, dt=1.0 / RATE_HZ, seed=seed)
+        for seed in SIMULATOR_SEEDS
+    ]
+    figures = [_figures(sim.t, sim.theta_desired, sim.theta_measured) for sim in sims]
+    model = {key: float(np.mean([f[key] for f in figures])) for key in figures[0]}
     print(f"{payload_kg:g} kg: rig {rig}, simulator {model}")
     assert rig["rms"] == pytest.approx(model["rms"], rel=0.10)
+    omegas = [f["omega"] for f in figures]
+    assert 0.9 * min(omegas) <= rig["omega"] <= 1.1 * max(omegas), omegas
+    assert rig["hold_pp"] == pytest.approx(model["hold_pp"], abs=SENSOR_STEP_DEG)
     assert rig["hold_pp"] < 0.5  # the issue's hold bound, on the rig too

@@ -1,4 +1,4 @@
-"""Exports of a 31-s run: MCAP read back with the mcap reader sample for sample, CSV with full-precision times."""
+"""Exports of a 19-s run: MCAP read back with the mcap reader sample for sample, CSV with full-precision times."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
+import numpy as np
 from mcap.reader import make_reader
 
 from app.services.mcap_export import EVENTS_TOPIC, SIGNAL_GROUPS, STATE_NAME, state_name
@@ -18,9 +19,11 @@ from tests.app.conftest import Server
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"  # the MCAP spec's magic, at the start and at the end of a file
 # the paper's 5-s lift under FF + PID rings around its ramp at up to 57 deg/s (issue 23): admission refuses
-# it (docs/admission.md); an 8-s lift and return stay within the 30-deg/s limit
-RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": {"kind": "lift-hold-return", "lift_s": 8, "return_s": 8}}
-RUN_S = 5.0 + 8.0 + 5.0 + 8.0 + 5.0  # rest, lift, hold, return, final rest
+# it (docs/admission.md); an 8-s lift and return stay within the 30-deg/s limit. The rests and the hold are
+# cut to 1 s: the exports' size is what matters here, not the full run's figures
+TRAJECTORY = {"kind": "lift-hold-return", "lift_s": 8, "return_s": 8, "rest_s": 1, "hold_s": 1, "final_rest_s": 1}
+RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": TRAJECTORY}
+RUN_S = 1.0 + 8.0 + 1.0 + 8.0 + 1.0  # rest, lift, hold, return, final rest
 
 
 def _completed_run(server: Server) -> tuple[object, int]:
@@ -38,8 +41,26 @@ def _completed_run(server: Server) -> tuple[object, int]:
     return admin, run_id
 
 
+def _assert_close(values: list, expected: list, where: tuple[str, str]) -> None:
+    """Each value as `value == pytest.approx(expected, rel=1e-12, abs=1e-12)` judges it, None where the
+    expected is None; in one numpy pass (19 000 approx calls a field, 26 fields, took most of a minute)."""
+    assert len(values) == len(expected), where
+    missing = np.array([e is None for e in expected], dtype=bool)
+    got_none = np.array([v is None for v in values], dtype=bool)
+    if (wrong := np.nonzero(missing != got_none)[0]).size:
+        i = int(wrong[0])
+        raise AssertionError((*where, i, values[i], expected[i]))
+    v = np.array([0.0 if m else x for x, m in zip(values, missing, strict=True)], dtype=float)
+    e = np.array([0.0 if m else x for x, m in zip(expected, missing, strict=True)], dtype=float)
+    with np.errstate(invalid="ignore"):
+        ok = (v == e) | (np.abs(v - e) <= np.maximum(1e-12 * np.abs(e), 1e-12))
+    if (wrong := np.nonzero(~ok)[0]).size:
+        i = int(wrong[0])
+        raise AssertionError((*where, i, values[i], expected[i]))
+
+
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
-def test_a_31_s_run_as_mcap_and_csv(server: Server, tmp_path: Path):
+def test_a_19_s_run_as_mcap_and_csv(server: Server, tmp_path: Path):
     admin, run_id = _completed_run(server)
     reference = admin.get(f"/api/runs/{run_id}/telemetry").json()["columns"]  # type: ignore[attr-defined]
     n = len(reference["tick"])
@@ -76,14 +97,10 @@ def test_a_31_s_run_as_mcap_and_csv(server: Server, tmp_path: Path):
         if STATE_NAME in fields:  # derived, not a column of the JSON export: the name of each state
             assert [m[STATE_NAME] for m in got] == [state_name(v) for v in reference["state"]]
         for field in ("t_s", *(f for f in fields if f != STATE_NAME)):
-            for i, (value, expected) in enumerate(zip((m[field] for m in got), reference[field], strict=True)):
-                if expected is None:
-                    assert value is None, (topic, field, i)
-                else:
-                    assert value == pytest.approx(expected, rel=1e-12, abs=1e-12), (topic, field, i)
+            _assert_close([m[field] for m in got], reference[field], (topic, field))
         # stamped with each sample's wall clock, in ns
-        walls = reference["wall_s"]
-        assert all(abs(s / 1e9 - w) < 1e-6 for s, w in zip(stamps[topic], walls, strict=True))
+        late = np.abs(np.asarray(stamps[topic]) / 1e9 - np.asarray(reference["wall_s"], dtype=float))
+        assert late.shape == (n,) and late.max() < 1e-6, (topic, late.max())
 
     kinds = [e["kind"] for e in per_topic[EVENTS_TOPIC]]
     assert "run_started" in kinds and "gain_change" in kinds

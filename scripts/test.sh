@@ -8,12 +8,33 @@
 # `bash scripts/test.sh -m "not server and not browser"` for the fast tier.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
-if ! command -v chromium >/dev/null; then
+bash scripts/setup.sh --no-compile
+# the numba kernels compile on one core (a minute or two on a cold cache) while the system packages are
+# installed and the linters run on the other: they need no kernels; only the tests wait for them
+bash scripts/compile.sh &
+compiling=$!
+pgdir=""
+hogs=()
+cleanup() {
+  if kill -0 "$compiling" 2>/dev/null; then
+    pkill -P "$compiling" 2>/dev/null || true
+    kill "$compiling" 2>/dev/null || true
+  fi
+  if [ "${#hogs[@]}" -gt 0 ]; then kill "${hogs[@]}" 2>/dev/null || true; fi
+  if [ -n "$pgdir" ]; then bash scripts/postgres.sh stop "$pgdir"; rm -rf "$pgdir"; fi
+}
+trap cleanup EXIT
+# what is missing of Debian's chromium (the panel tests) and PostgreSQL, in one apt-get
+missing=()
+command -v chromium >/dev/null || missing+=(chromium)
+if [ -z "${PAMLAB_TEST_POSTGRES_URL:-}" ] && ! ls -d /usr/lib/postgresql/*/bin >/dev/null 2>&1; then
+  missing+=(postgresql)
+fi
+if [ "${#missing[@]}" -gt 0 ]; then
   if [ "$(id -u)" -eq 0 ]; then
-    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) >/dev/null
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}") >/dev/null
   else
-    echo "the panel tests need Debian's chromium: sudo apt-get install chromium" >&2
+    echo "the tests need Debian's ${missing[*]}: sudo apt-get install ${missing[*]}" >&2
     exit 1
   fi
 fi
@@ -21,18 +42,12 @@ fi
 .venv/bin/ruff format --check .
 .venv/bin/mypy
 
-pgdir=""
-hogs=()
-cleanup() {
-  if [ "${#hogs[@]}" -gt 0 ]; then kill "${hogs[@]}" 2>/dev/null || true; fi
-  if [ -n "$pgdir" ]; then bash scripts/postgres.sh stop "$pgdir"; rm -rf "$pgdir"; fi
-}
-trap cleanup EXIT
 if [ -z "${PAMLAB_TEST_POSTGRES_URL:-}" ]; then
   pgdir=$(mktemp -d /tmp/pamlab-pg.XXXXXX)
   eval "$(bash scripts/postgres.sh start "$pgdir")"
 fi
 export PAMLAB_TEST_POSTGRES_URL
+wait "$compiling"
 start_hogs() {
   for _ in $(seq 1 "${PAMLAB_TEST_LOAD:-0}"); do
     (while :; do :; done) &

@@ -15,6 +15,7 @@ import pytest
 from app.rig.emulator_process import EmulatorProcess, start_emulator
 from app.services.control import PENDING_REASON
 from tests.app.conftest import Server, start_server, stop_server
+from tests.support.wait import run_ended
 
 # the paper's 5-s lift under FF + PID rings around its ramp at up to 57 deg/s (issue 23): admission refuses
 # it (docs/admission.md); an 8-s lift and return stay within the 30-deg/s limit. Rests and hold are
@@ -23,9 +24,6 @@ TRAJECTORY = {"kind": "lift-hold-return", "lift_s": 8, "return_s": 8, "rest_s": 
 RUN = {"payload_kg": 23, "controller": "ff+pid", "trajectory": TRAJECTORY}
 RATE_HZ = 500  # the Modbus rig's rate (docs/modbus.md); the simulator runs at it too for a like comparison
 RUN_TIMEOUT_S = 120.0
-
-
-pytestmark = pytest.mark.timing
 
 
 def _serve(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, name: str, driver: str, **env: str) -> Server:
@@ -54,14 +52,7 @@ def _run_to_completion(server: Server) -> dict:
     client = server.client(server.token())
     started = client.post("/api/runs", json=RUN)
     assert started.status_code == 201, started.text
-    run_id = started.json()["id"]
-    give_up = time.monotonic() + RUN_TIMEOUT_S
-    while time.monotonic() < give_up:
-        run = client.get(f"/api/runs/{run_id}").json()
-        if run["status"] not in ("pending", "running"):
-            return run
-        time.sleep(0.5)
-    raise AssertionError(f"run {run_id} did not finish in {RUN_TIMEOUT_S} s")
+    return run_ended(client, started.json()["id"], RUN_TIMEOUT_S)
 
 
 @pytest.fixture
@@ -79,6 +70,7 @@ def emulator(tmp_path: Path):
 STALL_ROOM = {"PAMLAB_STALE_READS": "100"}
 
 
+@pytest.mark.timing  # the tracking of a loop over TCP carries its scheduling
 def test_a_23_kg_lift_hold_return_over_modbus_tracks_like_the_simulator(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ):
@@ -105,6 +97,8 @@ def test_a_23_kg_lift_hold_return_over_modbus_tracks_like_the_simulator(
     assert math.isfinite(rms) and rms == pytest.approx(rms_sim, rel=0.10), (rms, rms_sim)
 
 
+# not `timing`: the refusal is the rig's holder record, whoever is scheduled when (the second start's
+# warm-up before it is most of this test's time)
 def test_a_second_serve_on_the_same_rig_is_refused_naming_the_holder(
     emulator: EmulatorProcess, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ):
@@ -116,6 +110,7 @@ def test_a_second_serve_on_the_same_rig_is_refused_naming_the_holder(
         stop_server(first)
 
 
+# not `timing`: a killed emulator is a lost link (or, first, stale reads): FAULT, however late it is seen
 def test_the_emulator_killed_mid_run_faults_the_loop(
     emulator: EmulatorProcess, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ):
@@ -168,6 +163,7 @@ def _fault_after(hil: Server, emulator: EmulatorProcess, **faults: object) -> tu
     return {"status": status, "run": run}, after_s
 
 
+@pytest.mark.timing  # within 2 s of the fault
 @pytest.mark.parametrize(
     "faults, reason",
     [

@@ -6,7 +6,6 @@ peak-to-peak 0.26 against 0.19 deg, not within 10 %: printed, not asserted (docs
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ from pamcore.sim import simulate
 from pamcore.trajectory import lift_hold_return
 from tests.app.conftest import Server, stop_server
 from tests.app.test_hil import RATE_HZ, RUN_TIMEOUT_S, STALL_ROOM, _serve
+from tests.support.wait import run_ended
 
 pytestmark = pytest.mark.timing
 
@@ -30,14 +30,7 @@ def _run_to_completion(server: Server, spec: dict) -> dict:
     client = server.client(server.token())
     started = client.post("/api/runs", json=spec)
     assert started.status_code == 201, started.text
-    run_id = started.json()["id"]
-    give_up = time.monotonic() + RUN_TIMEOUT_S
-    while time.monotonic() < give_up:
-        run = client.get(f"/api/runs/{run_id}").json()
-        if run["status"] not in ("pending", "running"):
-            return run
-        time.sleep(0.5)
-    raise AssertionError(f"run {run_id} did not finish in {RUN_TIMEOUT_S} s")
+    return run_ended(client, started.json()["id"], RUN_TIMEOUT_S)
 
 
 def _figures(t: np.ndarray, theta_d: np.ndarray, theta_m: np.ndarray) -> dict[str, float]:

@@ -11,6 +11,7 @@ import pytest
 import websockets
 
 from tests.app.conftest import Server, stop_server
+from tests.support.wait import run_ended
 
 # the paper's 5-s lift under FF + fuzzy at 23 kg peaks at 37 deg/s measured (issue 23): admission refuses it
 # (docs/admission.md); a 7-s lift and return stay within the 30-deg/s limit
@@ -63,12 +64,7 @@ def test_a_23_kg_run_end_to_end(server: Server):
     latency = sorted(m["received"] - m["samples"][-1]["wall"] for m in watched if m["type"] == "telemetry")
     assert latency[len(latency) // 2] < 0.1
 
-    deadline = time.monotonic() + 40
-    while time.monotonic() < deadline:
-        run = operator.get(f"/api/runs/{run_id}").json()
-        if run["status"] not in ("pending", "running"):
-            break
-        time.sleep(0.5)
+    run_ended(operator, run_id, 40.0)
     listed = operator.get("/api/runs", params={"controller": "ff+fuzzy", "status": "completed"}).json()
     assert [r["id"] for r in listed["items"]] == [run_id], operator.get(f"/api/runs/{run_id}").text
     run = listed["items"][0]

@@ -10,12 +10,13 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-import pytest
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 
 from app.services.mcap_export import EVENTS_TOPIC, SIGNAL_GROUPS, STATE_NAME, state_name
 from tests.app.conftest import Server
+from tests.support.wait import run_ended
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"  # the MCAP spec's magic, at the start and at the end of a file
 # the paper's 5-s lift under FF + PID rings around its ramp at up to 57 deg/s (issue 23): admission refuses
@@ -33,10 +34,7 @@ def _completed_run(server: Server) -> tuple[object, int]:
     run_id = created.json()["id"]
     time.sleep(8.0)
     assert admin.patch("/api/controller/gains", json={"gains": {"k_p": 6.0}}).status_code == 200
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and admin.get(f"/api/runs/{run_id}").json()["status"] in ("pending", "running"):
-        time.sleep(0.5)
-    run = admin.get(f"/api/runs/{run_id}").json()
+    run = run_ended(admin, run_id, 60.0)
     assert run["status"] == "completed", run
     return admin, run_id
 

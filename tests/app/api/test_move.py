@@ -9,6 +9,7 @@ import httpx
 import pytest
 
 from tests.app.conftest import Server
+from tests.support.wait import run_ended
 
 STEPS = {
     "kind": "steps",
@@ -62,12 +63,6 @@ def test_a_move_is_admitted_audited_and_refused_with_its_reason(server: Server):
     assert started.status_code == 201, started.text
     run_id = started.json()["id"]
     _state(operator, "POSITIONING", 5.0)
-    give_up = time.monotonic() + 60.0
-    record: dict = {}
-    while time.monotonic() < give_up:
-        record = operator.get(f"/api/runs/{run_id}").json()
-        if record["status"] not in ("pending", "running"):
-            break
-        time.sleep(0.2)
+    record = run_ended(operator, run_id, 60.0)
     assert record["status"] == "completed", record
     assert record["sample_count"] == pytest.approx(1001, abs=2)  # the trajectory's second, not the ramp

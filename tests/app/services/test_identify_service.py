@@ -4,7 +4,6 @@ fits it from the runs the service recorded (docs/identification.md)."""
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import pytest
@@ -14,6 +13,7 @@ from pamcore.identify import DEFAULT_PARAMETERS, parameter_values, plant_for
 from pamcore.plant import default_plant
 from pamcore.plant_file import overrides_of
 from tests.app.conftest import start_server, stop_server
+from tests.support.wait import run_ended
 
 TRAJECTORY = {
     "kind": "lift-hold-return",
@@ -40,16 +40,6 @@ TRUTH = {
 }
 
 
-def _wait(operator, run_id: int, deadline_s: float = 120.0) -> dict:
-    deadline = time.monotonic() + deadline_s
-    while time.monotonic() < deadline:
-        run = operator.get(f"/api/runs/{run_id}").json()
-        if run["status"] not in ("pending", "running"):
-            return run
-        time.sleep(0.25)
-    raise AssertionError(f"run {run_id} did not end: {run}")
-
-
 @pytest.mark.timing
 def test_identify_the_services_simulated_rig_from_its_recorded_runs(tmp_path: Path, capsys):
     base = default_plant()
@@ -68,7 +58,7 @@ def test_identify_the_services_simulated_rig_from_its_recorded_runs(tmp_path: Pa
             body = {"payload_kg": payload_kg, "controller": "ff+fuzzy", "trajectory": TRAJECTORY}
             created = operator.post("/api/runs", json={**body, "position_rate_deg_s": 10.0})
             assert created.status_code == 201, created.text
-            run = _wait(operator, created.json()["id"])
+            run = run_ended(operator, created.json()["id"])
             assert run["status"] == "completed", run
             ids.append(run["id"])
     finally:

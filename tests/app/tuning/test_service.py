@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import time
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
@@ -16,6 +15,7 @@ import websockets
 from app.report.study import fuzzy_grid
 from tests.app.conftest import start_server, stop_server
 from tests.app.tuning.conftest import SHORT
+from tests.support.wait import job_ended, wait_for
 
 GRID = {
     "controller": "fuzzy",
@@ -38,16 +38,6 @@ BIG = {
 def _utc(text: str) -> datetime:
     value = datetime.fromisoformat(text.replace("Z", "+00:00"))
     return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
-
-
-def _wait(client, job_id: int, seconds: float = 120.0) -> dict:
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        job = client.get(f"/api/tuning/{job_id}").json()
-        if job["status"] not in ("queued", "running"):
-            return job
-        time.sleep(0.2)
-    raise AssertionError(f"job {job_id} still {job['status']}")
 
 
 async def _tuning_messages(url: str, token: str, stop: asyncio.Event) -> list[dict]:
@@ -103,7 +93,7 @@ def test_tuning_jobs_through_the_service(database_url, tmp_path, monkeypatch):
             await asyncio.sleep(0.5)
             created = await asyncio.to_thread(operator.post, "/api/tuning", json=GRID)
             assert created.status_code == 201, created.text
-            job = await asyncio.to_thread(_wait, operator, created.json()["id"])
+            job = await asyncio.to_thread(job_ended, operator, created.json()["id"])
             await asyncio.sleep(0.5)
             stop.set()
             return job, await watcher
@@ -128,19 +118,17 @@ def test_tuning_jobs_through_the_service(database_url, tmp_path, monkeypatch):
         big = operator.post("/api/tuning", json=BIG).json()
         cancelled = operator.post(f"/api/tuning/{big['id']}/cancel")
         assert cancelled.status_code == 200
-        done = _wait(operator, big["id"])
+        done = job_ended(operator, big["id"])
         assert done["status"] == "cancelled" and done["progress"]["points_done"] < 900
         assert operator.post(f"/api/tuning/{big['id']}/cancel").status_code == 409
         assert operator.post("/api/tuning/999/cancel").status_code == 404
 
         running = operator.post("/api/tuning", json={**BIG, "trajectory": SHORT | {"hold_s": 20.0}}).json()
-        deadline = time.monotonic() + 60
-        while operator.get(f"/api/tuning/{running['id']}").json()["progress"]["points_done"] == 0:
-            assert time.monotonic() < deadline
-            time.sleep(0.1)
+        wait_for(lambda: operator.get(f"/api/tuning/{running['id']}").json()["progress"]["points_done"] > 0, 60.0, 0.1)
     finally:
         stop_server(server)
-    again = start_server(database_url, tmp_path / "serve2.log", tuning_cluster=True)
+    # no cluster: what is left to see (the interrupted job, the refused resumes) is the database's
+    again = start_server(database_url, tmp_path / "serve2.log")
     try:
         client = again.client(again.token())
         after = client.get(f"/api/tuning/{running['id']}", params={"points": True}).json()

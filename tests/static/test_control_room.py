@@ -11,20 +11,22 @@ import re
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import pytest
 from playwright.sync_api import Browser, Page, Route, expect
 
-from tests.app.conftest import Server, free_port, start_server, stop_server
+from tests.app.conftest import Server
 from tests.static.test_panel import (  # noqa: F401 - the fixtures
     OPEN_PAGES,
     SHOTS,
     browser,
     close_pages,
     expose,
+    new_page,
     no_page_errors,
     sign_in,
+    submit_sign_in,
 )
+from tests.support.served import admin_client, served_with_users
 
 LAPTOP, TABLET, PHONE = (1280, 720), (768, 1024), (390, 844)
 SIZES = pytest.mark.parametrize("size", [LAPTOP, TABLET, PHONE], ids=lambda s: f"{s[0]}x{s[1]}")
@@ -33,23 +35,12 @@ TOUCH_PX = 44  # the smallest target a finger hits reliably
 
 @pytest.fixture(scope="module")
 def room(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    tmp = tmp_path_factory.mktemp("room")
-    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log", viser_port=free_port())
-    admin = srv.client(srv.token())
-    srv.add_user(admin, "olga", "operator")
-    srv.add_user(admin, "vera", "viewer")
-    srv.add_user(admin, "ada", "admin")
-    yield srv
-    stop_server(srv)
-
-
-def _admin(server: Server) -> httpx.Client:
-    return server.client(server.token())
+    yield from served_with_users(tmp_path_factory, "room")
 
 
 def _idle(server: Server) -> None:
     """Back to IDLE from whatever a test left (a latched trip, a run)."""
-    client = _admin(server)
+    client = admin_client(server)
     status = client.get("/api/status").json()
     if status.get("current_run"):
         client.post(f"/api/runs/{status['current_run']}/stop")
@@ -253,7 +244,7 @@ def test_the_tuning_view_fits_and_asks_before_a_controller_switch(
     browser: Browser, room: Server, size: tuple[int, int]
 ):
     _idle(room)
-    _admin(room).put("/api/controller", json={"controller": "ff+pid", "gains": {}})
+    admin_client(room).put("/api/controller", json={"controller": "ff+pid", "gains": {}})
     page = sign_in(browser, room, "olga", size)
     _grid_job(page)
     tabs = page.evaluate("[...document.querySelectorAll('#tabs button')].map((b) => b.textContent.trim())")
@@ -276,11 +267,11 @@ def test_the_tuning_view_fits_and_asks_before_a_controller_switch(
     )
     page.click("[data-testid=tune-confirm-no]")
     expect(page.get_by_test_id("tune-applied")).to_have_text("not applied: the live controller stays ff+pid")
-    assert _admin(room).get("/api/status").json()["controller"] == "ff+pid"
+    assert admin_client(room).get("/api/status").json()["controller"] == "ff+pid"
     page.click("[data-testid=tune-apply]")
     page.click("[data-testid=tune-confirm-yes]")
     expect(page.get_by_test_id("tune-applied")).to_contain_text("switched the live controller from ff+pid to fuzzy")
-    assert _admin(room).get("/api/status").json()["controller"] == "fuzzy"
+    assert admin_client(room).get("/api/status").json()["controller"] == "fuzzy"
     page.close()
     # a viewer cannot start a job
     page = sign_in(browser, room, "vera", size)
@@ -292,7 +283,7 @@ def test_the_tuning_view_fits_and_asks_before_a_controller_switch(
 @SIZES
 def test_a_switch_gains_name_never_overlaps_its_toggle(browser: Browser, room: Server, size: tuple[int, int]):
     _idle(room)
-    _admin(room).put("/api/controller", json={"controller": "ff+pid", "gains": {}})
+    admin_client(room).put("/api/controller", json={"controller": "ff+pid", "gains": {}})
     page = sign_in(browser, room, "olga", size)
     row = page.locator(".gain.switch[data-gain=derivative_on_measurement]")
     expect(row).to_be_visible(timeout=5_000)
@@ -314,16 +305,8 @@ def test_a_switch_gains_name_never_overlaps_its_toggle(browser: Browser, room: S
 
 
 def _sign_in_admin(browser: Browser, room: Server, size: tuple[int, int]) -> Page:
-    page = browser.new_page(viewport={"width": size[0], "height": size[1]}, bypass_csp=True)
-    OPEN_PAGES.append(page)
-    errors: list[str] = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
-    page.errors = errors  # type: ignore[attr-defined]
-    page.goto(room.url)
-    expose(page)
-    page.fill("input[name=username]", "ada")
-    page.fill("input[name=password]", "ada-password")
-    page.click("#signin-form button")
+    page = new_page(browser, size)
+    submit_sign_in(page, room, "ada")
     expect(page.get_by_test_id("state")).not_to_have_text("—", timeout=15_000)
     return page
 
@@ -344,7 +327,7 @@ def test_the_admin_manages_users_under_the_apis_rules(browser: Browser, room: Se
     expect(page.get_by_test_id(f"user-role-{name}")).to_have_value("operator", timeout=5_000)
     page.select_option(f"[data-testid=user-role-{name}]", "viewer")
     expect(page.get_by_test_id("message-ok").last).to_contain_text(f"{name} is now viewer")
-    users = {u["username"]: u["role"] for u in _admin(room).get("/api/users").json()}
+    users = {u["username"]: u["role"] for u in admin_client(room).get("/api/users").json()}
     assert users[name] == "viewer"
     page.fill(f"[data-testid=user-password-{name}]", "another-password-2")
     page.click(f"[data-testid=user-set-password-{name}]")
@@ -395,7 +378,7 @@ def test_four_traces_on_one_screen_and_refilled_after_a_reload(browser: Browser,
     _idle(room)
     run = {"payload_kg": 23, "controller": "ff+fuzzy", "position_rate_deg_s": 5}
     run["trajectory"] = {"kind": "lift-hold-return", "lift_s": 12, "hold_s": 30, "return_s": 12}  # admitted
-    assert _admin(room).post("/api/runs", json=run).status_code == 201
+    assert admin_client(room).post("/api/runs", json=run).status_code == 201
     expect(page.get_by_test_id("state")).to_have_text(RUNNING, timeout=10_000)
     page.wait_for_timeout(3000)
     page.reload()
@@ -414,7 +397,7 @@ def test_the_run_page_exports_json_and_plots_the_error(
     browser: Browser, room: Server, size: tuple[int, int], tmp_path: Path
 ):
     _idle(room)
-    runs = _admin(room).get("/api/runs?limit=1").json()["items"]
+    runs = admin_client(room).get("/api/runs?limit=1").json()["items"]
     if not runs:
         pytest.skip("no run recorded yet in this module's server")  # the tests above record several
     page = sign_in(browser, room, "olga", size)
@@ -434,7 +417,7 @@ def test_the_run_page_exports_json_and_plots_the_error(
 
 def test_the_run_page_overlays_the_models_replay(browser: Browser, room: Server):
     _idle(room)
-    admin = _admin(room)
+    admin = admin_client(room)
     run = {"payload_kg": 23, "controller": "ff+fuzzy", "position_rate_deg_s": 5}
     run["trajectory"] = {"kind": "lift-hold-return", "lift_s": 12, "return_s": 12}  # slow: admitted anywhere
     page = sign_in(browser, room, "olga", LAPTOP)

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import Browser, Page, expect, sync_playwright
 
-from tests.app.conftest import Server, free_port, start_server, stop_server
+from tests.app.conftest import Server, start_server, stop_server
+from tests.support.served import served_with_users
 
 CHROMIUM = os.environ.get("PAMLAB_CHROMIUM", "/usr/bin/chromium")
 SHOTS = Path(__file__).resolve().parents[2] / "reports" / "screenshots"
@@ -39,13 +40,7 @@ SHORT_LIFT = {"rest_s": "1", "lift_s": "5", "hold_angle_deg": "60", "hold_s": "2
 
 @pytest.fixture(scope="module")
 def panel_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    tmp = tmp_path_factory.mktemp("panel")
-    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log", viser_port=free_port())
-    admin = srv.client(srv.token())
-    srv.add_user(admin, "olga", "operator")
-    srv.add_user(admin, "vera", "viewer")
-    yield srv
-    stop_server(srv)
+    yield from served_with_users(tmp_path_factory, "panel", {"olga": "operator", "vera": "viewer"})
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +80,8 @@ def expose(page: Page) -> None:
     page.evaluate(EXPOSE)
 
 
-def sign_in(browser: Browser, server: Server, user: str, size: tuple[int, int] = DESKTOP) -> Page:
+def new_page(browser: Browser, size: tuple[int, int] = DESKTOP) -> Page:
+    """A page closed after the test, its script errors kept for no_page_errors."""
     # Playwright's wait_for_function polls by compiling its predicate in the page, which the panel's CSP
     # (no eval) refuses; the CSP itself is tested in test_page_security.py, on a page that keeps it
     page = browser.new_page(viewport={"width": size[0], "height": size[1]}, bypass_csp=True)
@@ -94,11 +90,22 @@ def sign_in(browser: Browser, server: Server, user: str, size: tuple[int, int] =
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
     page.errors = errors  # type: ignore[attr-defined]
+    return page
+
+
+def submit_sign_in(page: Page, server: Server, user: str) -> None:
+    """The panel loaded and its sign-in form sent for `user` (password `NAME-password`)."""
     page.goto(server.url)
     expose(page)
     page.fill("input[name=username]", user)
     page.fill("input[name=password]", f"{user}-password")
     page.click("#signin-form button")
+
+
+def sign_in(browser: Browser, server: Server, user: str, size: tuple[int, int] = DESKTOP) -> Page:
+    """A page signed in as `user`, IDLE and live."""
+    page = new_page(browser, size)
+    submit_sign_in(page, server, user)
     try:
         expect(page.get_by_test_id("state")).to_have_text("IDLE", timeout=15_000)
     except AssertionError as exc:  # say why: a loaded machine can trip the loop (overruns, heartbeat)

@@ -10,21 +10,23 @@ import io
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
 
-import httpx
 import numpy as np
 import pytest
 from matplotlib import image
 from playwright.sync_api import Browser, Page, Request, Response, expect
 
-from tests.app.conftest import Server, free_port, start_server, stop_server
+from tests.app.conftest import Server
 from tests.static.test_panel import (  # noqa: F401 - the fixtures
     OPEN_PAGES,
     browser,
     close_pages,
     expose,
+    new_page,
     no_page_errors,
     sign_in,
+    submit_sign_in,
 )
+from tests.support.served import admin_client, served_with_users
 from tests.support.wait import wait_for
 
 LAPTOP, TABLET, PHONE = (1280, 720), (768, 1024), (390, 844)
@@ -37,23 +39,12 @@ DRIFT_DEG = 1.0  # static/js/history.js DRIFT_DEG
 
 @pytest.fixture(scope="module")
 def tools(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    tmp = tmp_path_factory.mktemp("tools")
-    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log", viser_port=free_port())
-    admin = srv.client(srv.token())
-    srv.add_user(admin, "olga", "operator")
-    srv.add_user(admin, "vera", "viewer")
-    srv.add_user(admin, "ada", "admin")
-    yield srv
-    stop_server(srv)
-
-
-def _admin(server: Server) -> httpx.Client:
-    return server.client(server.token())
+    yield from served_with_users(tmp_path_factory, "tools")
 
 
 def _ended_run(server: Server) -> int:
     """A short recorded run, stopped after its first second, the arm back to IDLE: one to replay."""
-    client = _admin(server)
+    client = admin_client(server)
     client.post("/api/reset")
     run = {"payload_kg": 23, "controller": "ff+fuzzy", "position_rate_deg_s": 5}
     run["trajectory"] = {"kind": "lift-hold-return", "lift_s": 12, "return_s": 12}
@@ -143,7 +134,7 @@ def test_a_replay_from_the_run_page_overlays_the_recorded_run(browser: Browser, 
     expect(page.get_by_test_id(f"replay-metrics-{source}")).to_contain_text("recorded")
     replayed = page.get_by_test_id(f"replay-metrics-{made['id']}")
     expect(replayed).to_contain_text(f"{made['metrics']['rms_error_deg']:.2f}")
-    stored = _admin(tools).get(f"/api/runs/{made['id']}").json()
+    stored = admin_client(tools).get(f"/api/runs/{made['id']}").json()
     assert stored["gains"]["k_p"] == pytest.approx(6.0)
     # a bad gain is the API's 422, said under the form
     page.fill("[data-testid=replay-gain-k_p]", "-1")
@@ -162,11 +153,11 @@ def test_a_replay_from_the_run_page_overlays_the_recorded_run(browser: Browser, 
 
 
 def test_the_run_list_shows_the_twins_residual(browser: Browser, tools: Server):
-    if not _admin(tools).get("/api/runs?limit=1").json()["items"]:
+    if not admin_client(tools).get("/api/runs?limit=1").json()["items"]:
         _ended_run(tools)
     page = sign_in(browser, tools, "vera", LAPTOP)
     page.click("#tabs button[data-view=history]")
-    items = _admin(tools).get("/api/runs?limit=200").json()["items"]
+    items = admin_client(tools).get("/api/runs?limit=200").json()["items"]
     expect(page.locator("#runs tbody tr")).to_have_count(len(items), timeout=10_000)
     for item in items:  # the API's own items: "—" while it has no twin_residual_deg (or null), else the number
         value = item.get("twin_residual_deg")
@@ -190,7 +181,7 @@ def test_the_run_list_shows_the_twins_residual(browser: Browser, tools: Server):
 
 
 def test_a_planned_trajectory_previews_its_plan_and_prediction(browser: Browser, tools: Server):
-    _admin(tools).post("/api/reset")
+    admin_client(tools).post("/api/reset")
     page = sign_in(browser, tools, "olga", LAPTOP)
     page.select_option("select[name=kind]", "planned")
     page.fill("[data-testid=planned-hold-angle]", "70")
@@ -244,16 +235,12 @@ class Answers:
 
 @pytest.mark.parametrize("user", ["vera", "olga", "ada"])
 def test_no_page_of_the_panel_answers_an_error(browser: Browser, tools: Server, user: str):
-    runs = _admin(tools).get("/api/runs?limit=1").json()["items"]
+    runs = admin_client(tools).get("/api/runs?limit=1").json()["items"]
     run_id = runs[0]["id"] if runs else _ended_run(tools)
-    page = browser.new_page(viewport={"width": LAPTOP[0], "height": LAPTOP[1]}, bypass_csp=True)
-    OPEN_PAGES.append(page)
+    page = new_page(browser, LAPTOP)
     answers = Answers(page)
-    page.goto(tools.url)
-    page.evaluate("localStorage.setItem('pamlab.view3d', 'on')")  # the 3D view's requests too
-    page.fill("input[name=username]", user)
-    page.fill("input[name=password]", f"{user}-password")
-    page.click("#signin-form button")
+    page.add_init_script("localStorage.setItem('pamlab.view3d', 'on')")  # the 3D view's requests too
+    submit_sign_in(page, tools, user)
     expect(page.get_by_test_id("link")).to_contain_text("live", timeout=15_000)
     expect(page.get_by_test_id("view3d")).to_have_attribute("src", "/view3d/", timeout=10_000)
     expect(page.frame_locator("#view3d").locator("canvas").first).to_be_attached(timeout=30_000)

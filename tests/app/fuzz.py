@@ -92,12 +92,26 @@ def load_schema(base_url: str) -> schemathesis.BaseSchema:
     return schemathesis.openapi.from_url(f"{base_url}/openapi.json", config=config)
 
 
-def fuzz(base_url: str, token: str, examples_per_operation: int, seed: int | None = None) -> Tally:
+def fuzz(
+    base_url: str,
+    token: str,
+    examples_per_operation: int,
+    seed: int | None = None,
+    cases: list[schemathesis.Case] | None = None,
+) -> Tally:
     """Every operation, valid then invalid data, `examples_per_operation` cases each at most; all checks.
-    The same cases every time unless a seed is given."""
-    schema = load_schema(base_url)
+    The same cases every time unless a seed is given. Without a seed, an empty `cases` list is filled with
+    them as they are drawn, and a filled one is sent again as it is, without drawing: the draws depend on
+    neither the user nor the answers (1933 cases drawn twice, as two users: identical), and drawing them
+    is about half of a user's minute on 2 cores."""
     headers = {"Authorization": f"Bearer {token}"}
     tally = Tally()
+    if cases and seed is None:
+        for case in cases:
+            _send(case, base_url, headers, tally)
+        return tally
+    schema = load_schema(base_url)
+    drawn: list[schemathesis.Case] = []
     for result in schema.get_all_operations():
         operation = result.ok()
         for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
@@ -113,20 +127,25 @@ def fuzz(base_url: str, token: str, examples_per_operation: int, seed: int | Non
             )
             @hypothesis.seed(seed or 0)
             def one(case: schemathesis.Case) -> None:
-                response = case.call(base_url=base_url, headers=headers, timeout=30)
-                tally.cases += 1
-                tally.by_status[response.status_code] += 1
-                try:
-                    case.validate_response(
-                        response, headers=headers, additional_checks=[refused_only_where_the_schema_cannot_say]
-                    )
-                except FailureGroup as exc:
-                    tally.failures.append(f"{case.operation.label}: {exc}"[:3000])
+                drawn.append(case)
+                _send(case, base_url, headers, tally)
 
             # Unsatisfiable: nothing in this operation can be made invalid (it takes no input)
             with suppress(hypothesis.errors.Unsatisfiable):
                 one()
+    if cases is not None and seed is None:
+        cases.extend(drawn)  # only a whole draw: after a failure midway the next user draws again
     return tally
+
+
+def _send(case: schemathesis.Case, base_url: str, headers: dict[str, str], tally: Tally) -> None:
+    response = case.call(base_url=base_url, headers=headers, timeout=30)
+    tally.cases += 1
+    tally.by_status[response.status_code] += 1
+    try:
+        case.validate_response(response, headers=headers, additional_checks=[refused_only_where_the_schema_cannot_say])
+    except FailureGroup as exc:
+        tally.failures.append(f"{case.operation.label}: {exc}"[:3000])
 
 
 def fuzz_stateful(base_url: str, token: str, scenarios: int, steps: int = 10) -> Tally:

@@ -7,6 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import schemathesis
 
 from tests.app.conftest import Server, start_server, stop_server
 from tests.app.fuzz import fuzz
@@ -26,15 +27,22 @@ def fuzzed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     stop_server(srv)
 
 
+@pytest.fixture(scope="module")
+def drawn() -> list[schemathesis.Case]:
+    """The cases, drawn by the first role's test and sent again as they are by the others': the draws are
+    the same for every user (tests/app/fuzz.py), and drawing them was half of each role's minute."""
+    return []
+
+
 # the viewer and the operator first: the admin's run may delete users, they among them
 @pytest.mark.parametrize("role", ["viewer", "operator", "admin"])
-def test_no_5xx_and_every_answer_as_documented(fuzzed_server: Server, role: str):
+def test_no_5xx_and_every_answer_as_documented(fuzzed_server: Server, drawn: list[schemathesis.Case], role: str):
     admin = fuzzed_server.client(fuzzed_server.token())
     if role == "admin":
         token = admin.headers["Authorization"].split()[1]
     else:
         token = fuzzed_server.add_user(admin, f"fuzz-{role}", role)
-    tally = fuzz(fuzzed_server.url, token, EXAMPLES_PER_OPERATION)
+    tally = fuzz(fuzzed_server.url, token, EXAMPLES_PER_OPERATION, cases=drawn)
     print(f"{role}: {tally.summary()}")
     assert tally.cases >= MIN_CASES, tally.summary()
     assert tally.server_errors == 0, (tally.summary(), Path(fuzzed_server.log).read_text()[-3000:])

@@ -104,7 +104,10 @@ def test_a_viewer_downloading_long_exports_changes_nothing_in_a_run(server: Serv
     admin = server.client(server.token())
     viewer = server.client(server.add_user(admin, "vic", "viewer"))
     long_id = _stored_run(server, samples=60_000)
-    run_id = admin.post("/api/runs", json=RUN).json()["id"]
+    # the lift, hold and return under the downloads; rests and hold of 1 s (19 s, not 31): the run's
+    # record is what is checked, not its figures
+    short = {**RUN["trajectory"], "rest_s": 1, "hold_s": 1, "final_rest_s": 1}
+    run_id = admin.post("/api/runs", json={**RUN, "trajectory": short}).json()["id"]
     for k in range(10):
         fmt = "json" if k % 2 == 0 else "csv"
         r = viewer.get(f"/api/runs/{long_id}/telemetry", params={"format": fmt}, timeout=60.0)

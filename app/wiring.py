@@ -21,6 +21,7 @@ from app.api import view3d
 from app.api.deps import Services
 from app.auth import Tickets, Tokens
 from app.children import end_process
+from app.control.drivers import driver_preflight
 from app.control.drivers.sim_memory import forget_arm, rig_for_database
 from app.control.proc.process import LoopConfig
 from app.control.shared.commands import Ack, Event, EventKind
@@ -29,6 +30,7 @@ from app.control.shared.safety import Limits, State, Trip
 from app.control.web.client import ControlClient, ControlUnavailable
 from app.db.engine import make_engine, migrate, session_factory
 from app.foxglove_live import FoxgloveLive
+from app.rig.lock import RigBusy
 from app.services import takeover
 from app.services.audit import AuditLog
 from app.services.control import ControlService
@@ -220,6 +222,11 @@ def _announce_admin_password(password: str) -> None:
 @asynccontextmanager
 async def serving(app: FastAPI, settings: Settings) -> AsyncIterator[None]:
     """Build, start, serve until the app stops, then stop everything in order."""
+    try:
+        driver_preflight(settings.driver, settings.driver_modules)
+    except RigBusy as exc:  # before anything starts: a held rig is refused in a second, not after a warm-up
+        print(f"pamlab: cannot start the control process: {exc}", file=sys.stderr, flush=True)
+        raise
     w = build(settings, asyncio.get_running_loop())
     take_over(w)
     connect(w)

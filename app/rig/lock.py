@@ -123,6 +123,15 @@ def acquire_rig_lock(address: str) -> RigLock:
     return lock
 
 
+def check_rig_free(address: str) -> None:
+    """RigBusy naming the holder if another process drives the rig now; the lock is not kept. The web
+    process asks before the control process's warm-up (seconds), so that a second `pamlab serve` on a
+    held rig is refused at once; the control process's acquire_rig_lock stays what decides."""
+    lock = acquire_rig_lock(address)
+    _held_here.pop(lock.address, None)
+    lock.release()
+
+
 def _read_holder(path: Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text() or "{}")

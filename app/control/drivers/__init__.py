@@ -144,9 +144,31 @@ DRIVERS: dict[str, DriverFactory] = {}
 CAPABILITIES: dict[str, Capabilities | Callable[[], Capabilities]] = {}
 
 
-def register(name: str, factory: DriverFactory, capabilities: Capabilities | Callable[[], Capabilities]) -> None:
+# what each driver checks in the web process before a control process is started for it (a rig held by
+# another process: refused in a second instead of after the control process's warm-up)
+PREFLIGHTS: dict[str, Callable[[], None]] = {}
+
+
+def register(
+    name: str,
+    factory: DriverFactory,
+    capabilities: Capabilities | Callable[[], Capabilities],
+    preflight: Callable[[], None] | None = None,
+) -> None:
     DRIVERS[name] = factory
     CAPABILITIES[name] = capabilities
+    if preflight is not None:
+        PREFLIGHTS[name] = preflight
+
+
+def driver_preflight(name: str, modules: Iterable[str] = ()) -> None:
+    """The driver's own check that its rig can be opened by a new control process; raises saying why not."""
+    for module in modules:
+        importlib.import_module(module)
+    _known(name)
+    check = PREFLIGHTS.get(name)
+    if check is not None:
+        check()
 
 
 def _known(name: str) -> None:

@@ -59,7 +59,7 @@ from app.control.drivers import (
 )
 from app.control.drivers.modbus_link import LinkLost, ModbusLink, NoReply
 from app.rig import registers as r
-from app.rig.lock import RigLock, acquire_rig_lock
+from app.rig.lock import RigLock, acquire_rig_lock, check_rig_free
 from app.rig.payload_holds import load_holds
 
 # a Modbus rig's round trip leaves no margin at 1 kHz (docs/modbus.md): its default rate, where it serves that
@@ -336,4 +336,6 @@ def _make(config: DriverConfig) -> ModbusDriver:
     return ModbusDriver(ModbusSettings(**config.options), config.dt)
 
 
-register("modbus", _make, lambda: capabilities(ModbusSettings()))
+register(
+    "modbus", _make, lambda: capabilities(ModbusSettings()), preflight=lambda: check_rig_free(ModbusSettings().address)
+)

@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from app.rig.emulator_process import REPO
-from app.rig.lock import RigBusy, acquire_rig_lock, canonical_address
+from app.rig.lock import RigBusy, acquire_rig_lock, canonical_address, check_rig_free
 
 HOLDER = """
 import sys, time
@@ -32,9 +32,13 @@ def test_a_second_process_is_refused_naming_the_holder_until_the_holder_dies(run
             acquire_rig_lock("localhost:5020")  # the same rig by another name
         assert f"pid {holder.pid}" in str(busy.value) and "127.0.0.1:5020" in str(busy.value)
         assert busy.value.holder["pid"] == holder.pid
+        # the web process's check before a control process is started says the same, and takes nothing
+        with pytest.raises(RigBusy, match=f"pid {holder.pid}"):
+            check_rig_free("127.0.0.1:5020")
     finally:
         holder.kill()  # a crash, not a clean release
         holder.wait(10)
+    check_rig_free("127.0.0.1:5020")  # free, and still free after the check: the next acquire gets it
     with acquire_rig_lock("127.0.0.1:5020") as lock:
         assert lock.held
     assert not lock.held

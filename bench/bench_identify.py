@@ -142,7 +142,7 @@ def main() -> None:
     args = parser.parse_args()
     port = _port()
     base = f"http://127.0.0.1:{port}"
-    hidden, _ = hidden_plant(args.seed)
+    hidden = hidden_plant(args.seed).plant
     with tempfile.TemporaryDirectory() as tmp:
         plant_file = Path(tmp) / "hidden.json"
         plant_file.write_text(json.dumps(overrides_of(hidden, default_plant())))

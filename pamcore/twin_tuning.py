@@ -1,13 +1,14 @@
 """Will gains tuned on the twin work on the arm? (issue 21, "tuning on the twin").
 
 A hidden plant stands in for the arm: the `hysteretic` preset (paper-sim with hysteresis memory) with
-several identifiable parameters moved 10-40 %, drawn from a seed. A model is identified from a few of its
-lift-hold-return runs (pamcore.identify), then the Fig 5 grid (fuzzy alone, 23 kg, g2 0.6, g1 x h) is
-swept on three plants: (a) the identified model, (b) the hidden plant itself, (c) paper-sim. The three
-optima are run on the hidden plant and scored by eq 18 against the hidden plant's own grid: J normalises
-nu and omega by their minima over a set of runs, so the one set is the hidden plant's grid, and J(b) is
-the least J on it. The question is J(a)/J(b) (near 1: the twin's gains are as good as the arm's own) and
-J(c)/J(b) (what tuning on the untouched model costs).
+eight identifiable parameters moved 10-40 %, drawn from a seed by pamcore/identify/hidden.py (the dead
+time left alone here: the simulator rounds it to whole ticks, so it is not a smooth parameter). A model
+is identified from a few of its lift-hold-return runs (pamcore.identify), then the Fig 5 grid (fuzzy
+alone, 23 kg, g2 0.6, g1 x h) is swept on three plants: (a) the identified model, (b) the hidden plant
+itself, (c) paper-sim. The three optima are run on the hidden plant and scored by eq 18 against the
+hidden plant's own grid: J normalises nu and omega by their minima over a set of runs, so the one set is
+the hidden plant's grid, and J(b) is the least J on it. The question is J(a)/J(b) (near 1: the twin's
+gains are as good as the arm's own) and J(c)/J(b) (what tuning on the untouched model costs).
 """
 
 from __future__ import annotations
@@ -20,25 +21,14 @@ import numpy as np
 from pamcore.batch import NU, OMEGA, score_runs
 from pamcore.controllers import make_controller
 from pamcore.controllers.gains import FuzzyGains, pack
-from pamcore.identify import PARAMETERS, Identification, RecordedRun, identify, parameter_values, plant_for
+from pamcore.identify import Identification, RecordedRun, identify, parameter_values
+from pamcore.identify.hidden import HYSTERETIC_PARAMETERS, hidden_plant
 from pamcore.metrics import W_NU, W_OMEGA
 from pamcore.plant import PlantParams, default_plant, hysteretic_plant
 from pamcore.sim import simulate
 from pamcore.trajectory import Trajectory, lift_hold_return
 
-# the parameters a hidden plant moves (each by 10-40 %, either way, inside identification's range); the
-# dead time is left alone: the simulator rounds it to whole ticks, so it is not a smooth parameter
-MOVED = (
-    "viscous_damping_nms",
-    "coulomb_friction_nm",
-    "muscle_force_scale",
-    "low_pressure_deficit_pa",
-    "valve_discharge_scale",
-    "valve_dead_band_v",
-    "inertia_scale",
-    "hysteresis_travel_m",
-)
-FITTED = (*MOVED, "dead_time_s", "payload_offset_kg")  # the fit does not know which ones moved
+FITTED = HYSTERETIC_PARAMETERS  # the fit does not know which ones moved
 FIG5_PAYLOAD_KG = 23.0
 FIG5_G2 = 0.6
 # the identification runs: four lift-hold-return runs to fit, payloads across 0-45 kg, four controllers,
@@ -48,23 +38,6 @@ HOLDOUT = ("ff+pid", 34.0)
 RECORDED_LIFT = lift_hold_return(
     rest_deg=10.0, hold_deg=60.0, rest_s=0.5, lift_s=2.5, hold_s=1.0, return_s=2.5, final_rest_s=0.5
 )
-
-
-def hidden_plant(seed: int, moved: Sequence[str] = MOVED) -> tuple[PlantParams, dict[str, float]]:
-    """The `hysteretic` preset with each of `moved` scaled by 1 +- U(0.1, 0.4) (seeded; the sign flipped
-    where the move would leave identification's range). Returns the plant and the factors."""
-    base = hysteretic_plant()
-    rng = np.random.default_rng(seed)
-    values, factors = {}, {}
-    for name in moved:
-        value = PARAMETERS[name].get(base, base)
-        low, high = PARAMETERS[name].bounds(base)
-        size, sign = rng.uniform(0.1, 0.4), 1.0 if rng.random() < 0.5 else -1.0
-        if not low <= value * (1.0 + sign * size) <= high:
-            sign = -sign
-        factors[name] = 1.0 + sign * size
-        values[name] = value * factors[name]
-    return plant_for(base, values), factors
 
 
 def recorded_runs(
@@ -93,7 +66,8 @@ def identified_twin(
 ) -> tuple[PlantParams, dict[str, float], Identification]:
     """The hidden plant of seed, its factors, and the model identified (on the `hysteretic` base) from
     its recorded runs, scored on the held-out one."""
-    hidden, factors = hidden_plant(seed)
+    drawn = hidden_plant(seed, dead_times_s=())
+    hidden, factors = drawn.plant, drawn.factors
     runs = recorded_runs(hidden, recorded, recorded_lift, seed=100 * seed, dt=dt)
     holdout = recorded_runs(hidden, [HOLDOUT], recorded_lift, seed=100 * seed + 50, dt=dt)
     return hidden, factors, identify(runs, holdout, hysteretic_plant(), parameters, starts=starts, seed=seed)

@@ -1,12 +1,13 @@
 """The report's "model vs rig" on an identified twin (issue 21): would the report's verdicts on the arm be
 predicted by a model identified from the arm's own runs, and by paper-sim, untouched?
 
-The "rig" is a hidden plant (pamcore/twin_tuning.py: `hysteretic` with 8 parameters moved 10-40 %, seed
-0): the experimental figures' claims are rerun with it as their plant, with the twin identified from 4 of
-its lift-hold-return runs (one more held out), and with paper-sim. A row whose verdict on the twin differs
-from the rig's is one the twin would have got wrong; the same for paper-sim. The simulation figures stay on
-paper-sim in all three. Judged at the report's first seed, on the quick study's sweeps (coarser k_I and
-k_M, fewer stability payloads; Fig 5 as ever) in all three: three more studies within `pamlab reproduce`'s
+The "rig" is a hidden plant (pamcore/identify/hidden.py through pamcore/twin_tuning.py: `hysteretic` with
+8 parameters moved 10-40 %, seed 0): the experimental figures' claims are rerun with it as their plant,
+with the twin identified from 4 of its lift-hold-return runs (one more held out), and with paper-sim. A
+row whose verdict on the twin differs from the rig's is one the twin would have got wrong; the same for
+paper-sim. The simulation figures stay on paper-sim in all three. Judged at the report's first seed, on
+the quick study's sweeps (coarser k_I and k_M, fewer stability payloads; Fig 5 as ever) in all three:
+three more studies within `pamlab reproduce`'s
 5 minutes.
 """
 
@@ -98,8 +99,8 @@ def section(result: TwinVsRig, seed: int) -> list[str]:
     lines = [
         "### On an identified twin",
         "",
-        f"The rig is a hidden plant: `hysteretic` with {moved} (pamcore/twin_tuning.py, seed {RIG_SEED}). A twin was "
-        f"identified from 4 of its lift-hold-return runs (0-45 kg) on the `hysteretic` base: held-out run "
+        f"The rig is a hidden plant: `hysteretic` with {moved} (pamcore/identify/hidden.py, seed {RIG_SEED}). "
+        f"A twin was identified from 4 of its lift-hold-return runs (0-45 kg) on the `hysteretic` base: held-out run "
         f"{fit['holdout_angle_rms_deg']:.3f}° / {fit['holdout_pressure_rms_kpa']:.2f} kPa against the base's "
         f"{fit['base_holdout_angle_rms_deg']:.2f}°. The claims rerun with each as the experimental figures' plant, "
         f"at seed {seed} (the quick study's sweeps in all three): "

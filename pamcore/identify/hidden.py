@@ -1,13 +1,19 @@
-"""Hidden plants for identification's must-show (issue 21, docs/identification.md §2 "Measured"): paper-sim
-with eight parameters each moved 10-40 % and the hysteresis model (memory) on, drawn from a seed, with the
-true values a fit should find. Pure numerics: the tests and bench/bench_identify.py record runs on them
-through the simulator or the rig emulator (`--plant-file`, the overrides of pamcore.plant_file)."""
+"""Hidden plants: the arm a fit has to find, for identification's and the twin's must-shows (issue 21,
+docs/identification.md §2 "Measured" and §3 "Tuning on the twin"). The `hysteretic` preset (paper-sim with
+the hysteresis memory on) with eight parameters each moved 10-40 % and the dead time moved to another
+whole tick, drawn from a seed, with the true values a fit should find. The one generator of them: the
+tests, pamcore/twin_tuning.py, app/report/twin_vs_rig.py, bench/bench_identify.py and
+bench/bench_twin_tuning.py all draw here. Pure numerics: the runs are recorded on them through the
+simulator or the rig emulator (`--plant-file`, the overrides of pamcore.plant_file)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+
 import numpy as np
 
-from pamcore.identify.parameters import DEFAULT_PARAMETERS, parameter_values, plant_for
+from pamcore.identify.parameters import DEFAULT_PARAMETERS, PARAMETERS, parameter_values, plant_for
 from pamcore.plant import PlantParams, default_plant, hysteretic_plant
 
 # what the fit of a hysteretic plant searches: the nine of DEFAULT_PARAMETERS and the memory's travel
@@ -25,20 +31,38 @@ CHANGED = (
 )
 # paper-sim's 6 ms moved 17-33 % to a whole number of 1-ms ticks (the simulator's delay is whole ticks)
 DEAD_TIMES_S = (4e-3, 5e-3, 7e-3, 8e-3)
+SMALLEST_MOVE, LARGEST_MOVE = 0.1, 0.4
 
 
-def hidden_plant(seed: int) -> tuple[PlantParams, dict[str, float]]:
-    """(plant, truth): paper-sim with the memory on (the `hysteretic` preset's 4 mm, 4 elements) and CHANGED
-    each moved by a factor 1 +- U(0.1, 0.4) (the valve's flow only down: paper-sim's discharge coefficient
-    is near its ceiling), the dead time one of DEAD_TIMES_S; truth holds HYSTERETIC_PARAMETERS' values."""
+@dataclass(frozen=True)
+class HiddenPlant:
+    plant: PlantParams
+    truth: dict[str, float]  # HYSTERETIC_PARAMETERS' values in plant (relative to the hysteretic preset)
+    factors: dict[str, float]  # each moved parameter's value over the hysteretic preset's
+
+
+def hidden_plant(seed: int, dead_times_s: Sequence[float] = DEAD_TIMES_S) -> HiddenPlant:
+    """The `hysteretic` preset with each of CHANGED scaled by 1 +- U(0.1, 0.4) and the dead time one of
+    dead_times_s (left alone when empty), seeded. A move's direction is drawn only where both stay inside
+    identification's range (pamcore/identify/parameters.py); otherwise it is the one that does (the valve's
+    flow: down, paper-sim's discharge coefficient being near its ceiling)."""
     base = hysteretic_plant()
     rng = np.random.default_rng(seed)
     truth = parameter_values(base, base, HYSTERETIC_PARAMETERS)
+    factors = {}
     for name in CHANGED:
-        sign = -1.0 if name == "valve_discharge_scale" else float(rng.choice((-1.0, 1.0)))
-        truth[name] *= 1.0 + sign * float(rng.uniform(0.1, 0.4))
-    truth["dead_time_s"] = float(rng.choice(DEAD_TIMES_S))
-    return plant_for(base, truth), truth
+        low, high = PARAMETERS[name].bounds(base)
+        up_fits = truth[name] * (1.0 + LARGEST_MOVE) <= high
+        down_fits = truth[name] * (1.0 - LARGEST_MOVE) >= low
+        # no draw for a direction that was never in question: the others' draws stay where they were
+        sign = float(rng.choice((-1.0, 1.0))) if up_fits and down_fits else (1.0 if up_fits else -1.0)
+        factors[name] = 1.0 + sign * float(rng.uniform(SMALLEST_MOVE, LARGEST_MOVE))
+        truth[name] *= factors[name]
+    if dead_times_s:
+        dead_time_s = float(rng.choice(np.asarray(dead_times_s, dtype=float)))
+        factors["dead_time_s"] = dead_time_s / truth["dead_time_s"]
+        truth["dead_time_s"] = dead_time_s
+    return HiddenPlant(plant_for(base, truth), truth, factors)
 
 
 def changed_from_paper_sim(plant: PlantParams) -> dict[str, float]:

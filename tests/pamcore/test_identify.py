@@ -40,7 +40,8 @@ def test_replay_is_the_simulators_plant_path(plant):
 def test_identifies_a_hidden_hysteretic_plant(seed):
     # the must-show (issue 21): paper-sim with eight parameters moved 10-40 % and the memory on, three runs
     # fitted and a fourth held out, the hysteretic preset as the base and paper-sim as the yardstick
-    hidden, truth = hidden_plant(seed)
+    drawn = hidden_plant(seed)
+    hidden, truth = drawn.plant, drawn.truth
     assert hidden.has_memory
     assert sum(0.1 <= abs(c) <= 0.4 for c in changed_from_paper_sim(hidden).values()) >= 6
     runs = [record(hidden, m, c, 10 * seed + k) for k, (m, c) in enumerate(RUNS)]

@@ -4,30 +4,16 @@ issue 21); the full grid and several seeds are in bench/bench_twin_tuning.py."""
 import numpy as np
 import pytest
 
-from pamcore.identify import PARAMETERS
+from pamcore.identify.hidden import CHANGED
 from pamcore.plant import hysteretic_plant
 from pamcore.trajectory import lift_hold_return
-from pamcore.twin_tuning import MOVED, fig5_grid, hidden_plant, tuned_on_twin
+from pamcore.twin_tuning import fig5_grid, tuned_on_twin
 
 # short on purpose: 3 recorded runs of 5 s, a 4 x 4 grid of 13-s lift-hold-returns
 RECORDED_LIFT = lift_hold_return(
     rest_deg=10.0, hold_deg=60.0, rest_s=0.5, lift_s=1.5, hold_s=1.0, return_s=1.5, final_rest_s=0.5
 )
 GRID_LIFT = lift_hold_return(rest_s=2.0, lift_s=3.0, hold_s=3.0, return_s=3.0, final_rest_s=2.0)
-
-
-def test_a_hidden_plant_moves_every_named_parameter_by_10_to_40_percent_inside_the_ranges():
-    base = hysteretic_plant()
-    for seed in range(5):
-        plant, factors = hidden_plant(seed)
-        assert plant.has_memory and len(factors) == len(MOVED) >= 6
-        for name, factor in factors.items():
-            assert 0.1 <= abs(factor - 1.0) <= 0.4, (seed, name, factor)
-            low, high = PARAMETERS[name].bounds(base)
-            value = PARAMETERS[name].get(plant, base)
-            assert low <= value <= high
-            assert value == pytest.approx(PARAMETERS[name].get(base, base) * factor, rel=1e-9)
-    assert hidden_plant(1)[1] != hidden_plant(2)[1]
 
 
 def test_j_is_normalised_by_the_grid_so_the_grids_optimum_scores_least():
@@ -38,8 +24,9 @@ def test_j_is_normalised_by_the_grid_so_the_grids_optimum_scores_least():
 
 
 def test_gains_tuned_on_the_identified_twin_score_on_the_hidden_plant_as_its_own_and_beat_paper_sim():
-    # measured (seed 0): J ratio twin 1.000, paper-sim 1.21 (grid optimum (0.45, 1.4) on twin and hidden,
-    # (0.45, 0.8) on paper-sim); held-out replay 0.110 deg against the base's 22.1 deg; 38 s
+    # measured (seed 0, pamcore/identify/hidden.py's plant, its dead time left alone): J ratio twin 1.000,
+    # paper-sim 1.16 (grid optimum (0.45, 1.4) on twin and hidden, (0.45, 0.8) on paper-sim); held-out
+    # replay 0.110 deg against the base's 22.6 deg; 17 s
     _hidden, result = tuned_on_twin(
         0,
         np.linspace(0.15, 1.05, 4),
@@ -47,7 +34,7 @@ def test_gains_tuned_on_the_identified_twin_score_on_the_hidden_plant_as_its_own
         trajectory=GRID_LIFT,
         recorded_lift=RECORDED_LIFT,
         recorded=(("ff+pid", 0.0), ("pid", 23.0), ("ff+fuzzy", 45.0)),
-        parameters=MOVED,
+        parameters=CHANGED,
     )
     fit = result.identification.fit
     assert fit["holdout_angle_rms_deg"] < 0.5 * fit["base_holdout_angle_rms_deg"], fit

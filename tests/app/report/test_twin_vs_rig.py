@@ -12,7 +12,7 @@ from app.report.plants import named_plants, plant_of
 from app.report.study import RIG, open_loop, pid_grid, run
 from pamcore.identify import Identification
 from pamcore.plant import default_plant, rig_like_plant
-from pamcore.twin_tuning import hidden_plant
+from pamcore.identify.hidden import hidden_plant
 
 
 def test_named_plants_are_there_for_the_block_only_and_never_shadow_a_preset():
@@ -42,7 +42,8 @@ def _claim(key: str, verdict: str, measured: str = "1.0") -> Claim:
 
 
 def test_the_rows_the_twin_and_paper_sim_get_wrong_against_the_rig_are_listed_and_shown():
-    hidden, factors = hidden_plant(0)
+    drawn = hidden_plant(0, dead_times_s=())
+    hidden, factors = drawn.plant, drawn.factors
     fit = {"holdout_angle_rms_deg": 0.1, "holdout_pressure_rms_kpa": 2.0, "base_holdout_angle_rms_deg": 20.0}
     found = Identification(
         base=hidden, plant=hidden, parameters={}, intervals={}, identifiable={}, fit=fit, starts=1, evaluations=0,

@@ -56,7 +56,8 @@ def _record(operator, emulator, payload_kg: float) -> int:
 
 @pytest.mark.timing  # runs recorded by a live 500-Hz loop over TCP: their samples carry its scheduling
 def test_the_service_identifies_a_hidden_hysteretic_plant_on_the_modbus_emulator(tmp_path: Path):
-    hidden, truth = hidden_plant(SEED)
+    drawn = hidden_plant(SEED)
+    hidden, truth = drawn.plant, drawn.truth
     # the dead time the records carry: the Modbus driver sends tick k's command with tick k+1's exchange
     # (app/control/drivers/modbus.py), one control period in series with the plant's own (the fit found
     # 10.000 ms [9.89, 10.11] for the plant's 8 at 500 Hz)

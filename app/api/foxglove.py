@@ -11,15 +11,15 @@ subscription messages of the protocol are passed on to it.
 
 from __future__ import annotations
 
-import asyncio
 import json
-from contextlib import suppress
+from collections.abc import Mapping
+from typing import Any
 
-import websockets
-from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect, status
+from fastapi import APIRouter, WebSocket, status
 
-from app.api.deps import Services, principal_from_token, session_ended
-from app.api.ws import end_with_session, origin_allowed
+from app.api.deps import Services
+from app.api.ws_auth import signed_in, ticket_user, token_user
+from app.api.ws_relay import relay
 from app.auth import Principal
 from app.foxglove_live import LOOPBACK, FoxgloveLive
 
@@ -33,18 +33,11 @@ MAX_CLIENT_MESSAGE_BYTES = 64 * 1024
 async def _sign_in(websocket: WebSocket, svc: Services, ticket: str) -> Principal | str:
     """The user, or why not."""
     if ticket:
-        user = svc.tickets.take(ticket)
-        if user is None:
-            return "unknown, used or expired ticket"
-        problem = session_ended(user, await asyncio.to_thread(svc.users.by_id, user.user_id))
-        return problem if problem is not None else user
+        return await ticket_user(svc, ticket)
     scheme, _, token = websocket.headers.get("authorization", "").partition(" ")
     if scheme.lower() != "bearer" or not token:
         return "sign in: ?ticket= from POST /api/ws-ticket, or Authorization: Bearer"
-    try:
-        return await asyncio.to_thread(principal_from_token, svc, token)
-    except HTTPException as exc:
-        return str(exc.detail)
+    return await token_user(svc, token)
 
 
 @router.websocket(PATH)
@@ -56,55 +49,27 @@ async def foxglove_socket(websocket: WebSocket, ticket: str = "") -> None:
             code=status.WS_1008_POLICY_VIOLATION, reason="Foxglove live is off (PAMLAB_FOXGLOVE_PORT)"
         )
         return
-    if not origin_allowed(websocket, svc):
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="foreign origin")
+    user = await signed_in(websocket, svc, lambda: _sign_in(websocket, svc, ticket))
+    if user is None:
         return
-    user = await _sign_in(websocket, svc, ticket)
-    if isinstance(user, str):
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=user)
-        return
-    offered = websocket.scope.get("subprotocols", [])
-    try:
-        upstream = await websockets.connect(
-            f"ws://{LOOPBACK}:{live.port}/",
-            subprotocols=[websockets.Subprotocol(p) for p in offered] or None,
-            compression=None,
-        )
-    except (OSError, websockets.WebSocketException):
-        await websocket.close(code=status.WS_1011_INTERNAL_ERROR, reason="Foxglove live unavailable")
-        return
-    await websocket.accept(subprotocol=upstream.subprotocol)
-    live.relay_opened()
-    guard = asyncio.create_task(end_with_session(websocket, svc, user))
+    await relay(
+        websocket,
+        svc,
+        user,
+        f"ws://{LOOPBACK}:{live.port}/",
+        unavailable="Foxglove live unavailable",
+        ended="Foxglove live closed",
+        forward=_subscription_only,
+        opened=live.relay_opened,
+        closed=live.relay_closed,
+    )
 
-    async def to_client() -> None:
-        async for message in upstream:
-            if isinstance(message, bytes):
-                await websocket.send_bytes(message)
-            else:
-                await websocket.send_text(message)
-        with suppress(RuntimeError, OSError, WebSocketDisconnect):
-            await websocket.close(reason="Foxglove live closed")
 
-    downstream = asyncio.create_task(to_client())
-    try:
-        while True:
-            message = await websocket.receive()
-            if message["type"] == "websocket.disconnect":
-                break
-            text = message.get("text")
-            if text is not None and len(text) <= MAX_CLIENT_MESSAGE_BYTES and _subscription(text):
-                await upstream.send(text)
-            # binary frames are a client's own publishing: the server offers none, so they go nowhere
-    except (WebSocketDisconnect, RuntimeError, websockets.ConnectionClosed):
-        pass
-    finally:
-        live.relay_closed()
-        guard.cancel()
-        downstream.cancel()
-        await upstream.close()
-        with suppress(RuntimeError, OSError, WebSocketDisconnect):  # the client went first
-            await websocket.close()
+def _subscription_only(message: Mapping[str, Any]) -> str | None:
+    """A subscription message of the protocol; binary frames are a client's own publishing: the server
+    offers none, so they go nowhere, and neither does anything else."""
+    text = message.get("text")
+    return text if text is not None and len(text) <= MAX_CLIENT_MESSAGE_BYTES and _subscription(text) else None
 
 
 def _subscription(text: str) -> bool:

@@ -14,17 +14,16 @@ from __future__ import annotations
 import asyncio
 import mimetypes
 import time
-from contextlib import suppress
 from pathlib import Path
 from typing import Annotated
 from urllib.parse import unquote
 
-import websockets
-from fastapi import APIRouter, Cookie, HTTPException, Request, Response, WebSocket, WebSocketDisconnect, status
+from fastapi import APIRouter, Cookie, HTTPException, Request, Response, WebSocket, status
 from fastapi.responses import FileResponse, RedirectResponse
 
 from app.api.deps import Services, ServicesDep, Viewer, principal_from_token
-from app.api.ws import end_with_session, origin_allowed
+from app.api.ws_auth import refuse, signed_in, token_user
+from app.api.ws_relay import relay
 from app.auth import Principal
 from app.schemas import api as s
 from app.schemas.common import errors
@@ -107,53 +106,24 @@ def _media_type(source: Path) -> str:
 @router.websocket(VIEW_PATH)
 async def view3d_socket(websocket: WebSocket, pamlab_view3d: Annotated[str | None, Cookie()] = None) -> None:
     svc: Services = websocket.app.state.services
-    if not origin_allowed(websocket, svc) or not svc.settings.viser_port:
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="not here")
+    if not svc.settings.viser_port:
+        await refuse(websocket, "not here")
         return
-    try:
-        user = await asyncio.to_thread(_viewer, svc, pamlab_view3d)
-    except HTTPException:
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="sign in to the panel first")
+    user = await signed_in(websocket, svc, lambda: _socket_viewer(svc, pamlab_view3d))
+    if user is None:
         return
-    offered = websocket.scope.get("subprotocols", [])
-    try:
-        upstream = await websockets.connect(
-            f"ws://{LOOPBACK}:{svc.settings.viser_port}/",
-            subprotocols=[websockets.Subprotocol(p) for p in offered] or None,
-            additional_headers={PROXY_KEY_HEADER: PROXY_KEY},  # viser closes a socket without it
-            max_size=MAX_MESSAGE_BYTES,
-            compression=None,
-        )
-    except (OSError, websockets.WebSocketException):
-        await websocket.close(code=status.WS_1011_INTERNAL_ERROR, reason="3D view unavailable")
-        return
-    await websocket.accept(subprotocol=upstream.subprotocol)
-    guard = asyncio.create_task(end_with_session(websocket, svc, user))
+    await relay(
+        websocket,
+        svc,
+        user,
+        f"ws://{LOOPBACK}:{svc.settings.viser_port}/",
+        unavailable="3D view unavailable",
+        ended="3D view closed",
+        additional_headers={PROXY_KEY_HEADER: PROXY_KEY},  # viser closes a socket without it
+        max_size=MAX_MESSAGE_BYTES,
+    )
 
-    async def to_browser() -> None:
-        async for message in upstream:
-            if isinstance(message, bytes):
-                await websocket.send_bytes(message)
-            else:
-                await websocket.send_text(message)
-        with suppress(RuntimeError, OSError, WebSocketDisconnect):
-            await websocket.close(reason="3D view closed")
 
-    downstream = asyncio.create_task(to_browser())
-    try:
-        while True:
-            message = await websocket.receive()
-            if message["type"] == "websocket.disconnect":
-                break
-            if message.get("bytes") is not None:
-                await upstream.send(message["bytes"])
-            elif message.get("text") is not None:
-                await upstream.send(message["text"])
-    except (WebSocketDisconnect, RuntimeError, websockets.ConnectionClosed):
-        pass
-    finally:
-        guard.cancel()
-        downstream.cancel()
-        await upstream.close()
-        with suppress(RuntimeError, OSError, WebSocketDisconnect):  # the browser went first
-            await websocket.close()
+async def _socket_viewer(svc: Services, token: str | None) -> Principal | str:
+    user = await token_user(svc, token, scope=SCOPE) if token else None
+    return user if isinstance(user, Principal) else "sign in to the panel first"

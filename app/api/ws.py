@@ -11,54 +11,38 @@ from __future__ import annotations
 
 import asyncio
 import json
-import time
 import uuid
 from contextlib import suppress
 
-from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect, status
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect, status
 
-from app.api.deps import Services, principal_from_token, session_ended
+from app.api.deps import Services
+from app.api.ws_auth import FOREIGN_ORIGIN, end_with_session, origin_allowed, refuse, ticket_user, token_user
 from app.auth import Principal
 
 router = APIRouter()
 MIN_RATE_HZ, MAX_RATE_HZ = 1.0, 1000.0
 SIGN_IN_WAIT_S = 5.0  # for the first message, when no ticket came with the URL
-SESSION_CHECK_S = 0.5  # how often the token's expiry and changes to users made here are looked at
-USER_RECHECK_S = 10.0  # how often the user is read again regardless (changes made by `pamlab user ...`)
-
-
-def origin_allowed(websocket: WebSocket, svc: Services) -> bool:
-    origin = websocket.headers.get("origin")
-    if origin is None:
-        return True  # not a browser
-    host = websocket.headers.get("host", "")
-    return origin in (f"http://{host}", f"https://{host}", *svc.settings.allowed_origins)
 
 
 @router.websocket("/ws/telemetry")
 async def telemetry(websocket: WebSocket, ticket: str = "", rate_hz: float = 50.0) -> None:
     svc: Services = websocket.app.state.services
     if not origin_allowed(websocket, svc):
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="foreign origin")
+        await refuse(websocket, FOREIGN_ORIGIN)
         return
     if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="rate_hz must be 1..1000")
+        await refuse(websocket, "rate_hz must be 1..1000")
         return
-    user = svc.tickets.take(ticket) if ticket else None
-    if ticket and user is None:
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="unknown, used or expired ticket")
+    user: Principal | str | None = await ticket_user(svc, ticket) if ticket else None
+    if isinstance(user, str):
+        await refuse(websocket, user)
         return
-    if user is not None:
-        # the ticket's user as the database has it now: removed, or signed out since the ticket, is refused
-        problem = session_ended(user, await asyncio.to_thread(svc.users.by_id, user.user_id))
-        if problem is not None:
-            await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=problem)
-            return
     await websocket.accept()
     if user is None:
         user = await _first_message_sign_in(websocket, svc)
         if user is None:
-            await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="sign in first")
+            await refuse(websocket, "sign in first")
             return
     guard = asyncio.create_task(end_with_session(websocket, svc, user))
     sub = svc.hub.subscribe(rate_hz)
@@ -119,30 +103,5 @@ async def _first_message_sign_in(websocket: WebSocket, svc: Services) -> Princip
         return None
     if not isinstance(token, str):
         return None
-    try:
-        return await asyncio.to_thread(principal_from_token, svc, token)
-    except HTTPException:
-        return None
-
-
-async def end_with_session(websocket: WebSocket, svc: Services, user: Principal) -> None:
-    """Close the connection once its token expires, or its user is removed, given another role or a new
-    password, or signs out everywhere."""
-    generation, checked = svc.users.generation, time.monotonic()
-    while True:
-        await asyncio.sleep(SESSION_CHECK_S)
-        if time.time() >= user.expires_at:
-            await _close(websocket, "token expired; sign in again")
-            return
-        if svc.users.generation == generation and time.monotonic() - checked < USER_RECHECK_S:
-            continue
-        generation, checked = svc.users.generation, time.monotonic()
-        problem = session_ended(user, await asyncio.to_thread(svc.users.by_id, user.user_id))
-        if problem is not None:
-            await _close(websocket, problem)
-            return
-
-
-async def _close(websocket: WebSocket, reason: str) -> None:
-    with suppress(RuntimeError, WebSocketDisconnect):
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=reason)
+    user = await token_user(svc, token)
+    return user if isinstance(user, Principal) else None

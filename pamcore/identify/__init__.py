@@ -11,9 +11,17 @@ covariance around (J^T J)^-1), and
 which parameters the runs cannot identify: those in the Jacobian's numerical null space, or whose
 interval spans more than a tenth of their range. Those are put back to the base value (not returned as
 noise) and the rest are refitted. docs/identification.md describes the method and the parameters.
+
+The fit itself (identify, Identification) is loaded on first use (PEP 562): pamcore.identify.fit and
+.problem bring in scipy.optimize and scipy.stats, seconds of import, which a web process that only checks
+a request's parameters or replays a run (app/services/models.py, app/services/replay.py) should not pay
+at its start.
 """
 
-from pamcore.identify.fit import Identification, identify
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
 from pamcore.identify.parameters import (
     DEFAULT_PARAMETERS,
     PARAMETERS,
@@ -33,6 +41,9 @@ from pamcore.identify.runs import (
     rms_errors,
 )
 
+if TYPE_CHECKING:
+    from pamcore.identify.fit import Identification, identify
+
 __all__ = [
     "DEFAULT_PARAMETERS",
     "FIRST_SAMPLES",
@@ -51,3 +62,11 @@ __all__ = [
     "replay_run",
     "rms_errors",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("Identification", "identify"):
+        from pamcore.identify import fit
+
+        return getattr(fit, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -8,7 +8,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from pamcore.closed_loop import plant_state
 from pamcore.params import ParameterError
@@ -91,6 +90,9 @@ def nuisance_bounds(count: int) -> tuple[np.ndarray, np.ndarray]:
 def fit_initial_states(plant: PlantParams, runs: Sequence[RecordedRun]) -> list[np.ndarray]:
     """Each run's initial (angle, speed, pressure) offsets that fit plant best, the plant held fixed: how a
     held-out run is started, so that the model (not its first samples' noise) is what is scored."""
+    # here: scipy.optimize costs its importer seconds, and a run's replay or its columns need none of it
+    from scipy.optimize import least_squares
+
     out = []
     packed = plant.pack()
     sigma_a, sigma_p = sigmas(plant)

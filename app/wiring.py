@@ -35,9 +35,11 @@ from app.services.control import ControlService
 from app.services.health import DatabaseProbe, Health
 from app.services.hub import TelemetryHub
 from app.services.metrics import ServiceMetrics
+from app.services.models import ModelService
 from app.services.presence import PresenceWatch
 from app.services.presets import PresetService
 from app.services.recorder import Recorder
+from app.services.replay import ReplayService
 from app.services.runs import RunService, discard_ring, note_ring, previous_ring
 from app.services.telemetry import TelemetryPump
 from app.services.tuning import TuningService
@@ -102,6 +104,9 @@ class Wired:
     recorder: Recorder
     metrics: ServiceMetrics
     live: FoxgloveLive | None
+    models: ModelService
+    replays: ReplayService
+    residuals: TwinResiduals
 
     def services(self) -> Services:
         """What the routes reach (app/api/deps.py)."""
@@ -116,6 +121,8 @@ class Wired:
             self.hub,
             Health(self.client, self.pump, self.recorder, self.audit_log, self.hub, DatabaseProbe(self.sessions)),
             Tickets(),
+            self.models,
+            self.replays,
         )
 
 
@@ -147,9 +154,14 @@ def build(settings: Settings, loop: asyncio.AbstractEventLoop) -> Wired:
     recorder = Recorder(sessions, dt, settings.telemetry_flush_s)
     metrics = ServiceMetrics(control, hub, recorder, audit_log, sessions)
     live = FoxgloveLive(settings.foxglove_port, dt) if settings.foxglove_port else None
+    # the twin: fits on the tuning cluster (a fit the previous start left unfinished is marked failed here),
+    # replays and the run list's residuals in threads of this process, never in the control process
+    models = ModelService(sessions, audit_log, tuning.cluster_client)
+    replays = ReplayService(sessions, dt, audit_log, runs.get)
+    residuals = TwinResiduals(sessions, dt, busy=lambda: control.current_run() is not None, replays=replays)
     return Wired(
         settings, engine, sessions, users, generated, previous, client, pump, audit_log, control, hub, tuning,
-        presence, runs, recorder, metrics, live,
+        presence, runs, recorder, metrics, live, models, replays, residuals,
     )  # fmt: skip
 
 
@@ -227,9 +239,8 @@ async def serving(app: FastAPI, settings: Settings) -> AsyncIterator[None]:
     app.state.tuning = w.tuning
     w.tuning.start()
     w.recorder.start()
-    residuals = TwinResiduals(w.sessions, w.runs.dt, busy=lambda: w.control.current_run() is not None)
     w.pump.start()
-    client, live = w.client, w.live
+    client, live, residuals = w.client, w.live, w.residuals
     view: ArmView | None = None
     served = False  # a start that failed leaves the previous end's note as it was
     background: list[asyncio.Task[None]] = [asyncio.create_task(_beat(client))]

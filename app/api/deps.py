@@ -13,7 +13,9 @@ from app.auth import Principal, Tickets, TokenError, Tokens, role_at_least
 from app.services.control import ControlService
 from app.services.health import Health
 from app.services.hub import TelemetryHub
+from app.services.models import ModelService
 from app.services.presets import PresetService
+from app.services.replay import ReplayService
 from app.services.runs import RunService
 from app.services.users import UserService
 from app.settings import Settings
@@ -32,6 +34,8 @@ class Services:
     hub: TelemetryHub
     health: Health
     tickets: Tickets
+    models: ModelService  # the twin's: stored plant models and their fits
+    replays: ReplayService  # the twin's: a run's counterfactual replay and its twin
 
 
 def services(request: Request) -> Services:

@@ -39,10 +39,11 @@ class TwinResiduals:
         dt: float,
         idle_s: float = IDLE_S,
         busy: Callable[[], bool] = lambda: False,
+        replays: ReplayService | None = None,
     ) -> None:
         self.sessions = sessions
         self.busy = busy
-        self.replays = ReplayService(sessions, dt)
+        self.replays = replays if replays is not None else ReplayService(sessions, dt)
         self.idle_s = idle_s
         self.skipped: set[int] = set()  # runs without a twin (no samples, too short): not tried again
         self._stop = threading.Event()

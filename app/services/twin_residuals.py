@@ -1,7 +1,9 @@
 """The twin's residual on the run list (issue 21 item 4): each completed run's open-loop replay on the chosen
 model (the newest stored model with a fit, else paper-sim: ReplayService.latest_model), its angle RMS
-stored once in `runs.twin_residual_deg` with the model in `runs.twin_model`, so that a drifting rig stands
-out in `GET /api/runs` without a replay per request.
+stored in `runs.twin_residual_deg` with the model in `runs.twin_model`, so that a drifting rig stands
+out in `GET /api/runs` without a replay per request. When another model becomes the chosen one (a fit
+ends), the stored runs' residuals are computed again on it, newest first; until then each keeps the
+figure of the model its `twin_model` names.
 
 The replay is the one `GET /api/runs/{id}/twin` answers with (ReplayService.twin), run on a thread of the
 web process at the process's own priority (a thread niced below the others stalled every request: it was
@@ -10,7 +12,7 @@ replays outside the GIL (pamcore/replay.py): never in the control process (whose
 normal priority) and never in a route, and never while a run is in progress (`busy`): its replays would take
 the web process's GIL from the e-stop's and the telemetry's paths then. The thread takes the newest completed
 run without a residual, so a run that just ended is next; runs recorded before this existed are filled in
-after, newest first.
+after, newest first; then the newest run whose residual is of another model than the chosen one.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import ColumnElement, or_, select
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -46,6 +48,7 @@ class TwinResiduals:
         self.replays = replays if replays is not None else ReplayService(sessions, dt)
         self.idle_s = idle_s
         self.skipped: set[int] = set()  # runs without a twin (no samples, too short): not tried again
+        self._model: tuple[str, int | None] | None = None  # the chosen model skipped was found with
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._thread = threading.Thread(target=self._run, name="pamlab-twin-residuals", daemon=True)
@@ -62,14 +65,17 @@ class TwinResiduals:
         self._wake.set()
         self._thread.join(30.0)
 
-    def _pending(self) -> int | None:
-        query = select(m.Run.id).where(
-            m.Run.status == "completed", m.Run.twin_residual_deg.is_(None), m.Run.sample_count > 0
-        )
-        if self.skipped:
-            query = query.where(m.Run.id.not_in(self.skipped))
+    def _pending(self, model: tuple[str, int | None]) -> int | None:
+        """The newest completed run without a residual, else the newest whose residual is of another model."""
+        done = (m.Run.status == "completed", m.Run.sample_count > 0)
+        skipped = (m.Run.id.not_in(self.skipped),) if self.skipped else ()
         with self.sessions() as session:
-            return session.scalars(query.order_by(m.Run.id.desc()).limit(1)).first()
+            for which in (m.Run.twin_residual_deg.is_(None), _of_another(model)):
+                query = select(m.Run.id).where(*done, *skipped, which).order_by(m.Run.id.desc()).limit(1)
+                run_id = session.scalars(query).first()
+                if run_id is not None:
+                    return run_id
+        return None
 
     def compute(self, run_id: int, model: tuple[str, int | None] | None = None) -> dict[str, Any] | None:
         """Replay one run on the model (default the chosen one) and store its residual; None (and the run
@@ -97,8 +103,12 @@ class TwinResiduals:
         """Compute the newest pending run's residual; None when there is none, or a run is in progress."""
         if self.busy():
             return None
-        run_id = self._pending()
-        return self.compute(run_id) if run_id is not None else None
+        model = self.replays.latest_model()
+        if model != self._model:  # a run without a twin on one model may have one on the next
+            self.skipped.clear()
+            self._model = model
+        run_id = self._pending(model)
+        return self.compute(run_id, model) if run_id is not None else None
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -110,3 +120,14 @@ class TwinResiduals:
             if done is None:
                 self._wake.wait(self.idle_s)
                 self._wake.clear()
+
+
+def _of_another(model: tuple[str, int | None]) -> ColumnElement[bool]:
+    """runs.twin_model names another model than (name, version) (a preset's version is null)."""
+    name, version = model
+    stored_name = m.Run.twin_model["name"].as_string()
+    stored_version = m.Run.twin_model["version"].as_integer()
+    other_version = (
+        stored_version.is_not(None) if version is None else or_(stored_version.is_(None), stored_version != version)
+    )
+    return or_(stored_name.is_(None), stored_name != name, other_version)

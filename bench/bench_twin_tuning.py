@@ -3,7 +3,7 @@ hidden plant itself, (c) paper-sim, side by side, per hidden plant (seed), with 
 
     python bench/bench_twin_tuning.py [--seeds 0,1,2] [--side 13]
 
-Each seed draws a hidden plant (pamcore/twin_tuning.py: `hysteretic` with 8 parameters moved 10-40 %),
+Each seed draws a hidden plant (pamcore/identify/hidden.py: `hysteretic` with 8 parameters moved 10-40 %),
 records 4 lift-hold-return runs on it (0, 11, 23, 45 kg) and holds out a fifth (34 kg), identifies 10
 parameters from the 4, then sweeps the Fig 5 grid (fuzzy, 23 kg, g2 0.6, g1 0.15-1.05 x h 0.2-2.0,
 side x side, 25-s runs) on the three plants. Target: J(a)/J(b) <= 1.05 and J(a) < J(c).

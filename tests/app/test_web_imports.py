@@ -5,22 +5,14 @@ control process's check (tests/app/control/proc/test_process_imports.py)."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
+from tests.support.imports import among, imported_modules
 
 ENTRIES = ("app.cli", "app.main", "app.wiring")
 HEAVY = ("scipy.optimize", "scipy.stats", "pamcore.identify.fit", "pamcore.identify.problem", "pamcore.identify.starts")
 
 
 def test_the_web_process_imports_no_fitting_at_its_start():
-    probe = (
-        f"import sys, json; import {', '.join(ENTRIES)}; "
-        f"print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'pamcore', 'app'))))"
-    )
-    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, check=True)
-    loaded = json.loads(done.stdout.strip().splitlines()[-1])
-    heavy = [m for m in loaded if any(m == h or m.startswith(h + ".") for h in HEAVY)]
-    assert heavy == []
+    loaded = imported_modules(ENTRIES, ("scipy", "pamcore", "app"))
+    assert among(loaded, HEAVY) == []
     # the probe did import the twin's services and what they check requests with
     assert {"app.services.models", "app.services.replay", "pamcore.identify.parameters"} <= set(loaded)

@@ -18,7 +18,7 @@ from typing import Any
 from fastapi import APIRouter, WebSocket, status
 
 from app.api.deps import Services
-from app.api.ws_auth import signed_in, ticket_user, token_user
+from app.api.ws_auth import ticket_user, token_user
 from app.api.ws_relay import relay
 from app.auth import Principal
 from app.foxglove_live import LOOPBACK, FoxgloveLive
@@ -49,13 +49,10 @@ async def foxglove_socket(websocket: WebSocket, ticket: str = "") -> None:
             code=status.WS_1008_POLICY_VIOLATION, reason="Foxglove live is off (PAMLAB_FOXGLOVE_PORT)"
         )
         return
-    user = await signed_in(websocket, svc, lambda: _sign_in(websocket, svc, ticket))
-    if user is None:
-        return
     await relay(
         websocket,
         svc,
-        user,
+        lambda: _sign_in(websocket, svc, ticket),
         f"ws://{LOOPBACK}:{live.port}/",
         unavailable="Foxglove live unavailable",
         ended="Foxglove live closed",

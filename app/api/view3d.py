@@ -22,7 +22,7 @@ from fastapi import APIRouter, Cookie, HTTPException, Request, Response, WebSock
 from fastapi.responses import FileResponse, RedirectResponse
 
 from app.api.deps import Services, ServicesDep, Viewer, principal_from_token
-from app.api.ws_auth import refuse, signed_in, token_user
+from app.api.ws_auth import refuse, token_user
 from app.api.ws_relay import relay
 from app.auth import Principal
 from app.schemas import api as s
@@ -109,13 +109,10 @@ async def view3d_socket(websocket: WebSocket, pamlab_view3d: Annotated[str | Non
     if not svc.settings.viser_port:
         await refuse(websocket, "not here")
         return
-    user = await signed_in(websocket, svc, lambda: _socket_viewer(svc, pamlab_view3d))
-    if user is None:
-        return
     await relay(
         websocket,
         svc,
-        user,
+        lambda: _socket_viewer(svc, pamlab_view3d),
         f"ws://{LOOPBACK}:{svc.settings.viser_port}/",
         unavailable="3D view unavailable",
         ended="3D view closed",

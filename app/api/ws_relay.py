@@ -1,11 +1,12 @@
-"""A signed-in WebSocket relayed to a server on loopback (Foxglove live's, viser's): the same subprotocols
-offered upstream, accepted with the one upstream chose, messages passed both ways (the client's through
-a filter), closed when either side goes or the session ends (app/api/ws_auth.py end_with_session)."""
+"""A signed-in WebSocket relayed to a server on loopback (Foxglove live's, viser's): signed in as
+app/api/ws_auth.py signed_in opens it, the same subprotocols offered upstream, accepted with the one
+upstream chose, messages passed both ways (the client's through a filter), closed when either side goes
+or the session ends (app/api/ws_auth.py end_with_session)."""
 
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable, Mapping
+from collections.abc import Awaitable, Callable, Mapping
 from contextlib import suppress
 from typing import Any
 
@@ -13,7 +14,7 @@ import websockets
 from fastapi import WebSocket, WebSocketDisconnect, status
 
 from app.api.deps import Services
-from app.api.ws_auth import end_with_session
+from app.api.ws_auth import end_with_session, signed_in
 from app.auth import Principal
 
 # what of a client's ASGI message goes upstream (None: nothing)
@@ -27,7 +28,7 @@ def forward_all(message: Mapping[str, Any]) -> str | bytes | None:
 async def relay(
     websocket: WebSocket,
     svc: Services,
-    user: Principal,
+    sign_in: Callable[[], Awaitable[Principal | str]],
     url: str,
     *,
     unavailable: str,
@@ -37,9 +38,13 @@ async def relay(
     closed: Callable[[], None] | None = None,
     **connect: Any,
 ) -> None:
-    """Relay the signed-in, not yet accepted socket to url until either side ends or user's session does.
-    A server that does not answer: closed 1011 with `unavailable`; the server closing: `ended`. opened and
-    closed are called once the socket is accepted and when it ends; connect goes to websockets.connect."""
+    """Sign the socket (not yet accepted) in, then relay it to url until either side ends or the user's
+    session does. A refusal: closed 1008 with its reason; a server that does not answer: closed 1011 with
+    `unavailable`; the server closing: `ended`. opened and closed are called once the socket is accepted
+    and when it ends; connect goes to websockets.connect."""
+    user = await signed_in(websocket, svc, sign_in)
+    if user is None:
+        return
     offered = websocket.scope.get("subprotocols", [])
     try:
         upstream = await websockets.connect(

@@ -26,7 +26,8 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from loadgen import Service, cpu_hogs, poll_status, service, websocket_clients
+from loadgen import cpu_hogs, poll_status, websocket_clients
+from service import Service, service
 
 from app.control.shared.ring import INDEX, TelemetryRing
 from app.control.shared.safety import State

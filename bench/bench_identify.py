@@ -21,8 +21,6 @@ import argparse
 import asyncio
 import json
 import os
-import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -37,25 +35,17 @@ from pamcore.plant import default_plant
 from pamcore.plant_file import overrides_of
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_loop import _port, _read_ring
+from bench_loop import _read_ring
+from service import Service, lift_run, service
 
 GOALS = {"fit_s": 60.0, "p99_change_ms": 0.1}
-TRAJECTORY = {  # admitted under FF + fuzzy on the hidden plants (tests/app/test_identify_emulator.py)
-    "kind": "lift-hold-return",
-    "rest_angle_deg": 10.0,
-    "hold_angle_deg": 60.0,
-    "rest_s": 0.5,
-    "lift_s": 6.0,
-    "hold_s": 1.0,
-    "return_s": 6.0,
-    "final_rest_s": 0.5,
-}
 FITTED_KG = (0.0, 15.0, 30.0, 45.0)
 HELD_OUT_KG = 23.0
 
 
 def _run_body(payload_kg: float) -> dict:
-    return {"payload_kg": payload_kg, "controller": "ff+fuzzy", "trajectory": TRAJECTORY, "position_rate_deg_s": 10.0}
+    # LIFT is admitted under FF + fuzzy on the hidden plants too (tests/app/test_identify_emulator.py)
+    return lift_run("ff+fuzzy", payload_kg)
 
 
 def _record(http: httpx.Client, payload_kg: float) -> int:
@@ -105,14 +95,12 @@ async def _fits(http: httpx.Client, seconds: float, fit: dict, done: list[float]
             done.append(elapsed)
 
 
-async def _phase(
-    base: str, token: str, http: httpx.Client, ring: TelemetryRing, seconds: float, fit: dict | None
-) -> dict:
+async def _phase(svc: Service, http: httpx.Client, ring: TelemetryRing, seconds: float, fit: dict | None) -> dict:
     rows: list[np.ndarray] = []
     lost: list[int] = []
     done: list[float] = []
     ring.read_new()
-    async with httpx.AsyncClient(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=30) as ahttp:
+    async with httpx.AsyncClient(base_url=svc.base, headers=svc.headers, timeout=30) as ahttp:
         tasks = [_lifts(ahttp, seconds), _read_ring(ring, seconds, rows, lost)]
         if fit is not None:
             tasks.append(_fits(http, seconds, fit, done))
@@ -140,51 +128,22 @@ def main() -> None:
     parser.add_argument("--starts", type=int, default=2)
     parser.add_argument("--no-realtime", action="store_true")
     args = parser.parse_args()
-    port = _port()
-    base = f"http://127.0.0.1:{port}"
     hidden = hidden_plant(args.seed).plant
     with tempfile.TemporaryDirectory() as tmp:
         plant_file = Path(tmp) / "hidden.json"
         plant_file.write_text(json.dumps(overrides_of(hidden, default_plant())))
-        env = {
-            **os.environ,
-            "PAMLAB_ADMIN_PASSWORD": "bench-password",
-            "PAMLAB_VISER_PORT": "0",
-            "PAMLAB_REALTIME": "0" if args.no_realtime else "1",
-            "PAMLAB_SIM_PLANT_FILE": str(plant_file),
-        }
-        server = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--database-url", f"sqlite:///{tmp}/b.db"],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        try:
-            for _ in range(600):
-                try:
-                    if httpx.get(f"{base}/api/health", timeout=1).json()["ok"]:
-                        break
-                except httpx.HTTPError:
-                    pass
-                time.sleep(0.2)
-            token = httpx.post(
-                f"{base}/api/auth/token", data={"username": "admin", "password": "bench-password"}
-            ).json()["access_token"]
-            http = httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=30)
-            while not (cluster := http.get("/api/tuning/cluster").json())["ready"]:
-                time.sleep(0.2)
+        with service({"PAMLAB_SIM_PLANT_FILE": str(plant_file)}, realtime=not args.no_realtime) as svc:
+            http = svc.client()
+            cluster = svc.cluster()
             load_before = os.getloadavg()[0]
             runs = [_record(http, kg) for kg in FITTED_KG]
             held = _record(http, HELD_OUT_KG)
             alone_s, alone = _fit(http, "bench", runs, held, args.starts)
-            ring = TelemetryRing(http.get("/api/status").json()["telemetry_ring"])
+            ring = TelemetryRing(svc.status()["telemetry_ring"])
             fit = {"name": "bench", "runs": runs, "held": held, "starts": args.starts}
-            without = asyncio.run(_phase(base, token, http, ring, args.seconds, None))
-            beside = asyncio.run(_phase(base, token, http, ring, args.seconds, fit))
+            without = asyncio.run(_phase(svc, http, ring, args.seconds, None))
+            beside = asyncio.run(_phase(svc, http, ring, args.seconds, fit))
             ring.close()
-        finally:
-            server.send_signal(signal.SIGINT)
-            server.wait(60)
     result = {
         "cluster": cluster,
         "load_average_1min_at_start": load_before,

@@ -2,11 +2,12 @@
 
     python bench/bench_loop.py [--seconds 60] [--clients 10] [--controller ff+fuzzy] [--payload 23]
 
-Starts the service on a free port with a temporary SQLite database, runs lift-hold-return cycles (23 kg,
-the controller at its default gains) while N clients read telemetry at 50 Hz, and prints, measured in this
-one run: the loop's period error (p50/p99/max) and overruns, read from every tick in the telemetry ring,
-the tick's execution time (p99 over every tick and over the RUNNING ones, where the controller computes),
-and the latency from the sample's stamp in the loop to its receipt by a client (p50/p95), against the goals.
+Starts the service on a free port with a temporary SQLite database (bench/service.py), runs
+lift-hold-return cycles (service.py LIFT, 23 kg, the controller at its default gains) while N clients read telemetry at
+50 Hz, and prints, measured in this one run: the loop's period error (p50/p99/max) and overruns, read
+from every tick in the telemetry ring, the tick's execution time (p99 over every tick and over the
+RUNNING ones, where the controller computes), and the latency from the sample's stamp in the loop to its
+receipt by a client (p50/p95), against the goals.
 """
 
 from __future__ import annotations
@@ -14,28 +15,16 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
-import signal
-import socket
-import subprocess
-import sys
-import tempfile
 import time
-from pathlib import Path
 
 import httpx
 import numpy as np
 import websockets
+from service import lift_run, service
 
 from app.control.shared.ring import INDEX, TelemetryRing
 
 GOALS = {"period_error_p99_ms": 0.25, "overruns": 0, "latency_p95_ms": 50.0, "exec_time_p99_ms": 0.25}
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 async def _client(url: str, token: str, seconds: float, latencies: list[float]) -> int:
@@ -107,54 +96,15 @@ def main() -> None:
     parser.add_argument("--controller", default="ff+fuzzy", help="the runs' controller (pamlab's names)")
     parser.add_argument("--payload", type=float, default=23.0, help="the runs' payload [kg]")
     args = parser.parse_args()
-    port = _port()
-    base = f"http://127.0.0.1:{port}"
-    run: dict[str, object] = {"payload_kg": args.payload, "controller": args.controller}
-    with tempfile.TemporaryDirectory() as tmp:
-        env = {
-            **os.environ,
-            "PAMLAB_ADMIN_PASSWORD": "bench-password",
-            "PAMLAB_VISER_PORT": "0",
-            "PAMLAB_REALTIME": "0" if args.no_realtime else "1",
-        }
-        server = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "app.cli",
-                "serve",
-                "--port",
-                str(port),
-                "--database-url",
-                f"sqlite:///{Path(tmp) / 'bench.db'}",
-            ],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
+    run = lift_run(args.controller, args.payload)
+    with service(realtime=not args.no_realtime) as svc:
+        ring = TelemetryRing(svc.status()["telemetry_ring"])
+        ring.read_new()
+        why: set[str] = set()
+        latencies, runs, samples, rows, lost = asyncio.run(
+            _measure(svc.base, svc.token, args.seconds, args.clients, ring, run, why)
         )
-        try:
-            for _ in range(300):
-                try:
-                    if httpx.get(f"{base}/api/health", timeout=1).json()["ok"]:
-                        break
-                except httpx.HTTPError:
-                    time.sleep(0.2)
-            token = httpx.post(
-                f"{base}/api/auth/token", data={"username": "admin", "password": "bench-password"}
-            ).json()["access_token"]
-            ring_name = httpx.get(f"{base}/api/status", headers={"Authorization": f"Bearer {token}"}).json()[
-                "telemetry_ring"
-            ]
-            ring = TelemetryRing(ring_name)
-            ring.read_new()
-            why: set[str] = set()
-            latencies, runs, samples, rows, lost = asyncio.run(
-                _measure(base, token, args.seconds, args.clients, ring, run, why)
-            )
-            ring.close()
-        finally:
-            server.send_signal(signal.SIGINT)
-            server.wait(30)
+        ring.close()
     period = np.abs(rows[:, INDEX["period_error"]]) * 1e3
     exec_ms = rows[:, INDEX["exec_time"]] * 1e3
     running = rows[:, INDEX["state"]] == 1  # State.RUNNING

@@ -18,7 +18,8 @@ import time
 
 import httpx
 import numpy as np
-from loadgen import Service, browser_on_panel, cpu_hogs, poll_status, service, websocket_clients
+from loadgen import browser_on_panel, cpu_hogs, poll_status, websocket_clients
+from service import Service, lift_run, service
 
 from app.control.shared.ring import INDEX, TelemetryRing
 from app.control.shared.safety import LATCHED
@@ -31,7 +32,7 @@ async def _runs(svc: Service, seconds: float) -> tuple[int, int]:
         while time.monotonic() < end:
             status = (await http.get("/api/status")).json()
             if status["state"] == "IDLE":
-                r = await http.post("/api/runs", json={"payload_kg": 23, "controller": "ff+fuzzy"})
+                r = await http.post("/api/runs", json=lift_run("ff+fuzzy", 23.0))
                 started += r.status_code == 201
             await asyncio.sleep(1.0)
         runs = (await http.get("/api/runs", params={"limit": 500})).json()["items"]

@@ -16,10 +16,7 @@ import argparse
 import asyncio
 import json
 import os
-import signal
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -30,7 +27,10 @@ from app.control.shared.ring import INDEX, TelemetryRing
 from app.tuning.bench import fig5_spec
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_loop import _drive, _port, _read_ring
+from bench_loop import _drive, _read_ring
+from service import Service, lift_run, service
+
+LIFT_RUN = lift_run("ff+fuzzy", 23.0)
 
 
 def _job(http: httpx.Client) -> tuple[float, dict]:
@@ -50,12 +50,13 @@ async def _jobs_for(http: httpx.Client, seconds: float, done: list[float]) -> No
             done.append(elapsed)
 
 
-async def _phase(base: str, token: str, http: httpx.Client, ring: TelemetryRing, seconds: float, jobs: bool) -> dict:
+async def _phase(svc: Service, http: httpx.Client, ring: TelemetryRing, seconds: float, jobs: bool) -> dict:
     rows: list[np.ndarray] = []
     lost: list[int] = []
     done: list[float] = []
+    why: set[str] = set()
     ring.read_new()
-    tasks = [_drive(base, token, seconds), _read_ring(ring, seconds, rows, lost)]
+    tasks = [_drive(svc.base, svc.token, seconds, LIFT_RUN, why), _read_ring(ring, seconds, rows, lost)]
     if jobs:
         tasks.append(_jobs_for(http, seconds, done))
     await asyncio.gather(*tasks)
@@ -71,6 +72,8 @@ async def _phase(base: str, token: str, http: httpx.Client, ring: TelemetryRing,
         "overruns": int(all_rows[:, INDEX["overrun"]].sum()),
         "tuning_jobs_completed": len(done),
         "tuning_job_s": done,
+        "refusals_and_latches": sorted(why),
+        "load_average_1min": os.getloadavg()[0],
     }
 
 
@@ -79,44 +82,15 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--no-realtime", action="store_true")
     args = parser.parse_args()
-    port = _port()
-    base = f"http://127.0.0.1:{port}"
-    with tempfile.TemporaryDirectory() as tmp:
-        env = {
-            **os.environ,
-            "PAMLAB_ADMIN_PASSWORD": "bench-password",
-            "PAMLAB_VISER_PORT": "0",
-            "PAMLAB_REALTIME": "0" if args.no_realtime else "1",
-        }
-        server = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--database-url", f"sqlite:///{tmp}/b.db"],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        try:
-            for _ in range(600):
-                try:
-                    if httpx.get(f"{base}/api/health", timeout=1).json()["ok"]:
-                        break
-                except httpx.HTTPError:
-                    pass
-                time.sleep(0.2)
-            token = httpx.post(
-                f"{base}/api/auth/token", data={"username": "admin", "password": "bench-password"}
-            ).json()["access_token"]
-            http = httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=30)
-            while not http.get("/api/tuning/cluster").json()["ready"]:
-                time.sleep(0.2)
-            ring = TelemetryRing(http.get("/api/status").json()["telemetry_ring"])
-            fig5_s, fig5 = _job(http)
-            best = fig5["result"]["per_payload"][0]["best"]["j"]["gains"]
-            without = asyncio.run(_phase(base, token, http, ring, args.seconds, jobs=False))
-            beside = asyncio.run(_phase(base, token, http, ring, args.seconds, jobs=True))
-            ring.close()
-        finally:
-            server.send_signal(signal.SIGINT)
-            server.wait(60)
+    with service(realtime=not args.no_realtime) as svc:
+        http = svc.client()
+        svc.cluster()
+        ring = TelemetryRing(svc.status()["telemetry_ring"])
+        fig5_s, fig5 = _job(http)
+        best = fig5["result"]["per_payload"][0]["best"]["j"]["gains"]
+        without = asyncio.run(_phase(svc, http, ring, args.seconds, jobs=False))
+        beside = asyncio.run(_phase(svc, http, ring, args.seconds, jobs=True))
+        ring.close()
     result = {
         "fig5_job_through_api_s": fig5_s,
         "fig5_status": fig5["status"],

@@ -1,5 +1,5 @@
-"""Shared pieces of the service benchmarks: a `pamlab serve` on a free port, CPU hogs, a load of
-WebSocket clients and status polling, a headless browser on the panel."""
+"""Shared load of the service benchmarks: CPU hogs, a load of WebSocket clients and status polling, a
+headless browser on the panel (the service itself: bench/service.py)."""
 
 from __future__ import annotations
 
@@ -7,78 +7,13 @@ import asyncio
 import contextlib
 import json
 import multiprocessing as mp
-import os
-import signal
-import socket
-import subprocess
-import sys
-import tempfile
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
 
 import httpx
 import websockets
-
-PASSWORD = "bench-password"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@dataclass
-class Service:
-    base: str
-    token: str
-    database_url: str
-
-    @property
-    def headers(self) -> dict[str, str]:
-        return {"Authorization": f"Bearer {self.token}"}
-
-    def status(self) -> dict[str, Any]:
-        return httpx.get(f"{self.base}/api/status", headers=self.headers).json()
-
-
-@contextlib.contextmanager
-def service(extra_env: dict[str, str] | None = None, tree: Path | None = None) -> Iterator[Service]:
-    """A `pamlab serve` of the source tree `tree` (default: the current directory's)."""
-    port = free_port()
-    base = f"http://127.0.0.1:{port}"
-    with tempfile.TemporaryDirectory() as tmp:
-        database_url = f"sqlite:///{Path(tmp) / 'bench.db'}"
-        env = {**os.environ, "PAMLAB_ADMIN_PASSWORD": PASSWORD, "PAMLAB_VISER_PORT": "0", **(extra_env or {})}
-        server = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--database-url", database_url],
-            env=env,
-            cwd=tree,
-            stdout=subprocess.DEVNULL,
-            stderr=(Path(tmp) / "serve.log").open("wb"),
-        )
-        try:
-            for _ in range(600):
-                try:
-                    if httpx.get(f"{base}/api/health", timeout=1).json()["ok"]:
-                        break
-                except httpx.HTTPError:
-                    pass
-                time.sleep(0.2)
-            token = httpx.post(f"{base}/api/auth/token", data={"username": "admin", "password": PASSWORD}).json()[
-                "access_token"
-            ]
-            yield Service(base, token, database_url)
-        finally:
-            server.send_signal(signal.SIGINT)
-            try:
-                server.wait(30)
-            except subprocess.TimeoutExpired:
-                server.kill()
+from service import PASSWORD, Service
 
 
 def _spin() -> None:

@@ -11,8 +11,8 @@ from app.report.claims import NO, PARTLY, YES, Claim
 from app.report.plants import named_plants, plant_of
 from app.report.study import RIG, open_loop, pid_grid, run
 from pamcore.identify import Identification
-from pamcore.plant import default_plant, rig_like_plant
 from pamcore.identify.hidden import hidden_plant
+from pamcore.plant import default_plant, rig_like_plant
 
 
 def test_named_plants_are_there_for_the_block_only_and_never_shadow_a_preset():

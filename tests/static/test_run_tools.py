@@ -218,6 +218,7 @@ class Answers:
     """Every answer the page (and its 3D frame) gets, the errors among them, and the requests still open."""
 
     def __init__(self, page: Page) -> None:
+        self.page = page
         self.bad: list[str] = []
         self.open: set[Request] = set()
         page.on("request", lambda r: self.open.add(r) if r.url.startswith("http") else None)  # not blob:
@@ -229,15 +230,16 @@ class Answers:
         if response.status >= 400:
             self.bad.append(f"{response.status} {response.request.method} {response.url}")
 
-    def settled(self) -> None:
-        # the status poll (every second) aside. Requests were seen to stay open past 30 s beside the other
-        # tier's worker (GET /api/tuning/schedules, /api/models: a stall of the web process not yet
-        # explained, issue 24's note); this test is about the answers, so it waits them out
+    def settled(self, timeout_s: float = 30.0) -> None:
+        # the status poll (every second) aside. Playwright's sync API hands its events (requestfinished)
+        # to these handlers only inside its own calls: each look makes one (a round trip to the page), or
+        # an answer that came while the test waited stayed "open" however long it waited (issue 24's note)
         def done() -> bool:
+            self.page.evaluate("0")
             return all(r.url.endswith("/api/status") for r in self.open)
 
         try:
-            wait_for(done, 120.0, 0.05)
+            wait_for(done, timeout_s, 0.05)
         except AssertionError as exc:
             raise AssertionError(f"still open: {[(r.method, r.url, r.resource_type) for r in self.open]}") from exc
 

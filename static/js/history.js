@@ -133,6 +133,17 @@ export function runOptions(run) {
   return `${gains} · ${payload}`;
 }
 
+// the trajectory as the run's record keeps it: its kind, and a planned one's payload and rate
+export function trajectoryText(t) {
+  const angles = (from, to) => `${fmt(from, 1)} → ${fmt(to, 1)}°`;
+  if (t.kind === "planned") {
+    return `trajectory: planned, ${angles(t.rest_angle_deg, t.hold_angle_deg)} for ${fmt(t.payload_kg, 1)} kg, ` +
+      `at most ${fmt(t.max_rate_deg_s, 1)} °/s (the shortest within the limits)`;
+  }
+  if (t.kind === "lift-hold-return") return `trajectory: lift – hold – return, ${angles(t.rest_angle_deg, t.hold_angle_deg)}, ${t.shape}`;
+  return `trajectory: ${t.kind}`;
+}
+
 export async function openRun(id) {
   const [run, tel] = await Promise.all([api(`/api/runs/${id}`), api(`/api/runs/${id}/telemetry?every=10`)]);
   $("#run-page").hidden = false;
@@ -142,6 +153,7 @@ export async function openRun(id) {
     (run.status_reason ? ` (${run.status_reason})` : "") + ` · ${run.sample_count} samples` +
     (run.source_run_id ? ` · a simulated replay of run ${run.source_run_id}` : "");
   $("#run-options").textContent = runOptions(run);
+  $("#run-trajectory").textContent = trajectoryText(run.trajectory || {});
   const used = runGainsUsed(run);
   const schema = pamlab.controllers[run.controller]?.gains || {};
   $("#run-gains-used").innerHTML = `<caption class="hint">${esc(run.controller)}, ${esc(used.from)}</caption>` +

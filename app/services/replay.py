@@ -120,6 +120,11 @@ def _chunks(run_id: int, rows: np.ndarray) -> list[m.TelemetryChunk]:
     return out
 
 
+def _model_name(model: dict[str, Any]) -> str:
+    """A preset by its name, a stored model with the version the replay ran on."""
+    return model["name"] if model.get("version") is None else f"{model['name']} v{model['version']}"
+
+
 def _rms(values: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(values * values))) if values.size else None
 
@@ -197,7 +202,7 @@ class ReplayService:
         with self.sessions.begin() as session:
             run = m.Run(
                 status="completed",
-                status_reason=f"replay of run {source_id} on {made['model']['name']}",
+                status_reason=f"replay of run {source_id} on {_model_name(made['model'])}",
                 operator=user.username,
                 controller=body.controller,
                 gains=gains,

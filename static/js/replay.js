@@ -87,12 +87,20 @@ const onGrid = (base, xs, ys) => {
   });
 };
 
+// the plant a replay ran on, as its record keeps it (the replay event): a preset, or a stored model's version
+export function modelText(made) {
+  const m = (made.events || []).find((e) => e.kind === "replay")?.data?.model;
+  if (!m) return "the model";
+  if (m.version === null || m.version === undefined) return `preset ${m.name}`;
+  return `model ${m.name} v${m.version} (${m.base})`;
+}
+
 async function showReplay(source, made) {
   const tel = await api(`/api/runs/${made.id}/telemetry?every=10`);
   const c = replay.columns;
   const r = tel.columns;
   $("#replay-result").hidden = false;
-  $("#replay-note").textContent = `replay run ${made.id}: ${made.controller} on ${made.status_reason || "the model"}, ${made.sample_count} samples` +
+  $("#replay-note").textContent = `replay run ${made.id}: ${made.controller} on ${modelText(made)}, ${made.sample_count} samples` +
     " (it is also in the run list)";
   if (pamlab.runPlots.replay) pamlab.runPlots.replay.destroy();
   $("#run-plot-replay").innerHTML = "";

@@ -14,6 +14,7 @@ from playwright.sync_api import Browser, expect
 
 from tests.app.conftest import Server, start_server, stop_server
 from tests.static.test_panel import OPEN_PAGES, browser, close_pages, no_page_errors, sign_in  # noqa: F401
+from tests.static.test_run_tools import Answers
 from tests.support.wait import wait_for
 
 PAYLOAD_KG = 11.0
@@ -38,6 +39,7 @@ def _number(text: str, pattern: str) -> float:
 
 def test_a_planned_run_is_previewed_started_and_recorded_as_planned(browser: Browser, planned: Server):
     page = sign_in(browser, planned, "olga", (1280, 720))
+    answers = Answers(page)  # every answer from here on: none an error (issue 24)
     page.select_option("select[name=kind]", "planned")
     page.fill("[data-testid=planned-hold-angle]", f"{HOLD_ANGLE_DEG:g}")
     page.fill("[data-testid=planned-hold-s]", "1")
@@ -84,4 +86,6 @@ def test_a_planned_run_is_previewed_started_and_recorded_as_planned(browser: Bro
     expect(trajectory).to_contain_text("planned")
     expect(trajectory).to_contain_text(f"10.0 → {HOLD_ANGLE_DEG:.1f}°")
     expect(trajectory).to_contain_text(f"for {PAYLOAD_KG:.1f} kg")
+    answers.settled()
+    assert answers.bad == [], answers.bad
     no_page_errors(page)

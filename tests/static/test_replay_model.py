@@ -16,6 +16,7 @@ from app.db.engine import make_engine, session_factory
 from app.db.plant_models import PlantModel
 from tests.app.conftest import Server, start_server, stop_server
 from tests.static.test_panel import OPEN_PAGES, browser, close_pages, no_page_errors, sign_in  # noqa: F401
+from tests.static.test_run_tools import Answers
 from tests.support.wait import wait_for
 
 # 4 s, 10 -> 30 deg (the arm is at 10 deg after the start): admitted for ff+fuzzy at 23 kg, and it completes
@@ -57,6 +58,7 @@ def stored(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, i
 def test_a_run_replays_on_a_stored_models_version_from_its_page(browser: Browser, stored: tuple[Server, int]):
     srv, source = stored
     page = sign_in(browser, srv, "olga", (1280, 720))
+    answers = Answers(page)  # every answer from here on: none an error (issue 24)
     page.click("#tabs button[data-view=history]")
     page.locator(f"#runs tbody tr[data-id='{source}']").click()
     expect(page.get_by_test_id("replay-controller")).to_have_value("ff+fuzzy", timeout=10_000)
@@ -87,4 +89,6 @@ def test_a_run_replays_on_a_stored_models_version_from_its_page(browser: Browser
         assert other.status_code == 201, other.text
         rms[name] = other.json()["metrics"]["rms_error_deg"]
     assert abs(rms["arm v1"] - rms["arm v2"]) > 1e-3 and abs(rms["arm v1"] - rms["paper-sim"]) > 1e-3, rms
+    answers.settled()
+    assert answers.bad == [], answers.bad
     no_page_errors(page)

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from app.identify_cli import db_runs, file_runs, run_ids
+from app.identify_cli import add_run_source, db_runs, file_runs, run_ids
 from pamcore.params import ParameterError
 
 
@@ -23,9 +23,7 @@ def add_parser(sub: Any, handler: Callable[[argparse.Namespace], None]) -> None:
     p = sub.add_parser(
         "payload-holds", help="find the payload estimate's calibration holds in recorded runs (docs/modbus.md)"
     )
-    source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--runs-file", help="JSON file of recorded runs (columns as `pamlab simulate --out`)")
-    source.add_argument("--db", help="the service's database URL (any SQLAlchemy URL)")
+    add_run_source(p)
     p.add_argument("--runs", type=run_ids, required=True, help="ids of runs with known payloads on the arm: 1,2,3")
     p.add_argument("--out", required=True, help="the holds file to write (PAMLAB_MODBUS_PAYLOAD_HOLDS_FILE)")
     p.add_argument("--json", action="store_true")

@@ -41,13 +41,18 @@ def _names(text: str) -> list[str]:
     return [item.strip() for item in text.split(",") if item.strip()]
 
 
+def add_run_source(parser: argparse.ArgumentParser) -> None:
+    """--runs-file or --db: where a command reads recorded runs from (file_runs, db_runs)."""
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--runs-file", help="JSON file of recorded runs (columns as `pamlab simulate --out`)")
+    source.add_argument("--db", help="the service's database URL (any SQLAlchemy URL)")
+
+
 def add_parser(sub: Any, handler: Callable[[argparse.Namespace], None]) -> None:
     p = sub.add_parser(
         "identify", help="fit plant parameters to recorded runs (open-loop replay, bounded least squares)"
     )
-    source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--runs-file", help="JSON file of recorded runs (columns as `pamlab simulate --out`)")
-    source.add_argument("--db", help="the service's database URL (any SQLAlchemy URL)")
+    add_run_source(p)
     p.add_argument("--runs", type=run_ids, required=True, help="ids of the runs to fit: 1,2,3")
     p.add_argument("--holdout", type=run_ids, required=True, help="ids of the runs to score the model on: 4")
     p.add_argument("--base", choices=sorted(PLANT_PRESETS), default="paper-sim", help="preset the model starts from")

@@ -9,19 +9,16 @@ from collections.abc import Iterator
 import pytest
 from playwright.sync_api import Browser, expect
 
-from tests.app.conftest import Server, start_server, stop_server
+from tests.app.conftest import Server
 from tests.static.test_panel import SHOTS, browser, close_pages, no_page_errors, sign_in  # noqa: F401
+from tests.support.served import served_with_users
 
 QUICK = {"rest_s": "1", "lift_s": "2", "hold_angle_deg": "30", "hold_s": "1", "return_s": "2", "final_rest_s": "1"}
 
 
 @pytest.fixture(scope="module")
 def move_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    tmp = tmp_path_factory.mktemp("move")
-    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log")
-    srv.add_user(srv.client(srv.token()), "olga", "operator")
-    yield srv
-    stop_server(srv)
+    yield from served_with_users(tmp_path_factory, "move", {"olga": "operator"}, view3d=False)
 
 
 def test_the_rigs_payload_is_shown_beside_the_typed_one_with_a_warning(browser: Browser, move_server: Server):  # noqa: F811

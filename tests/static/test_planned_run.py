@@ -12,9 +12,10 @@ from collections.abc import Iterator
 import pytest
 from playwright.sync_api import Browser, expect
 
-from tests.app.conftest import Server, start_server, stop_server
+from tests.app.conftest import Server
 from tests.static.test_panel import OPEN_PAGES, browser, close_pages, no_page_errors, sign_in  # noqa: F401
 from tests.static.test_run_tools import Answers
+from tests.support.served import served_with_users
 from tests.support.wait import wait_for
 
 PAYLOAD_KG = 11.0
@@ -24,11 +25,7 @@ SPEED_LIMIT_DEG_S = 33.0  # the admission's: the 30 deg/s limit + 10 % (docs/adm
 
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    tmp = tmp_path_factory.mktemp("planned")
-    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log")
-    srv.add_user(srv.client(srv.token()), "olga", "operator")
-    yield srv
-    stop_server(srv)
+    yield from served_with_users(tmp_path_factory, "planned", {"olga": "operator"}, view3d=False)
 
 
 def _number(text: str, pattern: str) -> float:

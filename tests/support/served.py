@@ -1,4 +1,4 @@
-"""A `pamlab serve` for a module of panel tests: SQLite, the 3D view on, one signed-up user of each role
+"""A `pamlab serve` for a module of panel tests: SQLite, the 3D view on (or off), one signed-up user of each role
 (the password is `NAME-password`, as tests/static/test_panel.py sign_in types it)."""
 
 from __future__ import annotations
@@ -14,11 +14,12 @@ PANEL_USERS = {"olga": "operator", "vera": "viewer", "ada": "admin"}
 
 
 def served_with_users(
-    tmp_path_factory: pytest.TempPathFactory, name: str, users: dict[str, str] = PANEL_USERS
+    tmp_path_factory: pytest.TempPathFactory, name: str, users: dict[str, str] = PANEL_USERS, view3d: bool = True
 ) -> Iterator[Server]:
     """For a fixture to `yield from`: the service, stopped after the last test that uses it."""
     tmp = tmp_path_factory.mktemp(name)
-    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log", viser_port=free_port())
+    viser = {"viser_port": free_port()} if view3d else {}
+    srv = start_server(f"sqlite:///{tmp / 'pamlab.db'}", tmp / "serve.log", **viser)
     try:
         admin = admin_client(srv)
         for user, role in users.items():

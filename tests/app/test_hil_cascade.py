@@ -11,12 +11,18 @@ issue's bound, and the rig's run is one more: against the mean, one run in four 
 more than 10 % off, so omega is held to the simulator's own spread widened by 10 %.
 With the inner loop's old 30 1/s and 40 Hz the rig's omega was 12.6 against 7.4: the link's dead time made
 the arm ring (docs/model.md section 9).
+
+The same runs carry issue 19's payload estimate end to end over the TCP link: the service is started with
+the holds file `pamlab rig-emulator --write-payload-holds` measures (PAMLAB_MODBUS_PAYLOAD_HOLDS_FILE), and
+the estimate at the end of the hold is within 2 kg of the emulated payload, its sigma covering the error.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -60,14 +66,35 @@ SENSOR_STEP_DEG = 0.15
 SIMULATOR_SEEDS = (0, 1, 2, 3, 4)
 
 
+@pytest.fixture(scope="module")
+def holds_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("holds") / "holds.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "app.cli", "rig-emulator", "--plant", "paper-sim", "--write-payload-holds", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    return path
+
+
 @pytest.mark.parametrize("payload_kg", [0.0, 45.0])
 def test_the_cascade_over_modbus_tracks_with_the_simulator_s_rms(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, payload_kg: float
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, holds_file: Path, payload_kg: float
 ):
     run_spec = {"payload_kg": payload_kg, "controller": "cascade", "trajectory": {"kind": "lift-hold-return"}}
     emulator = start_emulator("--payload-kg", str(payload_kg), "--watchdog-ms", "250", log=tmp_path / "emulator.log")
     try:
-        hil = _serve(monkeypatch, tmp_path, "hil", "modbus", PAMLAB_MODBUS_PORT=str(emulator.port), **STALL_ROOM)
+        hil = _serve(
+            monkeypatch,
+            tmp_path,
+            "hil",
+            "modbus",
+            PAMLAB_MODBUS_PORT=str(emulator.port),
+            PAMLAB_MODBUS_PAYLOAD_HOLDS_FILE=str(holds_file),
+            **STALL_ROOM,
+        )
         try:
             run = _run_to_completion(hil, run_spec)
             columns = hil.client(hil.token()).get(f"/api/runs/{run['id']}/telemetry").json()["columns"]
@@ -94,3 +121,10 @@ def test_the_cascade_over_modbus_tracks_with_the_simulator_s_rms(
     assert 0.9 * min(omegas) <= rig["omega"] <= 1.1 * max(omegas), omegas
     assert rig["hold_pp"] == pytest.approx(model["hold_pp"], abs=SENSOR_STEP_DEG)
     assert rig["hold_pp"] < 0.5  # the issue's hold bound, on the rig too
+    # the payload estimate, calibrated on the emulator's holds, at the hold's end (issue 19, item 32)
+    end = int(np.searchsorted(t, lift_hold_return().phase("hold").end_s)) - 1
+    estimate = float(columns["payload_estimate_kg"][end])
+    sigma = float(columns["payload_estimate_sigma_kg"][end])
+    print(f"{payload_kg:g} kg: estimate {estimate:.2f} kg, sigma {sigma:.2f} kg")
+    assert abs(estimate - payload_kg) <= 2.0
+    assert abs(estimate - payload_kg) <= 2.0 * sigma

@@ -28,7 +28,11 @@ export function trajectorySpec(form) {
 
 export let previewPlot = null;
 export let previewPhases = [];
+// previews overlap when the form changes faster than the service answers (a loaded machine): only the
+// newest request's answer is shown, or an older one's refusal could stand for the form as it is now
+let previewRequest = 0;
 export async function updatePreview() {
+  const request = ++previewRequest;
   const form = $("#run-form");
   $$(".kind", form).forEach((el) => { el.hidden = !el.classList.contains(`kind-${form.kind.value}`); });
   $(".shape", form).hidden = ["steps", "planned"].includes(form.kind.value);
@@ -39,6 +43,7 @@ export async function updatePreview() {
     if (!chosen.schedule) body.gains = chosen.gains;
     if (form.kind.value === "planned") body.fastest_rate = true; // and the fastest rate it would admit
     const p = await api("/api/trajectory/preview", { method: "POST", body });
+    if (request !== previewRequest) return;
     showPlan(p);
     previewPhases = p.phases.map((ph) => ({ name: ph.name, start: ph.start_s, end: ph.end_s }));
     const pr = p.prediction;
@@ -54,6 +59,7 @@ export async function updatePreview() {
     previewPlot.root.querySelector(".u-title").textContent = title;
     $("#run-error").textContent = pr && !pr.admitted ? `would be refused: ${pr.reason}` : "";
   } catch (err) {
+    if (request !== previewRequest) return;
     $("#run-error").textContent = err.message;
     showPlan(null);
   }

@@ -13,7 +13,7 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 import pytest
 from matplotlib import image
-from playwright.sync_api import Browser, Page, Request, Response, expect
+from playwright.sync_api import Browser, Page, Request, Response, Route, expect
 
 from tests.app.conftest import Server
 from tests.static.test_panel import (  # noqa: F401 - the fixtures
@@ -178,6 +178,35 @@ def test_the_run_list_shows_the_twins_residual(browser: Browser, tools: Server):
     head = page.locator("#runs thead th[data-sort=twin_residual_deg]")
     assert "over 1°" in (head.get_attribute("title") or "")
     no_page_errors(page)
+
+
+def test_a_preview_answered_after_a_newer_one_does_not_replace_it(browser: Browser, tools: Server):
+    # on a loaded machine a preview can answer after the next one: the form's own (newest) plan stands
+    admin_client(tools).post("/api/reset")
+    page = sign_in(browser, tools, "olga", LAPTOP)
+    held = []
+
+    def hold_the_first_planned(route: Route) -> None:
+        if not held and '"planned"' in (route.request.post_data or ""):
+            held.append(route)  # answered later, below
+            return
+        route.continue_()
+
+    page.route("**/api/trajectory/preview", hold_the_first_planned)
+    page.select_option("select[name=kind]", "planned")  # its preview is held
+    for _ in range(200):  # playwright runs the route handler only while the test is in one of its calls
+        if held:
+            break
+        page.wait_for_timeout(50)
+    assert held, "no planned preview was sent"
+    page.fill("[data-testid=planned-hold-angle]", "40")
+    note = page.get_by_test_id("plan-note")
+    expect(note).to_contain_text("plan: lift", timeout=10_000)
+    newest = note.inner_text()
+    with page.expect_response(lambda r: r.url.endswith("/api/trajectory/preview")):
+        held[0].continue_()
+    page.wait_for_timeout(300)  # time for the page's handler of the late answer, which must change nothing
+    assert note.inner_text() == newest
 
 
 def test_a_planned_trajectory_previews_its_plan_and_prediction(browser: Browser, tools: Server):

@@ -225,7 +225,14 @@ def test_a_planned_trajectory_previews_its_plan_and_prediction(browser: Browser,
         fastest.click()
         expect(page.get_by_test_id("run-error")).to_have_text("", timeout=10_000)
         assert float(page.get_by_test_id("planned-rate").input_value()) < 30
-    with page.expect_request(lambda r: r.method == "POST" and r.url.endswith("/api/trajectory/preview")) as sent:
+
+    def preview_of_4_s(request: Request) -> bool:
+        # not an earlier preview still going out (the fastest rate's, a debounced one): the one of this edit
+        if request.method != "POST" or not request.url.endswith("/api/trajectory/preview"):
+            return False
+        return (request.post_data_json or {}).get("trajectory", {}).get("hold_s") == 4
+
+    with page.expect_request(preview_of_4_s) as sent:
         page.fill("[data-testid=planned-hold-s]", "4")
     body = sent.value.post_data_json
     assert body["trajectory"]["kind"] == "planned" and body["trajectory"]["payload_kg"] == 23

@@ -17,6 +17,7 @@ from app.control.shared.ring import INDEX, TelemetryRing
 from app.control.shared.safety import Limits, State
 from app.control.web.client import COMMAND_QUEUE, ControlClient, ControlUnavailable
 from pamcore.trajectory import lift_hold_return
+from tests.support.wait import wait_for
 
 pytestmark = pytest.mark.timing
 
@@ -98,6 +99,9 @@ def test_a_full_queue_answers_at_once_and_an_estop_overtakes_it(control):
     client, _inbox, _ = control
     pid = client.ready_info["pid"]
     os.kill(pid, signal.SIGSTOP)  # a control process that takes nothing from its queue for a while
+    # stopped only once its loop's thread is: on a loaded VM it ran one more tick after kill() returned and
+    # took the first command in it (CI: the e-stop at tick 11, a command at 10)
+    wait_for(lambda: _main_thread_stopped(pid), 5.0, 0.001)
     try:
         futures = [client.submit(c.SetGains({"k_m": 0.5}, "op"))[1] for _ in range(COMMAND_QUEUE)]
         started = time.monotonic()
@@ -112,6 +116,12 @@ def test_a_full_queue_answers_at_once_and_an_estop_overtakes_it(control):
     acks = [f.result(10.0) for f in futures]
     assert estop_ack.ok
     assert estop_ack.tick <= min(a.tick for a in acks)  # taken in the first tick after the stall, first
+
+
+def _main_thread_stopped(pid: int) -> bool:
+    """/proc's state of the process's main thread (the loop's) is T: stopped by a signal."""
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return stat[stat.rindex(")") + 2] == "T"
 
 
 def _estop_tick_wall(ring: TelemetryRing, seconds: float) -> float:

@@ -5,9 +5,9 @@ the simulator's noise realisations span, and its hold within one sensor step (0.
 
 The simulator is pamcore.sim at the rig's 500 Hz on the emulator's plant with one tick more dead time, the
 link's: the rig's omega matches it, not the plant's own delay (0 kg: rig 5.33-5.61 against 5.42 with the
-tick, 5.16 without; 45 kg: 7.00-7.28 against 6.74 and 6.14). Its figures are the mean over five noise
+tick, 5.16 without; 45 kg: 7.00-7.63 against 6.74 and 6.14). Its figures are the mean over five noise
 realisations. Omega alone moves 10-15 % from one realisation to the next (4.85-5.67 at 0 kg), as much as the
-issue's bound, and the rig's run is one more: against the mean, one run in four of the rig's at 45 kg was
+issue's bound, and the rig's run is one more: against the mean, two runs in six of the rig's at 45 kg were
 more than 10 % off, so omega is held to the simulator's own spread widened by 10 %.
 With the inner loop's old 30 1/s and 40 Hz the rig's omega was 12.6 against 7.4: the link's dead time made
 the arm ring (docs/model.md section 9).
